@@ -14,7 +14,9 @@ import os
 import pytest
 
 # Domain ids 0..101 are safe with Fast DDS default ports; keep clear of 0 (the default one).
-os.environ['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
+# DCMOTOR_TEST_DOMAIN_ID pins it, for test sessions run side by side on purpose.
+os.environ['ROS_DOMAIN_ID'] = (os.environ.get('DCMOTOR_TEST_DOMAIN_ID')
+                               or str(1 + os.getpid() % 100))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
