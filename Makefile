@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean clean-cache
+.PHONY: demo test bench lint docs clean clean-cache
 
 $(STAMP): requirements.txt requirements-test.txt setup.py package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
+
+docs: $(STAMP)
+	$(BIN)/python -m dcmotor_ros.docgen
 
 lint: $(STAMP)
 	$(BIN)/python -m pytest test/test_flake8.py test/test_pep257.py

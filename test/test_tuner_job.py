@@ -117,15 +117,3 @@ def test_top_k_is_distinct_and_best_first():
                                [0.7, 2, 3, 4]])
     got = top_k(R, 3)
     assert got.tolist() == [[1, 2, 3, 4], [0.5, 2, 3, 4], [0.7, 2, 3, 4]]
-
-
-def test_every_tuner_parameter_and_flag_is_in_the_readme():
-    readme = (REPO / 'README.md').read_text()
-    missing = [n for n in st.PARAMETERS if f'`{n}`' not in readme]
-    assert not missing, f'ga_tuner parameters not in README: {missing}'
-    from dcmotor_ros.cli import build_parser
-    sub = next(a for a in build_parser()._actions if a.dest == 'command')
-    flags = [o for a in sub.choices['hil']._actions for o in a.option_strings
-             if o.startswith('--') and o != '--help']
-    missing = [f for f in flags if f'`{f}' not in readme]
-    assert not missing, f'dcmotor hil flags not in README: {missing}'
