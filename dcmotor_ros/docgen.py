@@ -35,7 +35,8 @@ from dcmotor_ros.core import config
 from dcmotor_ros.hil import settings
 
 __all__ = ['REPO', 'REGION', 'format_value', 'param_table', 'tuner_table', 'flag_table',
-           'subcommands', 'regions', 'render_page', 'outputs', 'main']
+           'subcommands', 'regions', 'render_page', 'add_missing_commands', 'outputs',
+           'main']
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -218,8 +219,8 @@ def render_page(text: str, known: dict[str, Callable[[], str]] | None = None) ->
     return REGION.sub(body, text)
 
 
-def _cli_page(text: str, known: dict[str, Callable[[], str]]) -> str:
-    """Append a section to docs/cli.md for a subcommand that has none yet."""
+def add_missing_commands(text: str, known: dict[str, Callable[[], str]]) -> str:
+    """Append a section to the text of docs/cli.md for each subcommand that has none yet."""
     present = {m.group('name') for m in REGION.finditer(text)}
     for name in known:
         if name.startswith('dcmotor ') and name not in present:
@@ -236,7 +237,7 @@ def outputs(repo: pathlib.Path = REPO) -> dict[pathlib.Path, str]:
     for path in sorted([repo / 'README.md', *(repo / 'docs').glob('*.md')]):
         text = path.read_text(encoding='utf-8')
         if path.name == 'cli.md':
-            text = _cli_page(text, known)
+            text = add_missing_commands(text, known)
         out[path] = render_page(text, known)
     out[repo / 'config' / 'ga_tuner.yaml'] = settings.params_yaml()
     return out

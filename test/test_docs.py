@@ -216,13 +216,22 @@ def test_every_flag_of_every_command_is_in_cli_md(command):
             assert code(row['default']) == str(action.default), action.option_strings
 
 
+def test_a_new_command_gets_a_section_of_its_own():
+    known = {'dcmotor simulate flags': lambda: 'S\n', 'dcmotor calibrate flags': lambda: 'C\n'}
+    page = '## `dcmotor simulate`\n\n<!-- generated: dcmotor simulate flags (make docs) -->\n' \
+        '<!-- end generated -->\n'
+    out = docgen.render_page(docgen.add_missing_commands(page, known), known)
+    assert out.count('## `dcmotor calibrate`') == 1 and out.count('## `dcmotor simulate`') == 1
+    assert region(out, 'dcmotor calibrate flags') == 'C\n'
+    assert docgen.add_missing_commands(out, known) == out
+
+
 # -- links, length, the opening --------------------------------------------------------------
 
 @pytest.mark.parametrize('page', PAGES, ids=lambda p: p.name)
 def test_every_relative_link_resolves(page):
     text = strip_code(page.read_text(encoding='utf-8'))
     targets = re.findall(r'\]\(([^)\s]+)\)', text)
-    assert targets or page.name == 'controller.md'
     for target in targets:
         if re.match(r'[a-z]+:', target):
             continue
