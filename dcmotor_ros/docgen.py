@@ -45,6 +45,7 @@ REGION = re.compile(r'<!-- generated: (?P<name>[^>]+?) \(make docs\) -->\n'
                     r'(?P<body>.*?)<!-- end generated -->', re.S)
 
 _ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}
+_BOUNDS = (('gt', '>'), ('ge', '>='), ('lt', '<'), ('le', '<='))
 
 
 def format_value(value: Any) -> str:
@@ -80,8 +81,7 @@ def _rule(spec: dict[str, Any]) -> str:
         return 'one of ' + ', '.join(f'`{c}`' for c in spec['choices'])
     if kind is str:
         return 'any string'
-    bounds = [f'{op} {spec[key]:g}' for key, op in (('gt', '>'), ('ge', '>='), ('le', '<='))
-              if spec.get(key) is not None]
+    bounds = [f'{op} {spec[key]:g}' for key, op in _BOUNDS if spec.get(key) is not None]
     head = 'integer' if kind is int else 'finite'
     return ' '.join([head, ', '.join(bounds)]).strip()
 
@@ -250,6 +250,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--check', action='store_true',
                         help='write nothing; exit 1 when a file differs from what it generates')
     args = parser.parse_args(argv)
+    if not (REPO / 'docs').is_dir():
+        print(f'{parser.prog}: error: {REPO} is not a source checkout (no docs/)',
+              file=sys.stderr)
+        return 2
     stale = []
     for path, text in outputs().items():
         old = path.read_text(encoding='utf-8') if path.exists() else None

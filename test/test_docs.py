@@ -62,7 +62,7 @@ def code(cell: str) -> str:
 
 def parse_rule(cell: str) -> dict:
     """Read a rule cell (``finite > 0``, ``one of `a`, `b```, ``true or false``) back."""
-    rule = {'gt': None, 'ge': None, 'le': None, 'choices': None}
+    rule = {'gt': None, 'ge': None, 'lt': None, 'le': None, 'choices': None}
     if cell == 'true or false':
         return dict(rule, kind=bool)
     if cell.startswith('one of '):
@@ -74,8 +74,17 @@ def parse_rule(cell: str) -> dict:
     kind = {'finite': float, 'integer': int}[head]
     for part in filter(None, (b.strip() for b in bounds.split(','))):
         op, value = part.split()
-        rule[{'>': 'gt', '>=': 'ge', '<=': 'le'}[op]] = float(value)
+        rule[{'>': 'gt', '>=': 'ge', '<': 'lt', '<=': 'le'}[op]] = float(value)
     return dict(rule, kind=kind)
+
+
+def read_default(cell: str) -> object:
+    """Read a default cell back as YAML (``5e-05``, which YAML 1.1 calls a string, as a float)."""
+    text = code(cell)
+    value = yaml.safe_load(text)
+    if isinstance(value, str) and not text.startswith("'"):
+        value = float(text)
+    return value
 
 
 def same_value(shown: object, value: object) -> bool:
@@ -98,11 +107,11 @@ def check_param_rows(rows: list[dict[str, str]], classes: tuple[type, ...]) -> N
     for row, (name, spec) in zip(rows, fields):
         assert row['type'] == ROS_TYPES[spec['type']], name
         assert row['unit'] == (spec.get('unit') or '-'), name
-        default = yaml.safe_load(code(row['default']))
+        default = read_default(row['default'])
         assert same_value(default, spec['default']), (name, row['default'], spec['default'])
         rule = parse_rule(row['rule'])
         assert rule['kind'] is spec['type'], (name, row['rule'])
-        for key in ('gt', 'ge', 'le'):
+        for key in ('gt', 'ge', 'lt', 'le'):
             if spec['type'] is not bool and not spec.get('choices'):
                 assert rule[key] == spec.get(key), (name, key, row['rule'])
         assert rule['choices'] == (tuple(spec['choices']) if spec.get('choices') else None)
@@ -164,7 +173,7 @@ def test_tuner_parameter_rows_match_the_schema():
         kind = type(default[0]) if isinstance(default, list) else type(default)
         assert row['type'] == ROS_TYPES[kind] + ('[]' if isinstance(default, list) else '')
         assert row['unit'] == (unit or '-'), name
-        assert same_value(yaml.safe_load(code(row['default'])), default), name
+        assert same_value(read_default(row['default']), default), name
         assert row['description'] == doc, name
 
 
@@ -175,13 +184,14 @@ def test_the_generator_renders_every_kind_of_field():
     class Fields:
         flag: bool = dataclasses.field(default=True, metadata=meta)
         count: int = dataclasses.field(default=3, metadata=dict(meta, ge=1.0))
+        tiny: float = dataclasses.field(default=5e-5, metadata=dict(meta, ge=0.0, lt=1.0))
         ratio: float = dataclasses.field(default=0.25, metadata=dict(meta, unit='1', gt=0.0,
                                                                      le=1.0))
         name: str = dataclasses.field(default='a', metadata=dict(meta, choices=('a', 'b|c')))
         free: str = dataclasses.field(default='', metadata=meta)
 
     check_param_rows(table_rows(docgen.param_table(Fields)), (Fields,))
-    want = {'gt': 0.0, 'ge': None, 'le': 1.0, 'choices': None, 'kind': float}
+    want = {'gt': 0.0, 'ge': None, 'lt': None, 'le': 1.0, 'choices': None, 'kind': float}
     assert parse_rule('finite > 0, <= 1') == want
 
 
