@@ -263,3 +263,16 @@ def test_the_readme_is_a_landing_page():
     assert '\n## ' not in '\n'.join(lines).split('```\n', 1)[0]
     for page in ('nodes', 'ga_tuner', 'cli', 'model', 'reproduce', 'benchmarks'):
         assert f'](docs/{page}.md' in '\n'.join(lines), f'docs/{page}.md is not in the map'
+
+
+def test_every_page_of_the_manual_is_reachable_from_the_readme():
+    seen, todo = set(), [README]
+    while todo:
+        page = todo.pop()
+        for target in re.findall(r'\]\(([^)#\s]+\.md)(?:#[^)]*)?\)', strip_code(page.read_text())):
+            path = (page.parent / target).resolve()
+            if path not in seen and path.exists():
+                seen.add(path)
+                todo.append(path)
+    missing = [p.name for p in DOCS.glob('*.md') if p.resolve() not in seen]
+    assert not missing, f'docs pages no link leads to (add them to the README map): {missing}'
