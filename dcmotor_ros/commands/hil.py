@@ -13,6 +13,7 @@ through the live loop instead, without a GA.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import signal
@@ -398,6 +399,8 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
         if args.json:
             import numpy as np
             doc = response_json(resp, {k: np.array([v]) for k, v in metrics.items()}, gains)
+            # The rest of the controller, so that dcmotor identify can simulate the run again.
+            doc['controller'] = dataclasses.asdict(runner.controller_params)
             write_json(args.json, doc)
             print(f'wrote {args.json}', file=sys.stderr)
         return 0

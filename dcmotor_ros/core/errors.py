@@ -7,7 +7,7 @@ The core never logs and never exits; it raises one of these and lets the caller 
 `dcmotor` command) turn it into a log line, a rejected parameter set or an exit code.
 """
 
-__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError']
+__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError', 'IdentificationError']
 
 
 class DcMotorError(Exception):
@@ -20,3 +20,7 @@ class ConfigError(DcMotorError, ValueError):
 
 class CheckpointError(DcMotorError):
     """A GA checkpoint file cannot be read or does not match the run it should continue."""
+
+
+class IdentificationError(DcMotorError, ValueError):
+    """Recordings unfit for identification, or a fit that cannot be made; says which and why."""

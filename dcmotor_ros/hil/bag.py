@@ -24,7 +24,10 @@ Every message is stamped (bag receive time) with the rig's *simulation* time of 
 belongs to: a measurement with the tick it was taken at, a command with the tick it answers, the
 setpoint with the first tick it was in effect, the evaluation record with the last tick of its
 recording.  Each rig keeps its own simulation clock (monotonic across resets), so one rig's
-stamps never overlap within itself; two rigs' stamps interleave.
+stamps never overlap within itself; two rigs' stamps interleave.  The ``metadata.yaml`` custom
+data carry the run's settings and, under ``controller``, the controller's parameters as JSON
+(all but the gains, which each evaluation record has): :func:`read_step_tests` reads a bag back
+as step tests that the core can simulate again (identification).
 
 The evaluation record is a DiagnosticStatus (readable by ``ros2 topic echo``, rqt and any
 rosbag2 tool without custom messages): ``level`` OK for a valid evaluation, WARN for a gain set
@@ -43,21 +46,30 @@ container writer keeps the open chunk in memory.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import os
 import threading
 from typing import Iterable
 
 import numpy as np
+import yaml
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from dcmotor_ros.core import config as cfg
+from dcmotor_ros.core.errors import ConfigError, IdentificationError
+from dcmotor_ros.core.identify import StepTest
+from dcmotor_ros.core.simulate import Scenario
+
 from .records import Evaluation, Recording
 
-__all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'STORAGES',
-           'EVALUATION_TOPIC', 'RIG_TOPICS']
+__all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'read_custom_data',
+           'read_step_tests', 'step_test', 'controller_custom_data', 'STORAGES',
+           'EVALUATION_TOPIC', 'RIG_TOPICS', 'CONTROLLER_KEY']
 
 STORAGES = ('mcap', 'sqlite3')
 EVALUATION_TOPIC = '/ga_tuner/evaluation'
@@ -77,6 +89,9 @@ _QOS = Qos(history=QosHistory.KEEP_LAST, depth=1000, reliability=QosReliability.
            durability=QosDurability.VOLATILE, deadline=_INF, lifespan=_INF,
            liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INF,
            avoid_ros_namespace_conventions=False)
+#: ``metadata.yaml`` custom data key holding the rigs' controller parameters (JSON), so that a
+#: recording can be simulated again (identification) without the live nodes.
+CONTROLLER_KEY = 'controller'
 _INT_KEYS = ('generation', 'individual', 'attempts', 'start_ns', 'end_ns', 'samples')
 _FLOAT_KEYS = ('cost', 'wall_s')
 _STR_KEYS = ('status', 'reason', 'rig', 'source')
@@ -292,3 +307,122 @@ def read_recording(path: str | os.PathLike, ev: Evaluation) -> Recording:
                      position=first(m.position for m in js),
                      velocity_true=first(m.velocity for m in js),
                      effort=first(m.effort for m in js))
+
+
+def read_custom_data(path: str | os.PathLike) -> dict[str, str]:
+    """Return the custom data pairs of a bag's ``metadata.yaml`` (empty when it has none)."""
+    meta = os.path.join(os.fspath(path), 'metadata.yaml')
+    try:
+        with open(meta, encoding='utf-8') as fh:
+            doc = yaml.safe_load(fh) or {}
+    except OSError as exc:
+        raise IdentificationError(f'{path}: not a rosbag2 directory ({meta}: '
+                                  f'{exc.strerror})') from None
+    info = doc.get('rosbag2_bagfile_information', {}) if isinstance(doc, dict) else {}
+    data = info.get('custom_data') or {}
+    return {str(k): str(v) for k, v in data.items()}
+
+
+def step_test(rec: Recording, gains: Iterable[float], controller: cfg.ControllerParams,
+              name: str) -> StepTest:
+    """
+    Turn a recording into the core's :class:`~dcmotor_ros.core.identify.StepTest`.
+
+    The scenario is read from the recording: the setpoint must be 0 then one constant value
+    (a step at the first tick, or later); the load is 0 (the HIL rigs have none).
+
+    Raises
+    ------
+    IdentificationError
+        Naming the recording when it is not a single step or not sampled at the controller's
+        rate.
+
+    """
+    stamps = np.asarray(rec.stamps, dtype=np.int64)
+    if stamps.size < 2:
+        raise IdentificationError(f'{name}: {stamps.size} ticks recorded')
+    period = np.diff(stamps)
+    want = int(round(controller.dt * 1e9))
+    if np.any(np.abs(period - want) > 1):
+        raise IdentificationError(f'{name}: ticks {int(period.min())}..{int(period.max())} ns '
+                                  f'apart, the controller runs at {controller.rate_hz:g} Hz')
+    sp = np.asarray(rec.setpoint, dtype=float)
+    final = float(sp[-1])
+    on = np.flatnonzero(sp != final)
+    k0 = int(on[-1]) + 1 if on.size else 0
+    if final == 0.0 or np.any(sp[:k0] != 0.0):
+        raise IdentificationError(f'{name}: the setpoint is not one step from 0 (values '
+                                  f'{sorted(set(sp.tolist()))[:4]})')
+    scenario = Scenario(setpoint=final, horizon=(stamps.size - 1) * controller.dt,
+                        setpoint_time=k0 * controller.dt)
+    return StepTest(rec.velocity, rec.current, rec.voltage, tuple(gains), controller, scenario,
+                    name)
+
+
+def read_step_tests(path: str | os.PathLike, controller: cfg.ControllerParams | None = None,
+                    ) -> tuple[list[StepTest], list[str]]:
+    """
+    Read every valid evaluation of a tuner's bag as a step test to identify from.
+
+    Parameters
+    ----------
+    path : path-like
+        The bag directory.
+    controller : ControllerParams, optional
+        The controller to assume when the bag does not record its own (bags written before
+        the ``controller`` custom data); default: ``ControllerParams()``.
+
+    Returns
+    -------
+    tests : list of StepTest
+        One per valid evaluation, in the order recorded, named ``BAG#generation.individual``.
+    notes : list of str
+        What was assumed or left out (rejected or failed evaluations, a missing controller).
+
+    Raises
+    ------
+    IdentificationError
+        Naming the bag (and the evaluation) when it cannot be read or a recording is unfit.
+
+    """
+    path = os.fspath(path)
+    custom = read_custom_data(path)
+    notes = []
+    if CONTROLLER_KEY in custom:
+        try:
+            values = json.loads(custom[CONTROLLER_KEY])
+            ctrl = cfg.from_mapping(cfg.ControllerParams, values, f'{path} metadata')
+        except (ValueError, ConfigError) as exc:
+            raise IdentificationError(f'{path}: unreadable controller custom data: {exc}'
+                                      ) from None
+    else:
+        ctrl = controller if controller is not None else cfg.ControllerParams()
+        notes.append(f'{path}: no controller parameters in the bag; assumed ' + (
+            'the given ones' if controller is not None else 'the defaults (ControllerParams())'))
+    try:
+        evs = read_evaluations(path)
+    except Exception as exc:  # noqa: BLE001 - rosbags raises several unrelated types
+        raise IdentificationError(f'{path}: cannot read the bag: {exc}') from None
+    tests = []
+    left = [ev for ev in evs if not ev.valid]
+    if left:
+        notes.append(f'{path}: {len(left)} evaluation(s) not valid (rejected or failed), left '
+                     'out')
+    for ev in evs:
+        if not ev.valid:
+            continue
+        name = f'{os.path.basename(path.rstrip(os.sep))}#{ev.generation}.{ev.individual}'
+        try:
+            rec = read_recording(path, ev)
+        except ValueError as exc:
+            raise IdentificationError(f'{path}: evaluation {ev.generation}.{ev.individual}: '
+                                      f'{exc}') from None
+        tests.append(step_test(rec, ev.gains, ctrl, name))
+    if not tests:
+        raise IdentificationError(f'{path}: no valid evaluation recorded')
+    return tests, notes
+
+
+def controller_custom_data(controller: cfg.ControllerParams) -> dict[str, str]:
+    """Return the custom data pair that records ``controller`` in a bag's metadata.yaml."""
+    return {CONTROLLER_KEY: json.dumps(dataclasses.asdict(controller), sort_keys=True)}

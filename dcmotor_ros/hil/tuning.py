@@ -42,7 +42,7 @@ from dcmotor_ros.core.simulate import Response, Scenario
 from dcmotor_ros.results import tune_record, write_json, write_params_file
 
 from . import settings as st
-from .bag import BagWriter
+from .bag import BagWriter, controller_custom_data
 from .errors import Interrupted
 from .records import Evaluation, Recording
 
@@ -209,7 +209,7 @@ class TuningJob:
             'producer': 'dcmotor_ros ga_tuner', 'objective': str(self.objective),
             'mode': s.mode, 'profile': s.profile, 'seed': str(s.seed),
             'rigs': ','.join(self.live.rigs) if self.live else 'model',
-            'resumed_from': s.resume})
+            'resumed_from': s.resume, **controller_custom_data(self.controller)})
         self.bags.append(path)
         return bag
 
