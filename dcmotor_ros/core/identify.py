@@ -44,6 +44,7 @@ import scipy.stats
 
 from .config import ControllerParams, PlantParams, field_specs
 from .errors import IdentificationError
+from .plant import DiscretePlant
 from .simulate import Scenario, simulate
 
 __all__ = ['StepTest', 'FreeParameter', 'Estimate', 'Fit', 'Identification', 'identify',
@@ -356,9 +357,10 @@ def predict(params: PlantParams | Sequence[PlantParams], tests: Sequence[StepTes
     for m, test in enumerate(tests):
         groups.setdefault((test.controller, test.scenario), []).append(m)
     n_var = len(sets)
+    plant = DiscretePlant.from_params(*sets)  # once for all the groups
     for (controller, scenario), members in groups.items():
         gains = np.array([tests[m].gains for m in members], dtype=float)
-        r = simulate(sets, controller, gains, scenario)
+        r = simulate(plant, controller, gains, scenario)
         for j, m in enumerate(members):
             rows = slice(j * n_var, (j + 1) * n_var)
             out[m] = np.stack([r.velocity[rows], r.current[rows], r.voltage[rows]], axis=1)
