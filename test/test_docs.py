@@ -218,6 +218,10 @@ def test_every_flag_of_every_command_is_in_cli_md(command):
     for action in sub._actions:
         if isinstance(action, argparse._HelpAction):
             continue
+        if not action.option_strings:  # a positional: named in the section's text
+            name = action.metavar or action.dest.upper()
+            assert name in sections[command], f'dcmotor {command}: positional {name}'
+            continue
         assert set(action.option_strings) <= documented, action.option_strings
         row = next(r for r in rows if f'`{action.option_strings[0]}`' in r['flag'])
         if action.required:
