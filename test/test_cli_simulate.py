@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from pngs import assert_png, RESPONSE
 
 from dcmotor_ros.cli import main
 from dcmotor_ros.core.config import ControllerParams, PlantParams, replace
@@ -30,7 +31,7 @@ def test_json_and_plot_hold_the_simulated_response(tmp_path, capsys):
     np.testing.assert_array_equal(doc['t'], ref.t)
     assert doc['metrics']['itae'] == pytest.approx(
         float(np.trapezoid(ref.t * np.abs(ref.reference[0] - ref.velocity[0]), ref.t)))
-    assert out_png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert_png(out_png, RESPONSE)
     printed = capsys.readouterr().out
     assert 'itae' in printed and 'kp=5' in printed
 

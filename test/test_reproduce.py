@@ -8,6 +8,7 @@ import math
 import control
 import numpy as np
 import pytest
+from pngs import assert_png, grid, WIDE
 
 from dcmotor_ros import report
 from dcmotor_ros.cli import main
@@ -40,7 +41,7 @@ def test_small_reproduction_writes_the_report_and_figures(small_run):
     for name in ('fig5_itse.png', 'fig6_itae.png', 'fig7_peak_overshoot.png',
                  'fig8_abs_error.png', 'fig9_squared_error.png', 'overlay.png',
                  'baselines.png', 'convergence.png'):
-        assert (out / name).stat().st_size > 0
+        assert_png(out / name, grid(5) if name == 'convergence.png' else WIDE)
         assert f']({name})' in text
     assert set(data['runs']) == {'itse', 'itae', 'peak_overshoot', 'abs_error',
                                  'squared_error'}

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from pngs import assert_png, RESPONSE, WIDE
 
 from dcmotor_ros.cli import main
 from dcmotor_ros.core import config, ga
@@ -37,9 +38,10 @@ def test_small_run_writes_every_output(tmp_path, capsys):
     assert set(doc['history'][0]) == {'generation', 'phase', 'evaluations', 'best', 'mean',
                                       'time'}
     assert doc['cost'] == doc['history'][-1]['best']
-    for name in ('pid_controller.yaml', 'response.png', 'convergence.png', 'result.json',
-                 'checkpoint.json'):
+    for name in ('pid_controller.yaml', 'result.json', 'checkpoint.json'):
         assert (out / name).stat().st_size > 0
+    assert_png(out / 'response.png', RESPONSE)
+    assert_png(out / 'convergence.png', WIDE)
     g = doc['gains']
     assert f'kp={g["kp"]:.6g}' in stdout and 'stopped' in stdout and 'rise_time' in stdout
     # The parameter file is a valid pid_controller file holding the tuned gains.

@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+from rosbags.rosbag2 import WriterError
 
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.objective import Objective
@@ -108,7 +109,7 @@ def test_bad_storage_and_existing_path(tmp_path):
     with pytest.raises(ValueError, match='storage'):
         bag.BagWriter(tmp_path / 'x', 'rosbag1')
     (tmp_path / 'y').mkdir()
-    with pytest.raises(Exception, match='exists'):
+    with pytest.raises(WriterError, match='exists already'):
         bag.BagWriter(tmp_path / 'y')
 
 

@@ -12,6 +12,7 @@ import json
 
 import numpy as np
 import pytest
+from pngs import assert_png, RESPONSE, WIDE
 from rosutil import dcmotor
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
@@ -66,9 +67,11 @@ def test_dcmotor_hil_hybrid_on_two_rigs(tmp_path):
         assert row['status'] == 'valid' and abs(row['gap']) <= 1e-9 * row['model_cost']
     evs = bag.read_evaluations(doc['bags'][0])
     assert {e.rig for e in evs} == {'/rig0', '/rig1'}  # one individual per rig, concurrently
-    for name in ('report.md', 'response.png', 'convergence.png', 'model_vs_hil.png',
-                 'pid_controller.yaml', 'ga_tuner_params.yaml', 'logs/ga_tuner.log'):
+    for name in ('report.md', 'pid_controller.yaml', 'ga_tuner_params.yaml', 'logs/ga_tuner.log'):
         assert (out / name).is_file(), name
+    assert_png(out / 'response.png', RESPONSE)
+    for name in ('convergence.png', 'model_vs_hil.png'):
+        assert_png(out / name, WIDE)
     report = (out / 'report.md').read_text()
     assert 'Hybrid: the model\'s top individuals on the live loop' in report
 

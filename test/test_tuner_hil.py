@@ -18,6 +18,7 @@ import pytest
 import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
+from pngs import assert_png, RESPONSE, WIDE
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
@@ -203,9 +204,10 @@ def reference_run(rig0, ros_env, tmp_path_factory):
 
 def test_hil_run_outputs_bag_and_progress(reference_run):
     out, doc = reference_run['out'], reference_run['doc']
-    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'response.png',
-                 'convergence.png', 'checkpoint.json'):
+    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'checkpoint.json'):
         assert (out / name).is_file(), name
+    assert_png(out / 'response.png', RESPONSE)
+    assert_png(out / 'convergence.png', WIDE)
     assert doc['mode'] == 'hil' and doc['cost_source'] == 'hil'
     assert doc['evaluation_counts']['valid'] == doc['evaluations'] == 8
     # A log line and a progress message per generation.

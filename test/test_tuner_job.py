@@ -9,8 +9,9 @@ import threading
 
 import numpy as np
 import pytest
+from pngs import assert_png, RESPONSE, WIDE
 
-from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted
@@ -63,9 +64,10 @@ def test_model_mode_outputs(tmp_path):
     entries = []
     doc = TuningJob(_settings(tmp_path), progress=entries.append).run()
     out = tmp_path / 'out'
-    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'response.png',
-                 'convergence.png', 'checkpoint.json'):
+    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'checkpoint.json'):
         assert (out / name).is_file(), name
+    assert_png(out / 'response.png', RESPONSE)
+    assert_png(out / 'convergence.png', WIDE)
     assert json.loads((out / 'results.json').read_text())['cost'] == doc['cost']
     assert [e['generation'] for e in entries] == [h['generation'] for h in doc['history']]
     assert entries[-1]['evaluations'] == doc['evaluations'] == 32
@@ -101,7 +103,7 @@ def test_interrupted_model_run_resumes_to_the_same_result(tmp_path):
 
 def test_resume_of_another_run_is_refused(tmp_path):
     (tmp_path / 'x.json').write_text('{"format": "something else"}')
-    with pytest.raises(Exception, match='not a dcmotor_ros GA checkpoint'):
+    with pytest.raises(CheckpointError, match='not a dcmotor_ros GA checkpoint'):
         TuningJob(_settings(tmp_path, resume=str(tmp_path / 'x.json')))
 
 
