@@ -10,11 +10,15 @@ EventsExecutor, ``single``: the SingleThreadedExecutor), nodes as separate proce
   tick-period jitter p50/p99/max, controller latency (publish of a measurement to publish of its
   command) p50/p99, CPU % of each node;
 - lockstep: simulated ticks per second, and the raw two-process rclpy ping-pong (Float64 echo,
-  same QoS and executor) as the physical limit; their ratio.
+  same QoS and executor) as the physical limit; their ratio;
+- with ``--cli-tries N``: ``dcmotor hil --gains <paper ITAE gains> --realtime --horizon 0.5``
+  run N times, the ITAE of each live recording against the model's, as |live - model| / model
+  (a quiet machine measured 0.02-0.49 %; a window cut one tick off moves it by 0.8 %).
 
 ``python bench/bench_hil.py [--json] [--seconds S]``; ``--json`` prints ``rate_hz``,
 ``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``, ``pingpong_per_s``,
-``lockstep_ratio`` of the better executor (and everything under ``executors``).
+``lockstep_ratio`` of the better executor (and everything under ``executors``), and
+``cli_realtime_itae_gaps`` with ``--cli-tries``.
 Goals: >= 995 Hz, p99 jitter <= 1 ms, lockstep >= 50 % of ping-pong (>= 3x real time).
 """
 
@@ -263,11 +267,39 @@ def bench_pingpong(executor: str, seconds: float) -> dict:
         _stop([echo])
 
 
+def bench_cli_realtime(tries: int) -> list:
+    """``dcmotor hil --gains --realtime``: relative ITAE gap to the model, one per try."""
+    import tempfile
+
+    from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams
+    from dcmotor_ros.core.objective import Objective
+    from dcmotor_ros.core.simulate import Scenario, simulate
+
+    gains = PAPER_GAINS['itae']
+    model = simulate(PlantParams(), ControllerParams(), np.array([gains]), Scenario(horizon=0.5))
+    itae_model = float(Objective.parse('itae').score_response(model)[0])
+    main = 'import sys; from dcmotor_ros.cli import main; sys.exit(main())'
+    gaps = []
+    with tempfile.TemporaryDirectory(prefix='bench_hil_') as tmp:
+        for attempt in range(tries):
+            path = os.path.join(tmp, f'live{attempt}.json')
+            subprocess.run([sys.executable, '-c', main, 'hil', '--gains', *map(str, gains),
+                            '--realtime', '--horizon', '0.5', '--json', path, '--out',
+                            os.path.join(tmp, f'rt{attempt}')], env=_env('single'), cwd=REPO,
+                           capture_output=True, check=True, timeout=600)
+            with open(path, encoding='utf-8') as fh:
+                live = json.load(fh)
+            gaps.append(abs(live['metrics']['itae'] - itae_model) / itae_model)
+    return gaps
+
+
 def main() -> int:
     """Run every measurement for every executor and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--seconds', type=float, default=5.0, help='window of each measure')
+    parser.add_argument('--cli-tries', type=int, default=0, metavar='N',
+                        help='also run dcmotor hil --gains --realtime N times (ITAE gap)')
     parser.add_argument('--role', choices=('echo', 'ping'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'echo':
@@ -288,9 +320,11 @@ def main() -> int:
     best = max(EXECUTORS, key=lambda e: results[e]['lockstep_ticks_per_s'])
     keys = ('rate_hz', 'jitter_p99_ms', 'latency_p99_ms', 'lockstep_ticks_per_s',
             'pingpong_per_s', 'lockstep_ratio')
+    gaps = bench_cli_realtime(args.cli_tries) if args.cli_tries > 0 else None
     if args.json:
+        extra = {} if gaps is None else {'cli_realtime_itae_gaps': gaps}
         print(json.dumps({**{k: results[best][k] for k in keys}, 'executor': best,
-                          'executors': results}, indent=2))
+                          'executors': results, **extra}, indent=2))
         return 0
     load = os.getloadavg()
     print(f'bench_hil: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} '
@@ -307,6 +341,9 @@ def main() -> int:
               f'({r["lockstep_ticks_per_s"] / 1000:.2f}x real time, goal >= 3x)   ping-pong '
               f'{r["pingpong_per_s"]:.0f}/s   ratio {r["lockstep_ratio"]:.2f} (goal >= 0.5)')
     print(f'\nbetter executor (lockstep throughput): {best}')
+    if gaps is not None:
+        print('dcmotor hil --gains --realtime: ITAE gap to the model '
+              + ' '.join(f'{100 * g:.2f} %' for g in gaps) + f' (min {100 * min(gaps):.2f} %)')
     return 0
 
 

@@ -10,6 +10,7 @@ the environment of the processes they start.
 """
 
 import os
+import random
 
 import pytest
 
@@ -27,3 +28,37 @@ os.environ['PYTHONUNBUFFERED'] = '1'
 def ros_env():
     """Environment for node processes started by a test: this session's isolated domain."""
     return dict(os.environ)
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    Run the tests in another order when ``DCMOTOR_TEST_ORDER`` says so: the proof they stand alone.
+
+    ``reverse`` reverses the tests of each module, ``shuffle`` or ``shuffle:SEED`` shuffles them
+    (seed 0 by default); modules keep their order, so a module's rig is started once.  Unset or
+    ``file``: file order.
+    """
+    order = os.environ.get('DCMOTOR_TEST_ORDER', 'file')
+    if order == 'file':
+        return
+    kind, _, seed = order.partition(':')
+    if kind not in ('reverse', 'shuffle'):
+        raise pytest.UsageError(f'DCMOTOR_TEST_ORDER: file, reverse or shuffle[:SEED], '
+                                f'got {order!r}')
+    rng = random.Random(int(seed or 0))
+    modules: dict = {}
+    for item in items:
+        modules.setdefault(item.module.__name__, []).append(item)
+    items[:] = []
+    for group in modules.values():
+        if kind == 'reverse':
+            group.reverse()
+        else:
+            rng.shuffle(group)
+        items.extend(group)
+
+
+def pytest_report_header(config):
+    """Say the order of the tests when it is not the file's."""
+    order = os.environ.get('DCMOTOR_TEST_ORDER', 'file')
+    return None if order == 'file' else f'test order: {order} (DCMOTOR_TEST_ORDER)'

@@ -7,6 +7,9 @@ Protocol under test (README, "Lockstep"): the simulator publishes tick 0 (latche
 waits; the controller holds that tick until the first setpoint arrives, so the run is
 ``simulate(Scenario(setpoint=r))`` from t = 0, whatever the order in which the nodes and the
 recorder discovered each other.
+
+A lockstep run starts once, on the first setpoint, so each test gets a loop of its own (the
+``loop`` fixture is per test): no test depends on another having run, or not run, before it.
 """
 
 import signal
@@ -29,7 +32,7 @@ SETPOINT = 30.0
 TICKS = 2001  # 2 s at 1 kHz, the paper's horizon
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture
 def loop(ros_env):
     sim = NodeProcess('motor_sim', ros_env, ['-p', 'mode:=lockstep'])
     ctrl = NodeProcess('pid_controller', ros_env, ['-p', 'use_sim_time:=true'])
@@ -87,6 +90,12 @@ def test_lockstep_equals_batch_simulation(loop):
 
 
 def test_nodes_exit_cleanly_on_sigint(loop):
+    # Both nodes up and matched with the probe before the signal.
+    loop.wait(lambda: loop.velocity and loop.clock, 'the latched samples of tick 0',
+              START_TIMEOUT, alive=loop.sim)
+    commands = loop.subscriptions['motor/voltage_command']
+    loop.wait(lambda: commands.get_publisher_count() > 0, 'the controller publishing commands',
+              START_TIMEOUT, alive=loop.ctrl)
     for proc in (loop.ctrl, loop.sim):
         rc = proc.stop(signal.SIGINT)
         out = proc.output()

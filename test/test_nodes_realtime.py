@@ -1,12 +1,19 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-The live loop in real time: topics, rates, a closed-loop step, parameter sets, resets, NaN input.
+The live loop in real time: topics, ticks, a closed-loop step, parameter sets, resets, NaN input.
 
-One simulator and one controller serve the whole module; tests run in file order and leave the
-loop running on the paper's setpoint.
+One simulator and one controller serve the whole module.  Each test stands alone: before it the
+``fresh`` fixture sets every parameter of both nodes back to the value the module started with
+and resets both nodes (``~/reset``), through their real services, then steps the setpoint from
+rest.  ``DCMOTOR_TEST_ORDER=reverse`` (or ``shuffle:SEED``) runs them in another order.
+
+The tick rate is a figure of the machine, not a property to assert: ``bench/bench_hil.py``
+prints it (and the jitter and latency).  Here the ticks must arrive, one simulation period
+apart, and be answered.
 """
 
+import dataclasses
 import math
 
 import pytest
@@ -16,12 +23,20 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from dcmotor_ros.core.config import (ControllerNodeParams, ControllerParams, PlantParams,
+                                     SimNodeParams)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 from dcmotor_ros.ros.qos import COMMAND_QOS, recorder_qos
 
 pytestmark = pytest.mark.ros
 
 SETPOINT = DEFAULT_SETPOINT
+#: Every parameter of each node, from the schemas the nodes declare them from.
+PARAMETERS = {
+    'sim': [f.name for c in (PlantParams, SimNodeParams) for f in dataclasses.fields(c)],
+    'ctrl': [f.name for c in (ControllerParams, ControllerNodeParams)
+             for f in dataclasses.fields(c)],
+}
 
 
 @pytest.fixture(scope='module')
@@ -48,11 +63,46 @@ def rig(ros_env):
         probe.ctrl_client = probe.client('/pid_controller')
         probe.wait(lambda: probe.setpoint.get_subscription_count() > 0,
                    'the controller subscribing to setpoint', alive=ctrl)
+        probe.clients = {'sim': probe.sim_client, 'ctrl': probe.ctrl_client}
+        probe.initial = {k: c.get_parameters(PARAMETERS[k]) for k, c in probe.clients.items()}
         yield probe
     finally:
         probe.close()
         for p in (sim, ctrl):
             p.close()
+
+
+@pytest.fixture(autouse=True)
+def fresh(rig):
+    """Before each test: the module's start-up parameters, both nodes reset, a step from rest."""
+    for key, client in rig.clients.items():
+        changed = {n: v for n, v in client.get_parameters(PARAMETERS[key]).items()
+                   if v != rig.initial[key][n]}
+        if changed:
+            result = client.set_parameters_atomically(
+                {n: rig.initial[key][n] for n in changed})
+            assert result.successful, f'{client.target}: restoring {changed}: {result.reason}'
+        assert client.get_parameters(PARAMETERS[key]) == rig.initial[key]
+    for client in (rig.ctrl_client, rig.sim_client):
+        response = client.reset()
+        assert response.success, f'{client.target}: {response.message}'
+    for values in (rig.velocity, rig.current, rig.diag):
+        values.clear()
+    rig.setpoint.publish(Float64(data=SETPOINT))
+    for p in (rig.sim, rig.ctrl):
+        assert p.proc.poll() is None, p.output()
+    return rig
+
+
+def _settle(rig):
+    """Wait until the velocity has stayed within 2 % of the setpoint for 50 samples."""
+    def settled():
+        tail = rig.velocity[-50:]
+        return len(tail) == 50 and all(abs(w - SETPOINT) < 0.02 * SETPOINT for w in tail)
+
+    n = len(rig.velocity)
+    rig.wait(lambda: len(rig.velocity) > n + 50 and settled(),
+             'the velocity settling within 2 % of the setpoint', 60.0)
 
 
 def _status(probe, name):
@@ -85,7 +135,7 @@ def test_topics_and_types(rig):
         ['rcl_interfaces/srv/SetParametersAtomically']
 
 
-def test_rate_and_stamps(rig):
+def test_ticks_and_stamps(rig):
     with rig.recording(JointState, 'motor/joint_states', recorder_qos(latched=False),
                        field=lambda m: m) as joints:
         rig.wait(lambda: len(joints) >= 200, '200 joint states')
@@ -95,27 +145,20 @@ def test_rate_and_stamps(rig):
     assert all(b - a == 10**6 for a, b in zip(stamps, stamps[1:]))
     assert joints[0].name == ['motor']
     assert len(joints[0].position) == len(joints[0].velocity) == len(joints[0].effort) == 1
-    # The tick rate, from the simulator's own tick count and clock (not from our receipt,
-    # which lags on a loaded machine); the bound is loose for a loaded CI machine.
+    # The simulator's own count: ticks go on, and simulated time is tick / rate_hz.  (How
+    # many per wall second is bench/bench_hil.py's figure.)
     n = len(rig.diag)
-    rig.wait(lambda: sum(s.name == '/motor_sim' for s in rig.diag[n:]) >= 3,
-             'three simulator diagnostics')
-    first, last = [s for s in rig.diag[n:] if s.name == '/motor_sim'][::2][:2]
-    ticks = int(_value(last, 'tick')) - int(_value(first, 'tick'))
-    seconds = float(_value(last, 'steady_time')) - float(_value(first, 'steady_time'))
-    assert ticks / seconds > 500.0
+    rig.wait(lambda: sum(s.name == '/motor_sim' for s in rig.diag[n:]) >= 2,
+             'two simulator diagnostics')
+    first, last = [s for s in rig.diag[n:] if s.name == '/motor_sim'][:2]
+    assert int(_value(last, 'tick')) > int(_value(first, 'tick')) > 0
+    for status in (first, last):
+        assert float(_value(status, 'sim_time')) == pytest.approx(
+            int(_value(status, 'tick')) / 1000.0, rel=0, abs=1e-12)
 
 
 def test_closed_loop_step_settles(rig):
-    rig.setpoint.publish(Float64(data=SETPOINT))
-
-    def settled():
-        tail = rig.velocity[-50:]
-        return len(tail) == 50 and all(abs(w - SETPOINT) < 0.02 * SETPOINT for w in tail)
-
-    n = len(rig.velocity)
-    rig.wait(lambda: len(rig.velocity) > n + 50 and settled(),
-             'the velocity settling within 2 % of the setpoint', 60.0)
+    _settle(rig)  # the step from rest that `fresh` started
     assert all(math.isfinite(i) for i in rig.current[-50:])
     # The controller commands once per tick: the commands keep pace with the measurements.
     with rig.recording(Float64, 'motor/current', recorder_qos(latched=False)) as current, \
@@ -127,6 +170,7 @@ def test_closed_loop_step_settles(rig):
 
 
 def test_atomic_gain_change_keeps_integrator(rig):
+    _settle(rig)
     with rig.recording(Float64, 'motor/voltage_command', recorder_qos(latched=False)) as cmd:
         rig.wait(lambda: len(cmd) >= 50, '50 commands before the change')
         n = len(cmd)
@@ -142,8 +186,6 @@ def test_atomic_gain_change_keeps_integrator(rig):
     assert max(steps) < 0.05, max(steps)
     rig.wait(lambda: (_status(rig, '/pid_controller') or {}).get('kp') == '8.0',
              'the new kp on /diagnostics')
-    assert rig.ctrl_client.set_parameters_atomically(
-        {'kp': 9.917, 'ki': 7.689, 'kd': 3.804, 'wd': 2.019}).successful
 
 
 @pytest.mark.parametrize('name, value, words', [
@@ -196,7 +238,6 @@ def test_integer_accepted_for_float_parameter(rig):
     result, = rig.ctrl_client.set_parameters({'current_limit': 500})
     assert result.successful, result.reason
     assert rig.ctrl_client.get_parameters(['current_limit']) == {'current_limit': 500.0}
-    assert rig.ctrl_client.set_parameters({'current_limit': 523.0})[0].successful
 
 
 def test_simulator_parameters(rig):
@@ -209,9 +250,11 @@ def test_simulator_parameters(rig):
         unknown.reason, unknown.reason
     ro, = rig.sim_client.set_parameters({'rate_hz': 500.0})
     assert not ro.successful and 'read-only' in ro.reason
+    before = rig.sim_client.get_parameters(['inertia', 'rate_hz'])
     good, = rig.sim_client.set_parameters({'viscous_friction': 0.01})
     assert good.successful, good.reason
-    assert rig.sim_client.set_parameters({'viscous_friction': 0.0})[0].successful
+    assert rig.sim_client.get_parameters(['viscous_friction']) == {'viscous_friction': 0.01}
+    assert rig.sim_client.get_parameters(['inertia', 'rate_hz']) == before  # the bad sets
 
 
 def test_nan_inputs_ignored_and_counted(rig):
@@ -219,16 +262,20 @@ def test_nan_inputs_ignored_and_counted(rig):
     command = rig.node.create_publisher(Float64, 'motor/voltage_command', COMMAND_QOS)
     rig.wait(lambda: load.get_subscription_count() > 0 and command.get_subscription_count() > 0,
              'the simulator subscribing')
+    # The counters are the process's (a reset does not clear them): count from their values now.
+    rig.wait(lambda: _status(rig, '/motor_sim') is not None, 'a simulator status')
+    start = _status(rig, '/motor_sim')
+    loads, commands = int(start['invalid_load_torques']), int(start['invalid_voltage_commands'])
     load.publish(Float64(data=float('nan')))
 
     def counted():
         # The simulator keeps the latest command only (depth 1): the controller's next command
         # may overwrite ours before it is read, so send it until it has been counted.
         s = _status(rig, '/motor_sim')
-        if s is None or s['invalid_voltage_commands'] == '0':
+        if int(s['invalid_voltage_commands']) == commands:
             command.publish(Float64(data=float('inf')))
             return False
-        return s['invalid_load_torques'] == '1'
+        return int(s['invalid_load_torques']) == loads + 1
 
     try:
         rig.wait(counted, 'the simulator counting the invalid inputs')

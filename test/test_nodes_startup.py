@@ -1,12 +1,11 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Start and stop: parameter files, bad configuration, SIGTERM, the launch file.
+Start and stop: parameter files, bad configuration, SIGTERM (the launch file: test_launch.py).
 
 The processes of a test are started together so their start-up costs overlap.
 """
 
-import ast
 import os
 import signal
 
@@ -70,24 +69,3 @@ def test_bad_config_stops_with_one_line(ros_env, tmp_path, node, body, words):
             assert word in lines[0]
     finally:
         proc.close()
-
-
-def test_launch_file_names_what_exists():
-    path = os.path.join(REPO, 'launch', 'hil.launch.py')
-    with open(path, encoding='utf-8') as fh:
-        source = fh.read()
-    tree = ast.parse(source, path)
-    compile(tree, path, 'exec')
-    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
-               for n in tree.body)
-    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
-               and isinstance(n.value, str)}
-    with open(os.path.join(REPO, 'setup.py'), encoding='utf-8') as fh:
-        setup = fh.read()
-    for executable in ('motor_sim', 'pid_controller'):
-        assert executable in strings
-        assert f"'{executable} = dcmotor_ros." in setup
-    for config in ('motor_sim.yaml', 'pid_controller.yaml'):
-        assert config in strings
-        assert os.path.isfile(os.path.join(CONFIG, config))
-    assert "glob('launch/*.launch.py')" in setup  # installed to share/dcmotor_ros/launch
