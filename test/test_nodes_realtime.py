@@ -225,13 +225,14 @@ def test_wrong_type_in_an_atomic_set_is_named_and_changes_nothing(rig):
 
 
 def test_unknown_parameter_is_named(rig):
+    before = rig.ctrl_client.get_parameters(['kp'])
     result, = rig.ctrl_client.set_parameters({'kpp': 5.0})
     assert not result.successful
     assert 'kpp: not a parameter of /pid_controller' in result.reason, result.reason
     assert 'kp, ' in result.reason  # the known names are listed
     result = rig.ctrl_client.set_parameters_atomically({'kp': 5.0, 'gain': 1.0})
     assert not result.successful and 'gain: not a parameter' in result.reason, result.reason
-    assert rig.ctrl_client.get_parameters(['kp']) != {'kp': 5.0}
+    assert rig.ctrl_client.get_parameters(['kp']) == before  # the atomic set: all or nothing
 
 
 def test_integer_accepted_for_float_parameter(rig):

@@ -84,7 +84,9 @@ def test_missing_samples_do_not_move_the_commands_ticks(hole):
     for j in range(TICKS):
         if j != hole:
             assert ticks.tick_of_command(j) == j, j
-    ticks.window(hole + 1, 20, PERIOD)  # the ticks after the hole are whole
+    win = ticks.window(hole + 1, 20, PERIOD)  # the ticks after the hole are whole
+    np.testing.assert_array_equal(win['velocity'], np.arange(hole + 1, hole + 21))
+    np.testing.assert_array_equal(win['voltage'], np.arange(hole + 1, hole + 21) / 10)
     with pytest.raises(Incomplete, match='motor/velocity: 1 lost samples in the window'):
         ticks.window(hole - 5, 20, PERIOD)
 
@@ -123,7 +125,10 @@ def test_a_command_that_answers_no_tick_is_out_of_step():
         stream.add(r, {'publication_sequence_number': FIRST_SEQ['motor/voltage_command'] + n,
                        'source_timestamp': s})
     ticks = rec.ticks_since_arm()
-    ticks.window(0, 45, PERIOD)
+    # Up to tick 44 every command answers its own tick.
+    win = ticks.window(0, 44, PERIOD)
+    np.testing.assert_array_equal(win['voltage'], np.arange(44) / 10)
+    ticks.window(0, 45, PERIOD)  # tick 44 itself is answered (by the 0 V): not out of step
     with pytest.raises(RecordingError, match='out of step with the ticks from tick 15') as exc:
         ticks.window(30, 20, PERIOD)
     assert not isinstance(exc.value, Incomplete)

@@ -72,7 +72,10 @@ def test_progress_is_a_bar_on_a_terminal(capsys, monkeypatch):
     monkeypatch.setattr(sys.stderr, 'isatty', lambda: True, raising=False)
     assert tune(*SMALL) == 0
     err = capsys.readouterr().err
-    assert 'eval' in err and 'tune: gen' not in err
+    assert 'tune: gen' not in err
+    # One bar redrawn in place (carriage returns), full at the end: 32 of 32 evaluations.
+    frames = [f for f in err.split('\r') if f.strip()]
+    assert len(frames) >= 3 and '32/32' in frames[-1], frames
 
 
 def test_quiet_prints_no_progress(capsys):
