@@ -2,6 +2,7 @@
 # Licensed under the Apache License, Version 2.0.
 """``dcmotor reproduce``, its report, the conclusions check and the classical baselines."""
 
+import copy
 import json
 import math
 
@@ -59,8 +60,12 @@ def test_small_reproduction_writes_the_report_and_figures(small_run):
 
 def test_report_numbers_come_from_the_data(small_run):
     _, _, data = small_run
-    data = dict(data, runtime_s=12.345)
-    assert 'in 12.3 s' in report.render(data)
+    data = copy.deepcopy(dict(data, runtime_s=12.345))
+    run = data['runs']['itae']['default']
+    run['gains'] = [1.25, 2.5, 3.75, 4.125]
+    text = report.render(data)
+    assert 'in 12.3 s' in text
+    assert f'ours, default | 1.25 | 2.5 | 3.75 | 4.125 | {run["generations"]}' in text
 
 
 def test_bad_models_are_refused(tmp_path, capsys):
@@ -110,7 +115,7 @@ def test_conclusions_fail_when_the_numbers_disagree():
 
 def test_conclusions_need_their_models():
     checks = report.check_conclusions({'itse': _m(0.1, 0, 0, 0)}, 36.652)
-    assert all(c['holds'] is None for c in checks)
+    assert len(checks) == 5 and all(c['holds'] is None for c in checks)
 
 
 # -- classical baselines ---------------------------------------------------------------------
