@@ -75,6 +75,10 @@ def rig(ros_env):
 @pytest.fixture(autouse=True)
 def fresh(rig):
     """Before each test: the module's start-up parameters, both nodes reset, a step from rest."""
+    return _fresh(rig)
+
+
+def _fresh(rig):
     for key, client in rig.clients.items():
         changed = {n: v for n, v in client.get_parameters(PARAMETERS[key]).items()
                    if v != rig.initial[key][n]}
@@ -116,6 +120,17 @@ def _status(probe, name):
 
 def _value(status, key):
     return next(kv.value for kv in status.values if kv.key == key)
+
+
+def test_fresh_restores_the_start_up_parameters(rig):
+    # What `fresh` undoes before every test, proved here on changes to both nodes.
+    assert rig.ctrl_client.set_parameters_atomically({'kp': 1.0, 'current_limit': 400}).successful
+    assert rig.sim_client.set_parameters({'viscous_friction': 0.02})[0].successful
+    assert rig.ctrl_client.get_parameters(PARAMETERS['ctrl']) != rig.initial['ctrl']
+    _fresh(rig)
+    assert rig.ctrl_client.get_parameters(PARAMETERS['ctrl']) == rig.initial['ctrl']
+    assert rig.sim_client.get_parameters(PARAMETERS['sim']) == rig.initial['sim']
+    assert rig.initial['ctrl']['kp'] == 9.917  # the module started on the defaults
 
 
 def test_topics_and_types(rig):
