@@ -15,10 +15,10 @@ EventsExecutor, ``single``: the SingleThreadedExecutor), nodes as separate proce
   run N times, the ITAE of each live recording against the model's, as |live - model| / model
   (a quiet machine measured 0.02-0.49 %; a window cut one tick off moves it by 0.8 %).
 
-``python bench/bench_hil.py [--json] [--seconds S]``; ``--json`` prints ``rate_hz``,
-``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``, ``pingpong_per_s``,
-``lockstep_ratio`` of the better executor (and everything under ``executors``), and
-``cli_realtime_itae_gaps`` with ``--cli-tries``.
+``python bench/bench_hil.py [--json] [--seconds S] [--cli-tries N [--cli-only]]``;
+``--json`` prints ``rate_hz``, ``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``,
+``pingpong_per_s``, ``lockstep_ratio`` of the better executor (and everything under
+``executors``), and ``cli_realtime_itae_gaps`` with ``--cli-tries``.
 Goals: >= 995 Hz, p99 jitter <= 1 ms, lockstep >= 50 % of ping-pong (>= 3x real time).
 """
 
@@ -150,22 +150,28 @@ def bench_realtime(executor: str, seconds: float) -> dict:
         _setpoint(probe)
         if not probe.spin_until(lambda: len(cmd) > 500, 60.0):
             raise RuntimeError('no commands from the controller')
-        n_vel, n_cmd = len(vel), len(cmd)
         cpu0 = [_cpu_seconds(p.pid) for p in procs]
-        t0 = time.monotonic()
+        # The window is a span of publication time (source timestamps: this machine's clock),
+        # not a count of messages received: on a loaded machine the probe drains one topic's
+        # backlog faster than the other's, and counts would pair different times.
+        start, t0 = time.time_ns(), time.monotonic()
         probe.spin_for(seconds)
         wall = time.monotonic() - t0
+        end = time.time_ns()
         cpu = [100.0 * (_cpu_seconds(p.pid) - c) / wall for p, c in zip(procs, cpu0)]
-        probe.spin_for(0.5)  # drain what was published inside the window
-        v = np.array([t for t, _ in vel[n_vel:]], dtype=np.int64)
-        c = np.array([t for t, _ in cmd[n_cmd:]], dtype=np.int64)
-        v = v[v <= v[0] + int(seconds * 1e9)]
+        # Drain what was published inside the window, however far behind the probe is.
+        if not probe.spin_until(lambda: vel[-1][0] > end and cmd[-1][0] > end, 120.0):
+            raise RuntimeError('the probe fell more than 120 s behind the loop (a loaded '
+                               'machine): no figures')
+        v = np.array([t for t, _ in vel], dtype=np.int64)
+        c = np.array([t for t, _ in cmd], dtype=np.int64)
+        v = v[(v >= start) & (v <= end)]
+        c = c[(c >= v[0]) & (c <= v[-1] + PERIOD_NS)]
         periods = np.diff(v)
         jitter = np.abs(periods - PERIOD_NS) / 1e6
         # Each command answers the latest measurement published before it.
         idx = np.searchsorted(v, c, side='right') - 1
-        ok = (idx >= 0) & (c <= v[-1] + PERIOD_NS)
-        latency = (c[ok] - v[idx[ok]]) / 1e6
+        latency = (c - v[idx]) / 1e6
         return {'rate_hz': (len(v) - 1) / ((v[-1] - v[0]) / 1e9),
                 'jitter_p50_ms': float(np.percentile(jitter, 50)),
                 'jitter_p99_ms': float(np.percentile(jitter, 99)),
@@ -293,6 +299,13 @@ def bench_cli_realtime(tries: int) -> list:
     return gaps
 
 
+def _print_gaps(gaps: list) -> None:
+    load = os.getloadavg()[0]
+    print('dcmotor hil --gains --realtime: ITAE gap to the model '
+          + ' '.join(f'{100 * g:.2f} %' for g in gaps)
+          + f' (min {100 * min(gaps):.2f} %; load average {load:.2f})')
+
+
 def main() -> int:
     """Run every measurement for every executor and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -300,6 +313,8 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=5.0, help='window of each measure')
     parser.add_argument('--cli-tries', type=int, default=0, metavar='N',
                         help='also run dcmotor hil --gains --realtime N times (ITAE gap)')
+    parser.add_argument('--cli-only', action='store_true',
+                        help='only the --cli-tries runs, not the executor measurements')
     parser.add_argument('--role', choices=('echo', 'ping'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'echo':
@@ -310,6 +325,13 @@ def main() -> int:
         return 0
     _isolate()
     configure_middleware()
+    if args.cli_only:
+        gaps = bench_cli_realtime(max(args.cli_tries, 1))
+        if args.json:
+            print(json.dumps({'cli_realtime_itae_gaps': gaps}, indent=2))
+        else:
+            _print_gaps(gaps)
+        return 0
     results = {}
     for executor in EXECUTORS:
         r = bench_realtime(executor, args.seconds)
@@ -342,8 +364,7 @@ def main() -> int:
               f'{r["pingpong_per_s"]:.0f}/s   ratio {r["lockstep_ratio"]:.2f} (goal >= 0.5)')
     print(f'\nbetter executor (lockstep throughput): {best}')
     if gaps is not None:
-        print('dcmotor hil --gains --realtime: ITAE gap to the model '
-              + ' '.join(f'{100 * g:.2f} %' for g in gaps) + f' (min {100 * min(gaps):.2f} %)')
+        _print_gaps(gaps)
     return 0
 
 
