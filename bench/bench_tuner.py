@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 import time
@@ -41,6 +40,7 @@ from dcmotor_ros.core.config import PlantParams  # noqa: E402
 from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS, TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
+from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 
 
 def population(n: int, seed: int = 0) -> np.ndarray:
@@ -104,12 +104,11 @@ def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
     objective = Objective.parse('itae')
     scenario = Scenario(horizon=horizon)
     names = [f'/{tag}{i}' for i in range(rigs)]
-    procs = []
+    system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     runners = []
     try:
         for ns in names:
-            for name, argv in pr.rig_commands(ns, lockstep):
-                procs.append(pr.Proc(name, argv, env, os.path.join(logs, f'{tag}_{name}.log')))
+            system.start_rig(ns, lockstep)
         for ns in names:
             runners.append(RigRunner(session.node, session.rec, ns, '/motor_sim',
                                      '/pid_controller', scenario, objective, wait_timeout=120,
@@ -124,10 +123,7 @@ def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
     finally:
         for r in runners:
             r.close()
-        for p in procs:
-            p.send(signal.SIGTERM)
-        for p in procs:
-            p.stop(signal.SIGTERM)
+        system.stop()
     model = objective.score_response(simulate(PlantParams(), None, X, scenario))
     live = np.array([ev.cost for ev, _ in out])
     ok = np.array([ev.valid for ev, _ in out]) & (model < 1e6)

@@ -7,8 +7,8 @@ A thin shell over :mod:`dcmotor_ros.hil`: it declares the parameters of
 :data:`~dcmotor_ros.hil.settings.PARAMETERS`, waits for the rigs, runs the
 :class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread while the executor serves the
 service clients, publishes ``ga_tuner/progress`` (diagnostic_msgs/DiagnosticStatus) once per
-generation, and exits when the job is done (code 0), interrupted by SIGINT/SIGTERM (the bag is
-closed, the checkpoint kept; code 130), or failed (missing rig, not a controller, bad
+generation, and exits when the job is done (code 0), interrupted by SIGINT, SIGTERM or SIGHUP
+(the bag is closed, the checkpoint kept; code 130), or failed (missing rig, not a controller, bad
 parameter: one clear line, code 1 or 2).
 """
 
@@ -30,7 +30,8 @@ from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
 from dcmotor_ros.ros.params import ROS_KEYS
-from dcmotor_ros.ros.runtime import configure_middleware
+from dcmotor_ros.ros.runtime import (configure_middleware, die_with_parent, on_stop_signal,
+                                     STOP_SIGNALS)
 
 PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -200,20 +201,24 @@ def main(args=None):
     """
     Run the ga_tuner until its job ends; return the job's exit code.
 
-    SIGINT and SIGTERM stop the job gracefully (the context stays up so the rigs' current loops
-    are restored and the bag is closed); a second signal ends the process at once.
+    SIGINT, SIGTERM and SIGHUP stop the job gracefully (the context stays up so the rigs'
+    current loops are restored and the bag is closed); a second signal ends the process at
+    once.  Started by ``dcmotor hil``, it also stops when that process dies (see
+    :func:`~dcmotor_ros.ros.runtime.die_with_parent`).
     """
     configure_middleware()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
     def on_signal(signum, frame):
+        on_stop_signal()
         if stop.is_set():
             raise KeyboardInterrupt
         stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
+    die_with_parent()
     node = None
     code = 1
     try:

@@ -28,7 +28,7 @@ from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing
-from dcmotor_ros.hil.processes import rig_commands
+from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from rosutil import NodeProcess, Probe
 

@@ -8,6 +8,12 @@ unless ``--realtime``) and the ``ga_tuner`` as processes, in a free ROS domain w
 localhost-only discovery (``--domain-id`` / ``--network`` to do otherwise), shows the tuner's
 progress, and leaves everything in ``--out``.  ``--gains KP KI KD WD`` evaluates one gain set
 through the live loop instead, without a GA.
+
+The processes are children of a :class:`~dcmotor_ros.hil.supervisor.Supervisor`: they cannot
+outlive this command (even SIGKILLed), a rig's process that dies is named at once and restarted
+(at most :data:`MAX_RESTARTS` times per rig; the evaluation in flight is retried), and SIGINT,
+SIGTERM and SIGHUP all stop the run cleanly (the tuner closes the bag and keeps the checkpoint;
+exit code 130, 143, 129).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import parse_bounds
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
+from dcmotor_ros.hil import supervisor as sv
 from dcmotor_ros.results import write_json
 
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
@@ -37,6 +44,12 @@ HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune 
 #: rig, because a lockstep rig keeps about a core busy: on 2 cores a second one made the demo
 #: slower (measured 58.6 s with one rig, 67.8 s with two).
 DEMO = {'rigs': 1, 'population': 10, 'generations': 5, 'horizon': 1.0}
+#: Restarts of a rig's processes (simulator or controller) before the rig is left down.
+MAX_RESTARTS = 3
+#: Seconds the ga_tuner has to stop after a signal (the rigs' loops restored, the bag closed).
+TUNER_STOP_TIMEOUT = 60.0
+#: Seconds between two notices while something is waited for.
+NOTICE = 5.0
 
 
 def _number(kind, low=None, strict=False):
@@ -112,72 +125,57 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 # ---------------------------------------------------------------------------------------------
 
-class _System:
-    """The processes of one run; stopped in reverse order, whatever happens."""
+class _Session:
+    """
+    This command's rclpy node in the run's domain, spun in a thread of its own.
 
-    def __init__(self, out: str, env: dict) -> None:
-        self.out = out
-        self.env = env
-        self.procs: list[pr.Proc] = []
-
-    def start(self, name: str, argv: list[str]) -> pr.Proc:
-        p = pr.Proc(name, argv, self.env, os.path.join(self.out, 'logs', f'{name}.log'))
-        self.procs.append(p)
-        return p
-
-    def start_rigs(self, n: int, lockstep: bool) -> list[str]:
-        rigs = [f'/rig{i}' for i in range(n)]
-        for rig in rigs:
-            for name, argv in pr.rig_commands(rig, lockstep):
-                self.start(name, argv)
-        return rigs
-
-    def dead(self) -> list[pr.Proc]:
-        return [p for p in self.procs if not p.alive()]
-
-    def stop(self) -> None:
-        # SIGTERM: rclpy shuts the context down without raising inside a callback.
-        for p in reversed(self.procs):
-            p.send(signal.SIGTERM)
-        for p in reversed(self.procs):
-            p.stop(signal.SIGTERM, timeout=10.0)
-
-
-class _Progress:
-    """Follow ``/ga_tuner/progress`` in the run's domain: a tqdm bar on a terminal, else lines."""
+    Follows ``/ga_tuner/progress`` (a tqdm bar on a terminal, else lines; not with ``quiet``)
+    and tells the rigs' runners in the ga_tuner which process of their rig died
+    (:data:`~dcmotor_ros.hil.supervisor.EXIT_TOPIC`).
+    """
 
     def __init__(self, env: dict, quiet: bool) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
+        from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
         self.quiet = quiet
         self.bar = None
         self.last: dict[str, str] = {}
         self._stop = threading.Event()
-        self._thread = None
-        if quiet:
-            return
-        import rclpy
-        from rclpy.context import Context
         _adopt(env)
         self._rclpy = rclpy
+        self._status = DiagnosticStatus
+        self._qos = DIAGNOSTICS_QOS
+        self._exits: dict[str, Any] = {}
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=_no_signals())
-        from diagnostic_msgs.msg import DiagnosticStatus
-        from rclpy.executors import SingleThreadedExecutor
-        from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
-        self.node = rclpy.create_node('dcmotor_hil_progress', context=self.context,
+        self.node = rclpy.create_node('dcmotor_hil', context=self.context,
                                       start_parameter_services=False)
-        self.node.create_subscription(DiagnosticStatus, '/ga_tuner/progress', self._on_msg,
-                                      PROGRESS_QOS)
+        if not quiet:
+            self.node.create_subscription(DiagnosticStatus, '/ga_tuner/progress',
+                                          self._on_msg, PROGRESS_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread = threading.Thread(target=_spin, args=(self.executor, self._stop),
+                                        daemon=True)
         self._thread.start()
 
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - context shut down
-                return
+    def announce(self, rigs: list[str]) -> None:
+        """Create the exit publishers of ``rigs`` (before the tuner starts: matched early)."""
+        from dcmotor_ros.hil.settings import rig_topic
+        for rig in rigs:
+            self._exits[rig] = self.node.create_publisher(
+                self._status, rig_topic(rig, sv.EXIT_TOPIC), self._qos)
+
+    def process_exit(self, child: sv.Child, code: int, text: str) -> None:
+        """Tell the ga_tuner's runner of ``child``'s rig that it died (``text`` says how)."""
+        pub = self._exits.get(child.rig)
+        if pub is not None:
+            pub.publish(self._status(level=self._status.ERROR, name=child.name,
+                                     hardware_id=child.rig, message=text))
 
     def _on_msg(self, msg: Any) -> None:
         kv = {v.key: v.value for v in msg.values}
@@ -202,11 +200,8 @@ class _Progress:
             print(f'ga_tuner: {line}', file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        if self.quiet:
-            return
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        self._thread.join(timeout=2.0)
         if self.bar is not None:
             self.bar.close()
         self.executor.shutdown()
@@ -270,57 +265,76 @@ def run(args: argparse.Namespace) -> int:
     return _tune(args, env, where)
 
 
+def _log(text: str) -> None:
+    print(f'dcmotor hil: {text}', file=sys.stderr, flush=True)
+
+
+def _supervisor(args: argparse.Namespace, env: dict) -> sv.Supervisor:
+    return sv.Supervisor(env, os.path.join(args.out, 'logs'), MAX_RESTARTS, _log)
+
+
+def _stop_tuner(tuner: sv.Child) -> int:
+    """Ask the ga_tuner to stop (SIGINT) and wait, saying so; SIGKILL after the timeout."""
+    tuner.send(signal.SIGINT)
+    t0 = time.monotonic()
+    while tuner.wait(NOTICE) is None:
+        waited = time.monotonic() - t0
+        if waited >= TUNER_STOP_TIMEOUT:
+            _log(f'the ga_tuner did not stop within {TUNER_STOP_TIMEOUT:g} s: killed')
+            return tuner.stop(signal.SIGKILL)
+        _log(f'waiting for the ga_tuner to restore the rigs and close the bag '
+             f'({waited:.0f} s of {TUNER_STOP_TIMEOUT:g} s)')
+    return tuner.returncode
+
+
 def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
-    system = _System(args.out, env)
     rigs = [f'/rig{i}' for i in range(args.rigs)]
     params = _params_file(args, rigs, args.out)
+    system = _supervisor(args, env)
     t0 = time.monotonic()
     mode = 'real time' if args.realtime else 'lockstep'
     if not args.quiet:
         print(f'dcmotor hil: {args.rigs} rig(s) in {mode} + ga_tuner ({args.mode} mode, '
               f'{args.fitness}, population {args.population}, {args.generations} generations) '
               f'in {where}; logs in {os.path.join(args.out, "logs")}', file=sys.stderr)
-    progress = None
+    session = None
     tuner = None
     code = 1
-    interrupted = False
-    try:
-        if args.mode != 'model':
-            system.start_rigs(args.rigs, not args.realtime)
-        progress = _Progress(env, args.quiet)
-        tuner = system.start('ga_tuner', pr.tuner_command(params))
-        while tuner.alive():
-            try:
-                tuner.proc.wait(0.2)
-            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
-                pass
-        code = tuner.proc.returncode
-    except KeyboardInterrupt:
-        interrupted = True
-        if tuner is not None:
-            tuner.send(signal.SIGINT)
-            try:
-                code = tuner.proc.wait(60.0)
-            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
-                tuner.stop(signal.SIGKILL)
-                code = 130
-    finally:
-        if progress is not None:
-            progress.close()
-        system.stop()
+    interrupted = None
+    with sv.handle_signals():
+        try:
+            if args.mode != 'model':
+                for rig in rigs:
+                    system.start_rig(rig, not args.realtime)
+            session = _Session(env, args.quiet)
+            session.announce(rigs)
+            system.on_death.append(session.process_exit)
+            tuner = system.start('ga_tuner', sv.tuner_command(params))
+            system.serve(lambda child, _: child is tuner)
+            code = tuner.returncode
+        except KeyboardInterrupt as exc:
+            interrupted = exc
+            if tuner is not None:
+                _stop_tuner(tuner)
+        finally:
+            if session is not None:
+                session.close()
+            system.stop()
     wall = time.monotonic() - t0
+    if interrupted is not None:
+        code = sv.exit_code(interrupted)
     if args.quiet:
         return code
     if code == 0:
         _summary(args.out, wall)
-    elif interrupted or code == 130:
-        print(f'dcmotor hil: interrupted after {wall:.0f} s; the bag is closed and '
+    elif interrupted is not None or code == 130:
+        why = f' by {interrupted}' if interrupted is not None else ''
+        print(f'dcmotor hil: interrupted{why} after {wall:.0f} s; the bag is closed and '
               f'{os.path.join(args.out, "checkpoint.json")} holds the last complete '
               f'generation: continue with --resume {os.path.join(args.out, "checkpoint.json")}',
               file=sys.stderr)
-        code = 130
     else:
-        print(f'dcmotor hil: the ga_tuner failed (exit code {code}); its last lines:\n'
+        print(f'dcmotor hil: the ga_tuner failed ({sv.exit_text(code)}); its last lines:\n'
               + (tuner.tail() if tuner else ''), file=sys.stderr)
     return code
 
@@ -348,68 +362,113 @@ def _summary(out: str, wall: float) -> None:
 
 def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     """Evaluate ``--gains`` once on one live rig; print and write its response."""
-    system = _System(args.out, env)
-    rigs = system.start_rigs(1, not args.realtime)
     _adopt(env)
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from dcmotor_ros.core.objective import Objective
-    from dcmotor_ros.core.simulate import Scenario, simulate
-    from dcmotor_ros.hil.pool import RigPool
+    from dcmotor_ros.core.simulate import Scenario
     from dcmotor_ros.hil.runner import RigRunner
+    system = _supervisor(args, env)
+    stop = threading.Event()
+    result: list[int] = []
+    errors: list[BaseException] = []
+    ctx = spin = runner = worker = None
+    with sv.handle_signals():
+        try:
+            system.start_rig('/rig0', not args.realtime)
+            ctx = Context()
+            rclpy.init(context=ctx, signal_handler_options=_no_signals())
+            node = rclpy.create_node('dcmotor_hil', context=ctx)
+            rec_node = rclpy.create_node('dcmotor_hil_recorder', context=ctx,
+                                         start_parameter_services=False)
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(node)
+            spin = threading.Thread(target=_spin, args=(executor, stop), daemon=True)
+            spin.start()
+            scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
+            runner = RigRunner(node, rec_node, '/rig0', '/motor_sim', '/pid_controller',
+                               scenario, Objective.parse(args.fitness),
+                               wait_timeout=args.wait_timeout, stop=stop,
+                               log=lambda t: print(t, file=sys.stderr))
+            system.on_death.append(lambda child, code, text: runner.fault(text))
+
+            def work() -> None:
+                try:
+                    result.append(_evaluate(args, runner, stop, where))
+                except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                    errors.append(exc)
+                finally:
+                    system.wake()
+
+            worker = threading.Thread(target=work, name='evaluation', daemon=True)
+            worker.start()
+            system.serve(lambda child, code: False)  # deaths restarted until the work is done
+            worker.join()
+            if errors:
+                raise errors[0]
+            return result[0]
+        except KeyboardInterrupt as exc:
+            stop.set()
+            if worker is not None:
+                _join(worker, 'the evaluation to stop', 2 * NOTICE)
+            return sv.exit_code(exc)
+        finally:
+            stop.set()
+            if runner is not None:
+                runner.close()
+            if spin is not None:
+                spin.join(timeout=2.0)
+                executor.shutdown()
+                rec_node.destroy_node()
+                node.destroy_node()
+            if ctx is not None:
+                rclpy.try_shutdown(context=ctx)
+            system.stop()
+
+
+def _join(thread: threading.Thread, what: str, timeout: float) -> None:
+    """Join ``thread`` up to ``timeout`` s, saying what is waited for every NOTICE s."""
+    t0 = time.monotonic()
+    while thread.is_alive() and time.monotonic() - t0 < timeout:
+        thread.join(NOTICE)
+        if thread.is_alive():
+            _log(f'waiting for {what} ({time.monotonic() - t0:.0f} s of {timeout:g} s)')
+
+
+def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, where: str) -> int:
+    """Wait for the rig, score ``--gains`` on it, print the result; return the exit code."""
+    from dcmotor_ros.core.simulate import simulate
+    from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.settings import TunerSettings
     from dcmotor_ros.hil.tuning import metrics_of
-    ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=_no_signals())
-    node = rclpy.create_node('dcmotor_hil', context=ctx)
-    rec_node = rclpy.create_node('dcmotor_hil_recorder', context=ctx,
-                                 start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    stop = threading.Event()
-    spin = threading.Thread(target=lambda: _spin(executor, stop), daemon=True)
-    spin.start()
-    objective = Objective.parse(args.fitness)
-    scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
-    runner = RigRunner(node, rec_node, rigs[0], '/motor_sim', '/pid_controller', scenario,
-                       objective, wait_timeout=args.wait_timeout, stop=stop,
-                       log=lambda t: print(t, file=sys.stderr))
-    try:
-        runner.wait_ready()
-        pool = RigPool([runner], TunerSettings().max_retries, stop,
-                       log=lambda t: print(t, file=sys.stderr))
-        ev, rec = pool.evaluate([args.gains], -1, None)[0]
-        if rec is None:
-            what = 'the controller rejected the gains' if ev.status == 'rejected' else \
-                f'no fit recording after {ev.attempts} attempts'
-            print(f'dcmotor hil: {what}: {ev.reason}', file=sys.stderr)
-            return 1
-        resp = rec.response(args.gains)
-        model = simulate(runner.plant, runner.controller_params, [args.gains], scenario)
-        model_cost = float(objective.score_response(model)[0])
-        mode = 'real time' if args.realtime else 'lockstep'
-        gains = dict(zip(('kp', 'ki', 'kd', 'wd'), args.gains))
-        print(f'live loop ({rigs[0]}, {mode}, {where}): step to {args.setpoint:g} rad/s over '
-              f'{args.horizon:g} s, ' + ' '.join(f'{k}={v:g}' for k, v in gains.items()))
-        print(f'  cost {args.fitness:<14} {ev.cost:12.6g} (model: {model_cost:.6g})')
-        metrics = metrics_of(resp)
-        print(format_metrics({k: [v] for k, v in metrics.items()}))
-        if args.json:
-            import numpy as np
-            doc = response_json(resp, {k: np.array([v]) for k, v in metrics.items()}, gains)
-            write_json(args.json, doc)
-            print(f'wrote {args.json}', file=sys.stderr)
-        return 0
-    finally:
-        stop.set()
-        runner.close()
-        spin.join(timeout=2.0)
-        executor.shutdown()
-        rec_node.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        system.stop()
+    runner.wait_ready()
+    pool = RigPool([runner], TunerSettings().max_retries, stop,
+                   log=lambda t: print(t, file=sys.stderr))
+    ev, rec = pool.evaluate([args.gains], -1, None)[0]
+    if rec is None:
+        what = 'rejected' if ev.status == 'rejected' else \
+            f'no fit recording after {ev.attempts} attempts'
+        print(f'dcmotor hil: cost {ev.cost:g} (penalized, {what}: {ev.reason})',
+              file=sys.stderr)
+        return 1
+    resp = rec.response(args.gains)
+    scenario = runner.scenario
+    model = simulate(runner.plant, runner.controller_params, [args.gains], scenario)
+    model_cost = float(runner.objective.score_response(model)[0])
+    mode = 'real time' if args.realtime else 'lockstep'
+    gains = dict(zip(('kp', 'ki', 'kd', 'wd'), args.gains))
+    print(f'live loop ({runner.rig}, {mode}, {where}): step to {args.setpoint:g} rad/s over '
+          f'{args.horizon:g} s, ' + ' '.join(f'{k}={v:g}' for k, v in gains.items()))
+    print(f'  cost {args.fitness:<14} {ev.cost:12.6g} (model: {model_cost:.6g})')
+    metrics = metrics_of(resp)
+    print(format_metrics({k: [v] for k, v in metrics.items()}))
+    if args.json:
+        import numpy as np
+        doc = response_json(resp, {k: np.array([v]) for k, v in metrics.items()}, gains)
+        write_json(args.json, doc)
+        print(f'wrote {args.json}', file=sys.stderr)
+    return 0
 
 
 def _spin(executor: Any, stop: threading.Event) -> None:

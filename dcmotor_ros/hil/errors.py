@@ -2,7 +2,7 @@
 # Licensed under the Apache License, Version 2.0.
 """Why a live evaluation or a tuning run did not go through."""
 
-__all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController']
+__all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController', 'Diverged']
 
 
 class Interrupted(Exception):
@@ -23,3 +23,7 @@ class RigMissing(Exception):
 
 class NotAController(Exception):
     """The target node does not declare kp, ki, kd and wd: the tuner refuses to write to it."""
+
+
+class Diverged(Exception):
+    """The loop diverged with the gains under test (a non-finite command): penalize, no retry."""

@@ -1,25 +1,20 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Start the HIL system as processes in an isolated ROS domain (what ``dcmotor hil`` runs).
+The isolated ROS domain the processes of ``dcmotor hil`` run in.
 
 :func:`isolated_env` picks a free ``ROS_DOMAIN_ID`` on this machine and sets
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, so the rigs and the tuner never meet a controller
-elsewhere on the network; :func:`rig_commands` gives the two processes of one rig; a
-:class:`Proc` is one of them, its output in a log file.
+elsewhere on the network.  The processes themselves are started and watched by
+:mod:`dcmotor_ros.hil.supervisor`.
 """
 
 from __future__ import annotations
 
 import os
 import random
-import signal
-import subprocess
-import sys
-from typing import Sequence
 
-__all__ = ['free_domain_id', 'isolated_env', 'rig_commands', 'tuner_command', 'Proc',
-           'package_root']
+__all__ = ['free_domain_id', 'isolated_env', 'package_root']
 
 #: Domain ids usable with Fast DDS's default port mapping (7400 + 250 d + offsets < 32768).
 DOMAINS = range(1, 102)
@@ -89,90 +84,3 @@ def isolated_env(domain_id: int | None = None, network: bool = False,
     root = package_root()
     env['PYTHONPATH'] = os.pathsep.join(p for p in (root, env.get('PYTHONPATH')) if p)
     return env
-
-
-def rig_commands(namespace: str, lockstep: bool = True) -> list[tuple[str, list[str]]]:
-    """
-    Return ``(name, argv)`` of the simulator and the controller of one rig.
-
-    In lockstep the controller runs on the simulation time (``use_sim_time``), so its watchdog
-    counts simulated time and never fires while the loop waits; each rig's ``/clock`` is
-    remapped into its namespace so that two rigs' clocks do not mix.
-    """
-    ns = '/' + namespace.strip('/')
-    tag = ns.strip('/').replace('/', '_') or 'root'
-    clock = ['-r', f'/clock:={ns.rstrip("/")}/clock'] if ns != '/' else []
-    common = ['--ros-args', '-r', f'__ns:={ns}'] + clock
-    sim = [sys.executable, '-m', 'dcmotor_ros.motor_sim_node', *common,
-           '-p', f'mode:={"lockstep" if lockstep else "realtime"}']
-    ctrl = [sys.executable, '-m', 'dcmotor_ros.pid_controller_node', *common]
-    if lockstep:
-        ctrl += ['-p', 'use_sim_time:=true']
-    return [(f'motor_sim_{tag}', sim), (f'pid_controller_{tag}', ctrl)]
-
-
-def tuner_command(params_file: str) -> list[str]:
-    """Return the argv of the ga_tuner with a parameter file."""
-    return [sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args', '--params-file',
-            params_file]
-
-
-class Proc:
-    """
-    One process of the system, its output in ``log_path`` (never a pipe that could fill).
-
-    Parameters
-    ----------
-    name : str
-        Short name for messages.
-    argv : sequence of str
-        The command.
-    env : dict
-        Its environment.
-    log_path : str
-        File that receives stdout and stderr.
-
-    """
-
-    def __init__(self, name: str, argv: Sequence[str], env: dict, log_path: str) -> None:
-        self.name = name
-        self.argv = list(argv)
-        self.log_path = log_path
-        os.makedirs(os.path.dirname(log_path) or '.', exist_ok=True)
-        self._log = open(log_path, 'w', encoding='utf-8')
-        self.proc = subprocess.Popen(self.argv, env=env, stdout=self._log,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        """Process id."""
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        """Whether the process still runs."""
-        return self.proc.poll() is None
-
-    def send(self, sig: int = signal.SIGINT) -> None:
-        """Send ``sig`` if it still runs."""
-        if self.alive():
-            self.proc.send_signal(sig)
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        """Send ``sig``, wait up to ``timeout`` s, kill if needed; return the exit code."""
-        self.send(sig)
-        try:
-            self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self._log.close()
-        return self.proc.returncode
-
-    def tail(self, lines: int = 15) -> str:
-        """Return the last lines of the output."""
-        try:
-            with open(self.log_path, encoding='utf-8', errors='replace') as fh:
-                return ''.join(fh.readlines()[-lines:])
-        except OSError:
-            return ''

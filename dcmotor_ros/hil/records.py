@@ -26,7 +26,8 @@ from dcmotor_ros.core.simulate import Response
 
 __all__ = ['Recording', 'Evaluation', 'check_recording', 'STATUSES']
 
-#: ``valid``: scored on a complete recording; ``rejected``: the controller refused the gains
+#: ``valid``: scored on a complete recording; ``rejected``: the controller refused the gains or the
+#: loop diverged with them
 #: (penalized, with its reason); ``failed``: no complete recording within the retry budget.
 STATUSES = ('valid', 'rejected', 'failed')
 

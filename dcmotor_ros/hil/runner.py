@@ -11,7 +11,8 @@ does, in this order:
    otherwise :class:`~dcmotor_ros.hil.errors.NotAController` stops the run, so the tuner never
    writes gains into an unrelated node;
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
-   refusal is returned as a *rejected* evaluation with the controller's reason (penalized);
+   refusal is returned as a *rejected* evaluation with the controller's reason (penalized), and
+   so is a loop that diverges with the gains (a non-finite command: at once, not retried);
 3. publish the setpoint step (reliable, transient local, acknowledged before going on);
 4. reset the controller then the simulator (their ``~/reset`` services);
 5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command`` and
@@ -19,8 +20,11 @@ does, in this order:
    time (:class:`~dcmotor_ros.hil.recorder.Recorder`);
 6. score the recording with the same :class:`~dcmotor_ros.core.objective.Objective` as the model.
 
-A recording with gaps or lost samples, a rig that stops ticking or does not answer, raise
-:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Works with the simulator in
+A recording with gaps or lost samples, a rig that stops ticking or does not answer, or a
+process of the rig that died (``dcmotor hil`` says so on the rig's
+:data:`~dcmotor_ros.hil.supervisor.EXIT_TOPIC`, or calls :meth:`RigRunner.fault`) raise
+:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Every wait is bounded and says
+what it waits for when it lasts more than :data:`NOTICE` s.  Works with the simulator in
 lockstep (the default for tuning: deterministic, as fast as the middleware allows) and in real
 time (the recording then takes the horizon in wall time).
 """
@@ -37,6 +41,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64
@@ -47,11 +52,13 @@ from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
 
-from .errors import Interrupted, NotAController, RigFault, RigMissing
+from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, Recorder, RecordingError
 from .settings import rig_node, rig_topic
+from .supervisor import EXIT_TOPIC
 
 __all__ = ['RigRunner', 'Interrupted', 'RigFault', 'RigMissing', 'NotAController']
 
@@ -64,6 +71,8 @@ HEARTBEAT_PERIOD = 3.0
 REPAIR_WAIT = HEARTBEAT_PERIOD + 2.0
 #: Seconds without any tick before a rig counts as stopped.
 STALL = HEARTBEAT_PERIOD + 3.0
+#: Seconds of waiting after which a wait says what it is waiting for (then again as often).
+NOTICE = 5.0
 
 
 class RigRunner:
@@ -124,6 +133,26 @@ class RigRunner:
         self.last_stamp = 0
         self._offset = 0
         self._bag_last = -1
+        self._fault: str | None = None
+        self._exits = node.create_subscription(
+            DiagnosticStatus, rig_topic(rig, EXIT_TOPIC),
+            lambda msg: self.fault(msg.message), DIAGNOSTICS_QOS)
+
+    def fault(self, reason: str) -> None:
+        """
+        Drop the attempt in flight: a process of the rig died (``reason`` names it).
+
+        Thread-safe.  The wait in progress (or the next one) raises
+        :class:`~dcmotor_ros.hil.errors.RigFault` with ``reason``, and the rig is waited for
+        again before its next evaluation.
+        """
+        self._fault = reason
+        self.healthy = False
+
+    def _check_fault(self) -> None:
+        reason, self._fault = self._fault, None
+        if reason is not None:
+            raise RigFault(reason)
 
     # -- presence -------------------------------------------------------------------------------
 
@@ -182,6 +211,7 @@ class RigRunner:
                 said = waited
             if stop.wait(0.1):
                 raise Interrupted('stopped')
+        self._fault = None  # a death before now is the past of the processes that answer
         self.healthy = True
 
     def _check_rig(self, stop: threading.Event) -> None:
@@ -221,6 +251,9 @@ class RigRunner:
             if interruptible and self.stop.is_set():
                 future.cancel()
                 raise Interrupted('stopped')
+            if interruptible and self._fault is not None:
+                future.cancel()
+                self._check_fault()
             if time.monotonic() - t0 > timeout:
                 future.cancel()
                 self.healthy = False
@@ -309,7 +342,15 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        rec = self._record_step(gains)
+        try:
+            rec = self._record_step(gains)
+        except Diverged as exc:
+            self.log(f'evaluation {generation}/{individual} on {self.rig}: {exc}')
+            return Evaluation(generation, individual, gains, PENALTY, status='rejected',
+                              reason=str(exc), rig=self.rig, attempts=attempt,
+                              start_ns=self._bag_stamp(self.last_stamp),
+                              end_ns=self._bag_stamp(self.last_stamp),
+                              wall_s=time.monotonic() - t_wall), None
         resp = rec.response(gains)
         cost = float(self.objective.score_response(resp)[0])
         from .tuning import metrics_of
@@ -336,7 +377,8 @@ class RigRunner:
                 self._wait_commands(max(first, mark) + samples + 1)
             else:  # the controller may skip ticks in real time: count the ticks
                 self._until(lambda: rec.count('motor/joint_states') >= ticks_then + samples + 2,
-                            f'{self.simulator}: not ticking')
+                            f'{self.simulator} ticking through the horizon')
+            self._check_finite(rec.commands(mark), 'after the setpoint step')
             cut = self._complete_cut(gains, samples, mark, first)
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
@@ -402,17 +444,25 @@ class RigRunner:
 
         def check() -> bool:
             u = rec.commands(cursor[0])
+            self._check_finite(u, 'at rest after its reset')
             cursor[0] += u.size
             for v in u:
                 run[0] = run[0] + 1 if v == 0.0 else 0
             return run[0] >= n
 
-        self._until(check, f'{self.controller}: no 0 V commands after the reset')
+        self._until(check, f'0 V commands from {self.controller} after its reset')
+
+    def _check_finite(self, u: np.ndarray, when: str) -> None:
+        """Raise Diverged when a command in ``u`` is not finite."""
+        bad = np.flatnonzero(~np.isfinite(u))
+        if bad.size:
+            raise Diverged(f'diverged: {self.controller} commanded {u[bad[0]]} V {when} with '
+                           'these gains')
 
     def _wait_commands(self, count: int) -> None:
         rec = self.recorder
         self._until(lambda: rec.count('motor/voltage_command') >= count,
-                    f'{self.controller}: not answering ticks')
+                    f'{self.controller} answering the ticks')
 
     def _wait_first_nonzero(self, start: int) -> tuple[int, int]:
         """
@@ -438,14 +488,29 @@ class RigRunner:
             cursor[0] += u.size
             return bool(found) or cursor[0] > limit
 
-        self._until(check, f'{self.controller}: no response to the setpoint step',
+        self._until(check, f'{self.controller} answering the setpoint step',
                     stall=STALL + self.scenario.horizon)
         return (found[0] if found else -1), rec.count('motor/joint_states')
 
-    def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL) -> None:
-        """Poll ``predicate`` while ticks flow; RigFault when nothing moves for ``stall`` s."""
+    def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL,
+               timeout: float | None = None) -> None:
+        """
+        Poll ``predicate`` while ticks flow, saying what it waits for every NOTICE s.
+
+        Raises
+        ------
+        RigFault
+            When nothing moves for ``stall`` s, after ``timeout`` s in all (default:
+            ``wait_timeout`` + 10 horizons), or when a process of the rig died.
+        Interrupted
+            When ``stop`` is set.
+
+        """
+        if timeout is None:
+            timeout = self.wait_timeout + 10.0 * self.scenario.horizon
         rec = self.recorder
-        last, since = -1, time.monotonic()
+        t0 = time.monotonic()
+        last, since, said = -1, t0, t0
         while not predicate():
             n = rec.count('motor/joint_states') + rec.count('motor/voltage_command')
             now = time.monotonic()
@@ -453,7 +518,17 @@ class RigRunner:
                 last, since = n, now
             elif now - since > stall:
                 self.healthy = False
-                raise RigFault(f'{what} (no tick for {stall:g} s: rig stopped?)')
+                raise RigFault(f'no tick from {self.rig} for {stall:g} s while waiting for '
+                               f'{what}')
+            if now - t0 > timeout:
+                self.healthy = False
+                raise RigFault(f'gave up waiting for {what} after {timeout:g} s ({n} messages '
+                               'of the rig seen)')
+            if now - said >= NOTICE:
+                said = now
+                self.log(f'rig {self.rig}: waiting for {what} ({now - t0:.0f} s of '
+                         f'{timeout:g} s)')
+            self._check_fault()
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
@@ -474,6 +549,7 @@ class RigRunner:
                 if time.monotonic() > deadline:
                     raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
                                    ) from None
+            self._check_fault()
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 

@@ -9,19 +9,24 @@ Executor choice and the spin loop that every node's ``main`` runs.
 fire, signals are not seen), so the nodes drive it with ``spin_once`` in a loop, which works for
 both executors.  ``DCMOTOR_EXECUTOR=single`` selects the SingleThreadedExecutor instead.
 
-SIGINT and SIGTERM only set a flag that the spin loop checks between two callbacks; the node is
-then destroyed and the context shut down outside any callback.  (rclpy's own handlers shut the
-context down at once, so a timer callback running at that moment fails to publish and the node
-ends with a traceback.)
+SIGINT, SIGTERM and SIGHUP only set a flag that the spin loop checks between two callbacks; the
+node is then destroyed and the context shut down outside any callback.  (rclpy's own handlers
+shut the context down at once, so a timer callback running at that moment fails to publish and
+the node ends with a traceback.)
+
+A node started by :mod:`dcmotor_ros.hil.supervisor` does not outlive it: :func:`die_with_parent`
+asks the kernel for SIGTERM when the parent named in ``DCMOTOR_PARENT_PID`` dies, and a stop
+signal that finds the process orphaned gives it :data:`ORPHAN_GRACE` s before SIGALRM (whose
+default action ends the process, whatever Python is doing) makes sure it ends.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
-import threading
-
 import sys
+import threading
 from typing import Callable
 
 import rclpy
@@ -31,8 +36,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.errors import ConfigError
 
-__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin', 'configure_middleware',
-           'init', 'run']
+__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'STOP_SIGNALS', 'PARENT_ENV', 'ORPHAN_GRACE',
+           'make_executor', 'spin', 'configure_middleware', 'die_with_parent', 'orphaned',
+           'on_stop_signal', 'init', 'run']
 
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'
@@ -48,23 +54,66 @@ def configure_middleware() -> None:
     os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
 
 
+#: The signals that stop a node gracefully.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: Environment variable with the pid of the supervisor that started this process.
+PARENT_ENV = 'DCMOTOR_PARENT_PID'
+#: Seconds an orphaned process has to stop cleanly before SIGALRM ends it.
+ORPHAN_GRACE = 3
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """
+    Get SIGTERM from the kernel when the supervisor in ``DCMOTOR_PARENT_PID`` dies.
+
+    Does nothing without that variable (a node started by hand or by ``ros2 launch``).  Exits
+    at once if the parent is already gone (it died between the fork and this call).
+    """
+    parent = os.environ.get(PARENT_ENV)
+    if not parent:
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG)')
+    if os.getppid() != int(parent):
+        os._exit(128 + signal.SIGTERM)
+
+
+def orphaned() -> bool:
+    """Whether the supervisor that started this process is gone."""
+    parent = os.environ.get(PARENT_ENV)
+    return bool(parent) and os.getppid() != int(parent)
+
+
+def on_stop_signal() -> None:
+    """Call from a stop-signal handler: an orphan gets ``ORPHAN_GRACE`` s, then SIGALRM."""
+    if orphaned():
+        signal.alarm(ORPHAN_GRACE)
+
+
 _STOP = threading.Event()
 
 
 def _request_stop(signum: int, frame: object) -> None:
+    on_stop_signal()
     _STOP.set()
 
 
 def init(args: list[str] | None = None) -> None:
     """
-    Initialise rclpy for a node process: middleware defaults, SIGINT/SIGTERM to a stop flag.
+    Initialise rclpy for a node process: middleware defaults, stop signals to a stop flag.
 
-    Use instead of ``rclpy.init`` in a node's ``main``; :func:`spin` returns once a signal came.
+    Use instead of ``rclpy.init`` in a node's ``main``; :func:`spin` returns once SIGINT,
+    SIGTERM or SIGHUP came.  A process of a supervisor also ends when it dies
+    (:func:`die_with_parent`).
     """
     configure_middleware()
     _STOP.clear()
-    signal.signal(signal.SIGINT, _request_stop)
-    signal.signal(signal.SIGTERM, _request_stop)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _request_stop)
+    die_with_parent()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
@@ -81,7 +130,7 @@ def make_executor(kind: str | None = None) -> Executor:
 
 def spin(node: Node, executor: Executor | None = None) -> None:
     """
-    Spin ``node`` until SIGINT/SIGTERM (after :func:`init`) or ``rclpy.shutdown``.
+    Spin ``node`` until a stop signal (after :func:`init`) or ``rclpy.shutdown``.
 
     May raise what ``rclpy.spin`` raises: ``KeyboardInterrupt``, ``ExternalShutdownException``.
     """
@@ -93,7 +142,7 @@ def spin(node: Node, executor: Executor | None = None) -> None:
 
 def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """
-    Run the node ``make_node()`` until SIGINT/SIGTERM: a node executable's whole ``main``.
+    Run the node ``make_node()`` until a stop signal: a node executable's whole ``main``.
 
     Returns
     -------
@@ -102,7 +151,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         ``NAME: error: ...``).
 
     """
-    init(args)  # rclpy.init, with SIGINT/SIGTERM ending spin() between two callbacks
+    init(args)  # rclpy.init, with a stop signal ending spin() between two callbacks
     node = None
     try:
         node = make_node()
