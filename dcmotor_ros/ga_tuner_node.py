@@ -30,8 +30,8 @@ from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
 from dcmotor_ros.ros.params import ROS_KEYS
-from dcmotor_ros.ros.runtime import (configure_middleware, die_with_parent, on_stop_signal,
-                                     STOP_SIGNALS)
+from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
+from dcmotor_ros.ros.runtime import configure_middleware
 
 PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -204,7 +204,7 @@ def main(args=None):
     SIGINT, SIGTERM and SIGHUP stop the job gracefully (the context stays up so the rigs'
     current loops are restored and the bag is closed); a second signal ends the process at
     once.  Started by ``dcmotor hil``, it also stops when that process dies (see
-    :func:`~dcmotor_ros.ros.runtime.die_with_parent`).
+    :mod:`dcmotor_ros.ros.lifetime`).
     """
     configure_middleware()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -218,7 +218,6 @@ def main(args=None):
 
     for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
-    die_with_parent()
     node = None
     code = 1
     try:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 
 from dcmotor_ros.hil import supervisor as sv
@@ -70,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
             system.stop()
             return 1
         except KeyboardInterrupt as exc:
-            codes = system.stop(signal.SIGINT)
+            codes = system.stop()  # SIGTERM: also ends a node still importing, silently
             print(f'dcmotor bringup: stopped by {exc} (exit codes of the nodes {codes})',
                   flush=True)
             return sv.exit_code(exc)

@@ -10,8 +10,8 @@ mirrors :func:`rig_commands` for ``ros2 launch``.
   Ctrl-C reaches it once, through its parent, and :meth:`Child.stop` signals its whole group.
 - **No orphans.** A child is told its parent's pid (``DCMOTOR_PARENT_PID``) and asks the kernel
   at start-up for SIGTERM when that parent dies (``PR_SET_PDEATHSIG``, see
-  :func:`dcmotor_ros.ros.runtime.die_with_parent`); an orphan then has
-  :data:`~dcmotor_ros.ros.runtime.ORPHAN_GRACE` s to stop cleanly before SIGALRM ends it.  The
+  :mod:`dcmotor_ros.ros.lifetime`); an orphan then has
+  :data:`~dcmotor_ros.ros.lifetime.ORPHAN_GRACE` s to stop cleanly before SIGALRM ends it.  The
   kernel sends that signal when the *thread* that forked the child ends, so children are only
   started from the main thread (:class:`Child` refuses otherwise).
 - **Deaths seen at once.** A thread per child blocks in ``waitpid``; an exit the supervisor did
@@ -34,7 +34,7 @@ import sys
 import threading
 from typing import Callable, Iterator, Sequence
 
-from dcmotor_ros.ros.runtime import PARENT_ENV, STOP_SIGNALS
+from dcmotor_ros.ros.lifetime import PARENT_ENV, STOP_SIGNALS
 
 __all__ = ['STOP_SIGNALS', 'STOP_TIMEOUT', 'EXIT_TOPIC', 'Signalled', 'handle_signals',
            'exit_code', 'exit_text', 'rig_commands', 'tuner_command', 'Child', 'Supervisor']

@@ -14,15 +14,12 @@ node is then destroyed and the context shut down outside any callback.  (rclpy's
 shut the context down at once, so a timer callback running at that moment fails to publish and
 the node ends with a traceback.)
 
-A node started by :mod:`dcmotor_ros.hil.supervisor` does not outlive it: :func:`die_with_parent`
-asks the kernel for SIGTERM when the parent named in ``DCMOTOR_PARENT_PID`` dies, and a stop
-signal that finds the process orphaned gives it :data:`ORPHAN_GRACE` s before SIGALRM (whose
-default action ends the process, whatever Python is doing) makes sure it ends.
+A node started by :mod:`dcmotor_ros.hil.supervisor` does not outlive it (see
+:mod:`dcmotor_ros.ros.lifetime`).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import sys
@@ -35,10 +32,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 
-__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'STOP_SIGNALS', 'PARENT_ENV', 'ORPHAN_GRACE',
-           'make_executor', 'spin', 'configure_middleware', 'die_with_parent', 'orphaned',
-           'on_stop_signal', 'init', 'run']
+__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin', 'configure_middleware',
+           'init', 'run']
 
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'
@@ -54,45 +51,6 @@ def configure_middleware() -> None:
     os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
 
 
-#: The signals that stop a node gracefully.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: Environment variable with the pid of the supervisor that started this process.
-PARENT_ENV = 'DCMOTOR_PARENT_PID'
-#: Seconds an orphaned process has to stop cleanly before SIGALRM ends it.
-ORPHAN_GRACE = 3
-
-_PR_SET_PDEATHSIG = 1
-
-
-def die_with_parent() -> None:
-    """
-    Get SIGTERM from the kernel when the supervisor in ``DCMOTOR_PARENT_PID`` dies.
-
-    Does nothing without that variable (a node started by hand or by ``ros2 launch``).  Exits
-    at once if the parent is already gone (it died between the fork and this call).
-    """
-    parent = os.environ.get(PARENT_ENV)
-    if not parent:
-        return
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG)')
-    if os.getppid() != int(parent):
-        os._exit(128 + signal.SIGTERM)
-
-
-def orphaned() -> bool:
-    """Whether the supervisor that started this process is gone."""
-    parent = os.environ.get(PARENT_ENV)
-    return bool(parent) and os.getppid() != int(parent)
-
-
-def on_stop_signal() -> None:
-    """Call from a stop-signal handler: an orphan gets ``ORPHAN_GRACE`` s, then SIGALRM."""
-    if orphaned():
-        signal.alarm(ORPHAN_GRACE)
-
-
 _STOP = threading.Event()
 
 
@@ -106,14 +64,13 @@ def init(args: list[str] | None = None) -> None:
     Initialise rclpy for a node process: middleware defaults, stop signals to a stop flag.
 
     Use instead of ``rclpy.init`` in a node's ``main``; :func:`spin` returns once SIGINT,
-    SIGTERM or SIGHUP came.  A process of a supervisor also ends when it dies
-    (:func:`die_with_parent`).
+    SIGTERM or SIGHUP came.  A process of a supervisor also ends when it dies (see
+    :mod:`dcmotor_ros.ros.lifetime`).
     """
     configure_middleware()
     _STOP.clear()
     for sig in STOP_SIGNALS:
         signal.signal(sig, _request_stop)
-    die_with_parent()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
