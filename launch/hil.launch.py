@@ -4,7 +4,11 @@
 Launch the HIL loop: motor_sim and pid_controller with the package's config files.
 
 ``ros2 launch dcmotor_ros hil.launch.py [namespace:=rig1] [lockstep:=true]``; without a full ROS
-install, ``dcmotor bringup [--lockstep] [--ns NS]`` does the same.
+install, ``dcmotor bringup [--lockstep] [--ns NS]`` does the same.  The nodes are described as
+:func:`dcmotor_ros.hil.supervisor.rig_commands` builds their command lines (the builder of
+``dcmotor bringup`` and ``dcmotor hil``): the rig's namespace, its ``/clock`` remapped into it,
+the simulator's ``mode`` and the controller's ``use_sim_time`` set from ``lockstep``.  Keep the
+two in step.
 """
 
 import os

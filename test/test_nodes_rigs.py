@@ -81,7 +81,7 @@ def test_two_rigs_do_not_cross_talk(ros_env, tmp_path):
             assert '/motor/velocity' not in topics and '/setpoint' not in topics
             # The loops are independent: their steady commands differ (different speeds).
             assert abs(commands['rig1'][-1] - commands['rig2'][-1]) > 0.2
-        assert proc.stop(signal.SIGINT) == 0, proc.output()
+        assert proc.stop(signal.SIGINT) == 130, proc.output()  # 128 + SIGINT, nodes stopped
         assert 'Traceback' not in proc.output(), proc.output()
         assert proc.count(r'\[rig[12]\.(motor_sim|pid_controller)\]') >= 4
     finally:

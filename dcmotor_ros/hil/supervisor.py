@@ -192,6 +192,7 @@ class Child:
                 out.close()  # the child has its own copy
         self.starts += 1
         self._stopping = False
+        self._sent: set[int] = set()
         self._exited = threading.Event()
         threading.Thread(target=self._wait, args=(self.proc, self._exited), daemon=True,
                          name=f'wait {self.name}').start()
@@ -222,9 +223,15 @@ class Child:
         return self.returncode
 
     def send(self, sig: int = signal.SIGINT) -> None:
-        """Send ``sig`` to its process group if it still runs (an exit asked for)."""
+        """
+        Send ``sig`` to its process group if it still runs (an exit asked for).
+
+        Once per signal and start: a node takes a second stop signal for "now" (or, during
+        the interpreter's finalization, dies of it), so a stop never repeats itself.
+        """
         self._stopping = True
-        if self.alive():
+        if self.alive() and sig not in self._sent:
+            self._sent.add(sig)
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(self.proc.pid, sig)
 
