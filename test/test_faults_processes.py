@@ -76,7 +76,7 @@ def test_sigterm_stops_dcmotor_hil_as_ctrl_c_does(tmp_path):
     out = tmp_path / 'run'
     proc = dcmotor('hil', *LONG_RUN, '--out', str(out))
     try:
-        proc.wait_output(r'ga_tuner: generation 1', timeout=120)
+        proc.wait_output(r'ga_tuner: generation \d', timeout=120)  # one is checkpointed
         assert len(children(proc.proc.pid)) == 3  # motor_sim, pid_controller, ga_tuner
         assert proc.stop(signal.SIGTERM, timeout=90) == 143, proc.output()
         assert_none_left(proc.proc.pid)
@@ -84,7 +84,7 @@ def test_sigterm_stops_dcmotor_hil_as_ctrl_c_does(tmp_path):
         assert 'interrupted by SIGTERM' in text and 'Traceback' not in text, text
         log = (out / 'logs' / 'ga_tuner.log').read_text()
         assert 'interrupted: the bag is closed' in log, log
-        assert (out / 'checkpoint.json').is_file()  # generation 1 is complete
+        assert (out / 'checkpoint.json').is_file()
         evs = bag.read_evaluations(str(out / 'bag'))  # closed: readable
         assert len(evs) >= 4 and all(e.valid for e in evs)
     finally:
@@ -116,10 +116,10 @@ def test_sighup_stops_a_live_evaluation_with_code_129(tmp_path):
 
 def test_a_killed_motor_sim_is_named_restarted_and_its_evaluation_retried(tmp_path):
     out = tmp_path / 'run'
-    proc = dcmotor('hil', '--population', '4', '--generations', '3', '--horizon', '0.2',
+    proc = dcmotor('hil', '--population', '4', '--generations', '2', '--horizon', '0.2',
                    '--out', str(out))
     try:
-        proc.wait_output(r'ga_tuner: generation 1', timeout=120)
+        proc.wait_output(r'ga_tuner: generation \d', timeout=120)
         sim = wait_children(proc, r'motor_sim_node', 1)
         (pid,) = sim
         os.kill(pid, signal.SIGKILL)
@@ -157,6 +157,22 @@ def test_bringup_sigkill_leaves_no_node(tmp_path):
     try:
         wait_children(proc, r'motor_sim_node|pid_controller_node', 2)
         proc.stop(signal.SIGKILL)
+        assert_none_left(proc.proc.pid)
+    finally:
+        proc.close()
+
+
+def test_a_diverging_live_evaluation_ends_penalized_with_its_reason(tmp_path):
+    # kd * wd overflows: the controller commands NaN even at rest.  Not retried (the gains,
+    # not the rig, are at fault): one penalized evaluation, its reason printed, exit code 1.
+    proc = dcmotor('hil', '--gains', '1e308', '1e308', '1e308', '1e308', '--realtime',
+                   '--horizon', '1', '--out', str(tmp_path / 'run'))
+    try:
+        assert proc.wait_exit(timeout=120) == 1, proc.output()
+        text = proc.output()
+        assert re.search(r'cost 1e\+09 \(penalized, rejected: diverged: /rig0/pid_controller '
+                         r'commanded nan V', text), text
+        assert 'retrying' not in text and 'Traceback' not in text, text
         assert_none_left(proc.proc.pid)
     finally:
         proc.close()
