@@ -15,6 +15,7 @@ parameter: one clear line, code 1 or 2).
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -32,6 +33,11 @@ from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
 from dcmotor_ros.ros.params import ROS_KEYS
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.runtime import configure_middleware
+
+#: Seconds the job has to stop (restore the rigs, close the bag) when the node shuts down.
+SHUTDOWN_TIMEOUT = 30.0
+#: Seconds between two notices while the node waits for its job.
+NOTICE = 5.0
 
 PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -189,10 +195,15 @@ class GaTuner(Node):
             pass
 
     def shutdown(self) -> None:
-        """Stop the job (if running) and wait for it to close the bag."""
+        """Stop the job (if running) and wait for it to close the bag (saying so, bounded)."""
         self.stop.set()
-        if self.worker.is_alive():
-            self.worker.join(timeout=30.0)
+        t0 = time.monotonic()
+        while self.worker.is_alive() and time.monotonic() - t0 < SHUTDOWN_TIMEOUT:
+            self.worker.join(timeout=NOTICE)
+            if self.worker.is_alive():
+                self.get_logger().warning(
+                    f'waiting for the job to restore the rigs and close the bag '
+                    f'({time.monotonic() - t0:.0f} s of {SHUTDOWN_TIMEOUT:g} s)')
         if self.recorder_node is not None:
             self.recorder_node.destroy_node()
 

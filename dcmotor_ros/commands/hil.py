@@ -324,7 +324,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
     if interrupted is not None:
         code = sv.exit_code(interrupted)
     if args.quiet:
-        return code
+        return code if code >= 0 else 1
     if code == 0:
         _summary(args.out, wall)
     elif interrupted is not None or code == 130:
@@ -336,7 +336,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
     else:
         print(f'dcmotor hil: the ga_tuner failed ({sv.exit_text(code)}); its last lines:\n'
               + (tuner.tail() if tuner else ''), file=sys.stderr)
-    return code
+    return code if code >= 0 else 1  # a tuner killed by a signal: a failure of the work
 
 
 def _summary(out: str, wall: float) -> None:
