@@ -527,7 +527,7 @@ class RigRunner:
             if now - said >= NOTICE:
                 said = now
                 self.log(f'rig {self.rig}: waiting for {what} ({now - t0:.0f} s of '
-                         f'{timeout:g} s)')
+                         f'{timeout:g} s; {n} messages of the rig so far)')
             self._check_fault()
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
