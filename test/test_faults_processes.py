@@ -18,6 +18,7 @@ import pytest
 from rosutil import NodeProcess, START_TIMEOUT, wait_until
 
 from dcmotor_ros.hil import bag
+from dcmotor_ros.hil import supervisor as sv
 
 pytestmark = pytest.mark.ros
 
@@ -176,3 +177,26 @@ def test_a_diverging_live_evaluation_ends_penalized_with_its_reason(tmp_path):
         assert_none_left(proc.proc.pid)
     finally:
         proc.close()
+
+
+def test_a_rig_process_is_restarted_at_most_max_restarts_times(tmp_path):
+    system = sv.Supervisor(dict(os.environ), str(tmp_path), max_restarts=2, log=lambda t: None)
+    crash = [sys.executable, '-c', 'import os, signal; os.kill(os.getpid(), signal.SIGKILL)']
+    child = system.start('crasher of /r', crash, rig='/r')
+    deaths = []
+
+    def on_death(c: sv.Child, code: int, text: str) -> None:
+        deaths.append(text)
+        if len(deaths) == 3:
+            system.wake()
+
+    system.on_death.append(on_death)
+    try:
+        assert system.serve(lambda c, code: False) == (None, None)
+    finally:
+        system.stop()
+    assert child.starts == 3
+    assert re.fullmatch(r'crasher of /r \(pid \d+\) killed by SIGKILL; restarted \(1/2 '
+                        r'restarts of /r\)', deaths[0]), deaths
+    assert deaths[1].endswith('restarted (2/2 restarts of /r)'), deaths
+    assert deaths[2].endswith('/r restarted 2 times already: left down'), deaths
