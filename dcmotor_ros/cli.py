@@ -15,13 +15,10 @@ import pkgutil
 import sys
 
 from dcmotor_ros import commands
+from dcmotor_ros.commands._args import UsageError
 from dcmotor_ros.core.errors import DcMotorError
 
-__all__ = ['main', 'UsageError']
-
-
-class UsageError(Exception):
-    """A flag or value given on the command line is invalid (exit code 2)."""
+__all__ = ['main', 'build_parser']
 
 
 class _Parser(argparse.ArgumentParser):

@@ -13,7 +13,6 @@ through the live loop instead, without a GA.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -21,7 +20,7 @@ import threading
 import time
 from typing import Any
 
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
@@ -39,20 +38,6 @@ HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune 
 DEMO = {'rigs': 1, 'population': 10, 'generations': 5, 'horizon': 1.0}
 
 
-def _number(kind, low=None, strict=False):
-    def parse(text):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-        if isinstance(v, float) and not math.isfinite(v) or low is not None and (
-                v <= low if strict else v < low):
-            raise argparse.ArgumentTypeError(f'must be {">" if strict else ">="} {low}: '
-                                             f'{text!r}')
-        return v
-    return parse
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the flags of ``dcmotor hil``."""
     d = {k: v[0] for k, v in st.PARAMETERS.items()}
@@ -63,27 +48,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
                         "model, top k re-scored live; 'model': GA on the model only "
                         '(default: hil)')
-    parser.add_argument('--rigs', type=_number(int, 1), default=DEMO['rigs'], metavar='N',
+    parser.add_argument('--rigs', type=number(int, 1), default=DEMO['rigs'], metavar='N',
                         help='simulator + controller pairs, evaluated concurrently (default: 2)')
-    parser.add_argument('--generations', type=_number(int, 1), default=DEMO['generations'],
+    parser.add_argument('--generations', type=number(int, 1), default=DEMO['generations'],
                         metavar='N', help=f'maximum generations (default: '
                         f'{DEMO["generations"]})')
-    parser.add_argument('--population', type=_number(int, 4), default=DEMO['population'],
+    parser.add_argument('--population', type=number(int, 4), default=DEMO['population'],
                         metavar='N', help=f'individuals per generation (default: '
                         f'{DEMO["population"]})')
     parser.add_argument('--profile', choices=PROFILES, default=d['profile'],
                         help='GA profile (default: default)')
-    parser.add_argument('--seed', type=_number(int, 0), default=d['seed'], metavar='N',
+    parser.add_argument('--seed', type=number(int, 0), default=d['seed'], metavar='N',
                         help='GA seed (default: 0)')
-    parser.add_argument('--horizon', type=_number(float, 0, True), default=DEMO['horizon'],
+    parser.add_argument('--horizon', type=number(float, 0, True), default=DEMO['horizon'],
                         metavar='S', help=f'recorded time per evaluation [s] (default: '
                         f'{DEMO["horizon"]:g})')
-    parser.add_argument('--setpoint', type=_number(float), default=d['setpoint'],
+    parser.add_argument('--setpoint', type=number(float), default=d['setpoint'],
                         metavar='RAD_S', help='setpoint step [rad/s] (default: 36.652)')
     parser.add_argument('--bounds', action='append', default=[], metavar='GENE=LO:HI',
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                         'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20')
-    parser.add_argument('--top-k', type=_number(int, 1), default=d['hybrid_top_k'],
+    parser.add_argument('--top-k', type=number(int, 1), default=d['hybrid_top_k'],
                         metavar='K', help='hybrid: individuals re-scored live (default: 3)')
     parser.add_argument('--out', default='hil_results', metavar='DIR',
                         help='results directory (default: hil_results)')
@@ -95,14 +80,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='set the best gains on the controllers at the end')
     parser.add_argument('--resume', metavar='CHECKPOINT',
                         help='continue an interrupted run (DIR/checkpoint.json)')
-    parser.add_argument('--domain-id', type=_number(int, 0), default=None, metavar='N',
+    parser.add_argument('--domain-id', type=number(int, 0), default=None, metavar='N',
                         help='use this ROS domain instead of a free one')
     parser.add_argument('--network', action='store_true',
                         help='allow discovery beyond localhost (default: localhost only)')
-    parser.add_argument('--wait-timeout', type=_number(float, 0, True), default=60.0,
+    parser.add_argument('--wait-timeout', type=number(float, 0, True), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
-    parser.add_argument('--gains', type=_number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
+    parser.add_argument('--gains', type=number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
                         help='evaluate this gain set once on the live loop (no GA)')
     parser.add_argument('--json', metavar='FILE',
                         help='with --gains: write the recorded response and metrics (the JSON '

@@ -13,9 +13,9 @@ import time
 import numpy as np
 
 from dcmotor_ros import report
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import load_config
-from dcmotor_ros.commands.tune import DEFAULTS, _number, add_run_arguments, build, run_ga
+from dcmotor_ros.commands.tune import DEFAULTS, add_run_arguments, build, run_ga
 from dcmotor_ros.core import baseline, metrics
 from dcmotor_ros.core.objective import PAPER_BOUNDS, bound_flags
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', required=True, metavar='DIR',
                         help='write report.md and the figures there')
     add_run_arguments(parser, profile=False)
-    parser.add_argument('--horizon', type=_number(float, 0, True), default=2.0, metavar='S',
+    parser.add_argument('--horizon', type=number(float, 0, True), default=2.0, metavar='S',
                         help='simulated time per evaluation [s] (default: 2)')
     parser.add_argument('--models', default=','.join(metrics.PAPER_MODELS), metavar='LIST',
                         help='comma-separated subset of the paper\'s error models (default: '

@@ -12,21 +12,12 @@ import sys
 
 import numpy as np
 
+from dcmotor_ros.commands._args import finite
 from dcmotor_ros.core import config
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
 
 HELP = 'Simulate a step response of the drive and print its metrics.'
-
-
-def _finite(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'must be finite: {text!r}')
-    return value
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
@@ -64,17 +55,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group('gains (default: the pid_controller config, i.e. the '
                                   'paper\'s ITAE gains)')
     for name, unit in (('kp', 'V/V'), ('ki', '1/s'), ('kd', 's'), ('wd', 'rad/s')):
-        g.add_argument(f'--{name}', type=_finite, metavar='X', help=f'{name} [{unit}]')
-    parser.add_argument('--setpoint', type=_finite, default=DEFAULT_SETPOINT, metavar='RAD_S',
+        g.add_argument(f'--{name}', type=finite, metavar='X', help=f'{name} [{unit}]')
+    parser.add_argument('--setpoint', type=finite, default=DEFAULT_SETPOINT, metavar='RAD_S',
                         help='velocity setpoint step at t = 0 [rad/s] (default: 36.652, the '
                         'paper\'s 1 V command)')
-    parser.add_argument('--horizon', type=_finite, default=2.0, metavar='S',
+    parser.add_argument('--horizon', type=finite, default=2.0, metavar='S',
                         help='simulated time [s] (default: 2)')
-    parser.add_argument('--load-torque', type=_finite, default=0.0, metavar='NM',
+    parser.add_argument('--load-torque', type=finite, default=0.0, metavar='NM',
                         help='load torque step [N m] (default: 0)')
-    parser.add_argument('--load-time', type=_finite, default=0.0, metavar='S',
+    parser.add_argument('--load-time', type=finite, default=0.0, metavar='S',
                         help='time of the load torque step [s] (default: 0)')
-    parser.add_argument('--open-loop', type=_finite, default=None, metavar='VOLTS',
+    parser.add_argument('--open-loop', type=finite, default=None, metavar='VOLTS',
                         help='hold the converter input at VOLTS, no controller')
     add_config_argument(parser)
     parser.add_argument('--json', metavar='FILE', help='write the response and metrics as JSON')

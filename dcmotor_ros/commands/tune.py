@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 import sys
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import add_config_argument, format_metrics, load_config
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
@@ -36,21 +35,6 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-def _number(kind: Callable, low: float | None = None, strict: bool = False) -> Callable:
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'not {"an integer" if kind is int else "a number"}'
-                                             f': {text!r}') from None
-        if not math.isfinite(value) or (low is not None and (value <= low if strict
-                                                             else value < low)):
-            rule = f'{">" if strict else ">="} {low:g}' if low is not None else 'finite'
-            raise argparse.ArgumentTypeError(f'must be {rule}: {text!r}')
-        return value
-    return parse
-
-
 def add_run_arguments(parser: argparse.ArgumentParser, profile: bool = True) -> None:
     """Declare the flags shared by ``tune`` and ``reproduce`` (defaults None = not given)."""
     g = parser.add_argument_group('genetic algorithm')
@@ -59,11 +43,11 @@ def add_run_arguments(parser: argparse.ArgumentParser, profile: bool = True) -> 
                        help="'default' (tournament + SBX + polynomial mutation, (mu+lambda), "
                        "then a bound-projected polish) or 'matlab' (MATLAB ga as the paper ran "
                        "it); default: default")
-    g.add_argument('--seed', type=_number(int, 0), default=None, metavar='N',
+    g.add_argument('--seed', type=number(int, 0), default=None, metavar='N',
                    help='seed of the random generator; same seed, same result (default: 0)')
-    g.add_argument('--population', type=_number(int, 4), default=None, metavar='N',
+    g.add_argument('--population', type=number(int, 4), default=None, metavar='N',
                    help='individuals per generation (default: 50)')
-    g.add_argument('--generations', type=_number(int, 1), default=None, metavar='N',
+    g.add_argument('--generations', type=number(int, 1), default=None, metavar='N',
                    help='maximum generations; the default profile spends population x N '
                    'evaluations (default: 150)')
     add_config_argument(parser)
@@ -78,33 +62,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         f'metrics: {", ".join(metric_names())} (default: itae)')
     parser.add_argument('--constraint', action='append', default=None, metavar='METRIC<=X',
                         help='penalty constraint, e.g. settling_time<=0.5 (repeatable)')
-    parser.add_argument('--max-overshoot', type=_number(float, 0), default=None, metavar='PCT',
+    parser.add_argument('--max-overshoot', type=number(float, 0), default=None, metavar='PCT',
                         help='shorthand for --constraint overshoot<=PCT [%%]')
     add_run_arguments(parser)
     g = parser.add_argument_group('stopping (besides --generations)')
-    g.add_argument('--max-evaluations', type=_number(int, 1), default=None, metavar='N',
+    g.add_argument('--max-evaluations', type=number(int, 1), default=None, metavar='N',
                    help='cap on cost evaluations (default: none)')
-    g.add_argument('--time-limit', type=_number(float, 0, True), default=None, metavar='S',
+    g.add_argument('--time-limit', type=number(float, 0, True), default=None, metavar='S',
                    help='wall-time limit [s], checked after each generation (default: none)')
-    g.add_argument('--target-cost', type=_number(float), default=None, metavar='C',
+    g.add_argument('--target-cost', type=number(float), default=None, metavar='C',
                    help='stop once the best cost is <= C (default: none)')
-    g.add_argument('--stall-generations', type=_number(int, 1), default=None, metavar='N',
+    g.add_argument('--stall-generations', type=number(int, 1), default=None, metavar='N',
                    help='stall window [generations] (default: 50)')
-    g.add_argument('--tolerance', type=_number(float, 0), default=None, metavar='TOL',
+    g.add_argument('--tolerance', type=number(float, 0), default=None, metavar='TOL',
                    help='stall test: average relative change of the best cost over the window '
                    '(default: 1e-6)')
     g = parser.add_argument_group('problem')
     g.add_argument('--bounds', action='append', default=None, metavar='GENE=LO:HI',
                    help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                    'comma-separated or repeated, e.g. --bounds kp=0:20,ki=0:50')
-    g.add_argument('--horizon', type=_number(float, 0, True), default=None, metavar='S',
+    g.add_argument('--horizon', type=number(float, 0, True), default=None, metavar='S',
                    help='simulated time per evaluation [s] (default: 2)')
-    g.add_argument('--setpoint', type=_number(float), default=None, metavar='RAD_S',
+    g.add_argument('--setpoint', type=number(float), default=None, metavar='RAD_S',
                    help='setpoint step at t = 0 [rad/s] (default: 36.652)')
-    g.add_argument('--load-torque', type=_number(float), default=None, metavar='NM',
+    g.add_argument('--load-torque', type=number(float), default=None, metavar='NM',
                    help='load-torque step [N m] at --load-time (disturbance rejection; '
                    'default: 0)')
-    g.add_argument('--load-time', type=_number(float, 0), default=None, metavar='S',
+    g.add_argument('--load-time', type=number(float, 0), default=None, metavar='S',
                    help='time of the load-torque step [s] (default: half the horizon)')
     g.add_argument('--vary', action='append', default=None, metavar='NAME=VALUES',
                    help='robust tuning over plant variants: NAME=V1,V2,... or NAME=+-X%%, NAME '
