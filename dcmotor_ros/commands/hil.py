@@ -344,7 +344,7 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.runner import RigRunner
     from dcmotor_ros.hil.settings import TunerSettings
-    from dcmotor_ros.hil.tuning import metrics_of
+    from dcmotor_ros.core.metrics import metrics_of
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=_no_signals())
     node = rclpy.create_node('dcmotor_hil', context=ctx)

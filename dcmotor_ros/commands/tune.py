@@ -194,18 +194,11 @@ class Progress:
             self.bar.close()
 
 
-def expected_evaluations(config: ga.GAConfig) -> int:
-    """Return the evaluations a run does at most (the progress bar's length)."""
-    if config.budget is not None:
-        return config.budget
-    return config.population + config.max_generations * (config.population - config.elite_count)
-
-
 def run_ga(problem: TuningProblem, config: ga.GAConfig, seed: int, *, quiet: bool,
            label: str = 'tune', checkpoint: str | None = None, meta: dict | None = None,
            resume: ga.GA | None = None) -> ga.GAResult:
     """Run (or continue) the GA with progress output; return its result."""
-    progress = Progress(quiet, expected_evaluations(config), label)
+    progress = Progress(quiet, config.expected_evaluations, label)
     try:
         return ga.minimize(problem, config, np.random.default_rng(seed), callback=progress,
                            checkpoint=checkpoint, meta=meta, ga=resume)

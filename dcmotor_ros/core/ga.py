@@ -165,6 +165,13 @@ class GAConfig:
         nominal = self.population * self.max_generations
         return nominal if self.max_evaluations is None else min(nominal, self.max_evaluations)
 
+    @property
+    def expected_evaluations(self) -> int:
+        """Return the evaluations a run does at most (a progress bar's length)."""
+        if self.budget is not None:
+            return self.budget
+        return self.population + self.max_generations * (self.population - self.elite_count)
+
 
 def make_config(profile: str = 'default', **overrides: Any) -> GAConfig:
     """

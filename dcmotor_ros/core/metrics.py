@@ -28,13 +28,13 @@ The reference is the setpoint in rad/s; the paper's is 183.26 / 5 x command (36.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 __all__ = ['iae', 'ise', 'itae', 'itse', 'overshoot', 'rise_time', 'settling_time',
            'steady_state_error', 'peak', 'peak_time', 'effort', 'step_info', 'METRICS',
-           'PAPER_MODELS', 'evaluate', 'metric_names']
+           'PAPER_MODELS', 'evaluate', 'metric_names', 'metrics_of']
 
 
 def _as2d(a: np.ndarray) -> np.ndarray:
@@ -293,3 +293,26 @@ def step_info(t: np.ndarray, y: np.ndarray, r: np.ndarray,
     if u is not None:
         out['effort'] = effort(t, u)
     return out
+
+
+def metrics_of(resp: Any, row: int = 0) -> dict[str, float]:
+    """
+    Return the :func:`step_info` of one row of a response as plain floats.
+
+    Parameters
+    ----------
+    resp
+        A :class:`~dcmotor_ros.core.simulate.Response` (or anything with ``t``, ``velocity``,
+        ``reference`` and ``voltage``, arrays of shape (R, T)).
+    row
+        The row (individual) to summarize.
+
+    Returns
+    -------
+    dict[str, float]
+        The metrics by name; NaN where a level is never reached.
+
+    """
+    info = step_info(resp.t, resp.velocity[row:row + 1], resp.reference[row:row + 1],
+                     resp.voltage[row:row + 1])
+    return {k: float(v[0]) for k, v in info.items()}

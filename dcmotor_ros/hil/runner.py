@@ -45,6 +45,7 @@ from std_srvs.srv import Trigger
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
 
@@ -312,7 +313,6 @@ class RigRunner:
         rec = self._record_step(gains)
         resp = rec.response(gains)
         cost = float(self.objective.score_response(resp)[0])
-        from .tuning import metrics_of
         ev = Evaluation(generation, individual, gains, cost, rig=self.rig, attempts=attempt,
                         metrics=metrics_of(resp), start_ns=int(rec.stamps[0]),
                         end_ns=int(rec.stamps[-1]), samples=len(rec),

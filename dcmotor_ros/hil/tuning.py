@@ -36,9 +36,9 @@ from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import CheckpointError
-from dcmotor_ros.core.metrics import step_info
+from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, TuningProblem, bound_flags
-from dcmotor_ros.core.simulate import Response, Scenario
+from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.results import tune_record, write_json, write_params_file
 
 from . import settings as st
@@ -46,8 +46,7 @@ from .bag import BagWriter
 from .errors import Interrupted
 from .records import Evaluation, Recording
 
-__all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'metrics_of', 'expected_evaluations',
-           'top_k', 'resumed_settings']
+__all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'top_k', 'resumed_settings']
 
 #: Settings a resumed run takes from its checkpoint (they define the problem and the GA).
 PROBLEM_KEYS = ('fitness', 'profile', 'population_size', 'max_generations', 'stall_generations',
@@ -65,20 +64,6 @@ class LiveScorer(Protocol):
 
     def apply(self, gains: Sequence[float]) -> list[str]:
         """Set gains on every rig's controller; return the problems (empty when all took)."""
-
-
-def metrics_of(resp: Response, row: int = 0) -> dict[str, float]:
-    """Return the step metrics of one response row as plain floats (NaN when not reached)."""
-    info = step_info(resp.t, resp.velocity[row:row + 1], resp.reference[row:row + 1],
-                     resp.voltage[row:row + 1])
-    return {k: float(v[0]) for k, v in info.items()}
-
-
-def expected_evaluations(config: ga.GAConfig) -> int:
-    """Return the evaluations a GA run does at most."""
-    if config.budget is not None:
-        return config.budget
-    return config.population + config.max_generations * (config.population - config.elite_count)
 
 
 def top_k(result: ga.GAResult, k: int) -> np.ndarray:
@@ -259,7 +244,7 @@ class TuningJob:
     # -- the loop -----------------------------------------------------------------------------
 
     def _progress_entry(self, run: ga.GA, entry: dict) -> dict:
-        total = expected_evaluations(self.config)
+        total = self.config.expected_evaluations
         done = run.evaluations
         rate = done / max(run.elapsed, 1e-9)
         eta = 0.0 if run.done else max(total - done, 0) / max(rate, 1e-9)
