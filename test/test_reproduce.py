@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from dcmotor_ros import report
+from dcmotor_ros.outputs import reproduce_report as report
 from dcmotor_ros.cli import main
 from dcmotor_ros.core import baseline
 from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams

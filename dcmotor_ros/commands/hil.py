@@ -27,7 +27,7 @@ from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import parse_bounds
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
-from dcmotor_ros.results import write_json
+from dcmotor_ros.outputs.files import write_json
 
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
 

@@ -12,14 +12,14 @@ import time
 
 import numpy as np
 
-from dcmotor_ros import report
+from dcmotor_ros.outputs import reproduce_report as report
 from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import load_config
 from dcmotor_ros.commands.tune import DEFAULTS, add_run_arguments, build, run_ga
 from dcmotor_ros.core import baseline, metrics
 from dcmotor_ros.core.objective import PAPER_BOUNDS, bound_flags
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
-from dcmotor_ros.results import jsonable, write_json
+from dcmotor_ros.outputs.files import jsonable, write_json
 
 HELP = "Reproduce the paper's study: GA tuning for its five error models, report.md."
 
@@ -159,7 +159,7 @@ def _summary(runs: dict, runtime: float) -> str:
 
 def _figures(out: str, resp, index: dict, models: list, paper: dict, classical: list,
              runs: dict) -> dict:
-    from dcmotor_ros import plots
+    from dcmotor_ros.outputs import plots
     figures = {}
     t, ref = resp.t, resp.reference[:1]
     for m in models:

@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
             json.dump(response_json(resp, metrics, gains), fh)
         print(f'wrote {args.json}', file=sys.stderr)
     if args.plot:
-        from dcmotor_ros.plots import plot_response
+        from dcmotor_ros.outputs.plots import plot_response
         plot_response(args.plot, resp.t, resp.velocity, resp.current, resp.voltage,
                       resp.reference, labels=['measured velocity'], title=what,
                       velocity_true=resp.velocity_true)

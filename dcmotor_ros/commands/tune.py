@@ -21,7 +21,7 @@ from dcmotor_ros.core.metrics import metric_names, step_info
 from dcmotor_ros.core.objective import (AGGREGATES, Objective, TuningProblem, bound_flags,
                                         make_variants, parse_bounds, parse_variation)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
-from dcmotor_ros.results import tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 
 HELP = 'Tune the velocity PID (kp, ki, kd, wd) with the genetic algorithm.'
 
@@ -310,7 +310,7 @@ def print_summary(result: ga.GAResult, settings: dict, objective: str, scenario:
 def write_outputs(out: str, result: ga.GAResult, record: dict, ctrl: cfg.ControllerParams,
                   objective: str, settings: dict, nominal: Any, variants: Any) -> list[str]:
     """Write pid_controller.yaml, result.json, response.png and convergence.png to ``out``."""
-    from dcmotor_ros import plots
+    from dcmotor_ros.outputs import plots
     os.makedirs(out, exist_ok=True)
     tuned = cfg.replace(ctrl, **dict(zip(('kp', 'ki', 'kd', 'wd'),
                                          (float(v) for v in result.x))))

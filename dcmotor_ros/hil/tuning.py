@@ -39,10 +39,10 @@ from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
-from dcmotor_ros.results import tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 
 from . import settings as st
-from .bag import BagWriter
+from .bag import BagWriter, bag_topics
 from .errors import Interrupted
 from .records import Evaluation, Recording
 
@@ -363,11 +363,11 @@ class TuningJob:
             record['apply_problems'] = problems
             self.log('applied the best gains to ' + ', '.join(self.live.rigs) if not problems
                      else 'apply_best: ' + '; '.join(problems))
-        from . import report
+        from dcmotor_ros.outputs import hil_report
         hybrid_model = self.problem.simulate(np.array(
             [[r['gains'][n] for n in GAIN_NAMES] for r in hybrid])) if hybrid else None
-        record['files'] = report.write_outputs(s.output_dir, record, model_resp, rec, hybrid,
-                                               self.bags[-1], hybrid_model)
+        record['files'] = hil_report.write_outputs(s.output_dir, record, model_resp, rec, hybrid,
+                                                   bag_topics(self.bags[-1]), hybrid_model)
         tuned = cfg.replace(self.controller, **dict(zip(GAIN_NAMES, (float(v) for v in gains))))
         header = [f'pid_controller parameters tuned by the ga_tuner (mode {s.mode}, objective '
                   f'{self.objective}, profile {s.profile}, seed {s.seed}):',

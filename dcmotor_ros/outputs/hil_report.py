@@ -18,8 +18,7 @@ import numpy as np
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.simulate import Response
 
-from .bag import bag_topics
-from .records import Recording
+from . import plots
 
 __all__ = ['render', 'write_outputs']
 
@@ -148,8 +147,8 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     return '\n'.join(L)
 
 
-def write_outputs(out: str, doc: dict, model_resp: Response, rec: Recording | None,
-                  hybrid: Sequence[dict], bag_path: str,
+def write_outputs(out: str, doc: dict, model_resp: Response, rec: Any,
+                  hybrid: Sequence[dict], topics: Mapping[str, tuple[str, int]],
                   hybrid_model: Response | None = None) -> dict[str, str]:
     """
     Write ``response.png``, ``convergence.png``, ``model_vs_hil.png`` and ``report.md``.
@@ -163,11 +162,13 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Recording | No
     model_resp : Response
         The model's response of the picked gains.
     rec : Recording or None
-        The live recording of the picked gains (None in model mode).
+        The live recording of the picked gains (a :class:`dcmotor_ros.hil.records.Recording`),
+        None in model mode.
     hybrid : sequence of dict
         Hybrid rows (with their ``_recording``).
-    bag_path : str
-        The run's (last) bag, for the topic table.
+    topics : mapping
+        ``topic -> (message type, message count)`` of the run's (last) bag, for the topic
+        table (:func:`dcmotor_ros.hil.bag.bag_topics`).
     hybrid_model : Response, optional
         The model's responses of the hybrid rows, in their order.
 
@@ -177,7 +178,6 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Recording | No
         ``name -> path`` of the files written.
 
     """
-    from dcmotor_ros import plots
     gains = doc['gains']
     title = (f'{doc["objective"]}: kp={gains["kp"]:.4g} ki={gains["ki"]:.4g} '
              f'kd={gains["kd"]:.4g} wd={gains["wd"]:.4g}')
@@ -202,34 +202,12 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Recording | No
         title=f'{doc["objective"]}, mode {doc["mode"]}, profile {doc["settings"]["profile"]}')
     recs = [(h, h['_recording']) for h in hybrid if h.get('_recording') is not None]
     if recs and hybrid_model is not None:
-        files['overlay'] = _overlay(os.path.join(out, 'model_vs_hil.png'), recs,
-                                    [hybrid.index(h) for h, _ in recs], hybrid_model,
-                                    doc['settings']['setpoint'])
+        files['overlay'] = plots.plot_live_vs_model(
+            os.path.join(out, 'model_vs_hil.png'), recs, [hybrid.index(h) for h, _ in recs],
+            hybrid_model, doc['settings']['setpoint'])
     rel = {k: os.path.basename(v) for k, v in files.items()}
-    text = render(doc, rel, bag_topics(bag_path))
+    text = render(doc, rel, topics)
     files['report.md'] = os.path.join(out, 'report.md')
     with open(files['report.md'], 'w', encoding='utf-8') as fh:
         fh.write(text)
     return files
-
-
-def _overlay(path: str, recs: Sequence[tuple[dict, Recording]], rows: Sequence[int],
-             model: Response, setpoint: float) -> str:
-    """Velocity of each hybrid candidate on the live loop (solid) and on the model (dashed)."""
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
-    for (h, r), i in zip(recs, rows):
-        n = min(r.t.size, model.t.size)
-        line, = ax.plot(r.t[:n], r.velocity[:n], label=f'#{i} live loop ({r.rig})')
-        ax.plot(model.t[:n], model.velocity[i, :n], '--', color=line.get_color(), lw=1.0,
-                label=f'#{i} model')
-    ax.plot(model.t, np.full(model.t.size, setpoint), 'k:', lw=1.0, label='setpoint')
-    ax.set_xlabel('time [s]')
-    ax.set_ylabel('velocity [rad/s]')
-    ax.set_title('hybrid: top candidates, model (dashed) vs live loop (solid)')
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc='lower right', fontsize='small', ncol=2)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

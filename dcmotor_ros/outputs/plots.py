@@ -9,7 +9,7 @@ Kept out of the core so that the core does not import matplotlib.
 from __future__ import annotations
 
 import os
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ['plot_response', 'plot_velocity_overlay', 'plot_convergence',
-           'plot_convergence_grid']
+           'plot_convergence_grid', 'plot_live_vs_model']
 
 
 def plot_response(path: str | os.PathLike, t: np.ndarray, velocity: np.ndarray,
@@ -166,3 +166,28 @@ def plot_convergence_grid(path: str | os.PathLike,
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return os.fspath(path)
+
+
+def plot_live_vs_model(path: str, recs: Sequence[tuple[dict, Any]], rows: Sequence[int],
+                       model: Any, setpoint: float) -> str:
+    """
+    Plot the velocity of each hybrid candidate on the live loop (solid) and the model (dashed).
+
+    ``recs`` pairs each candidate's row with its live recording, ``rows`` are their rows in the
+    model's response ``model``.
+    """
+    fig, ax = plt.subplots(figsize=(8, 4.5), constrained_layout=True)
+    for (h, r), i in zip(recs, rows):
+        n = min(r.t.size, model.t.size)
+        line, = ax.plot(r.t[:n], r.velocity[:n], label=f'#{i} live loop ({r.rig})')
+        ax.plot(model.t[:n], model.velocity[i, :n], '--', color=line.get_color(), lw=1.0,
+                label=f'#{i} model')
+    ax.plot(model.t, np.full(model.t.size, setpoint), 'k:', lw=1.0, label='setpoint')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('velocity [rad/s]')
+    ax.set_title('hybrid: top candidates, model (dashed) vs live loop (solid)')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='lower right', fontsize='small', ncol=2)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
