@@ -23,17 +23,14 @@ from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
 from dcmotor_ros.ros.params import ROS_KEYS
+from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
-
-PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class GaTuner(Node):

@@ -25,7 +25,7 @@ from rclpy.signals import SignalHandlerOptions
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.simulate import Scenario, simulate
-from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
+from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing
 from dcmotor_ros.hil.processes import rig_commands

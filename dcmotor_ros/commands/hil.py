@@ -147,7 +147,7 @@ class _Progress:
         rclpy.init(context=self.context, signal_handler_options=_no_signals())
         from diagnostic_msgs.msg import DiagnosticStatus
         from rclpy.executors import SingleThreadedExecutor
-        from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
+        from dcmotor_ros.ros.qos import PROGRESS_QOS
         self.node = rclpy.create_node('dcmotor_hil_progress', context=self.context,
                                       start_parameter_services=False)
         self.node.create_subscription(DiagnosticStatus, '/ga_tuner/progress', self._on_msg,

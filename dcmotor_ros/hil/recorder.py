@@ -37,10 +37,11 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+
+from dcmotor_ros.ros.qos import matching_qos
 
 from .settings import rig_topic
 
@@ -181,11 +182,7 @@ class Recorder:
             if not infos:
                 missing.append(self.topic(name))
                 continue
-            best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                              for i in infos)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
-                             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
-                             else ReliabilityPolicy.RELIABLE)
+            qos = matching_qos(infos, self._depth)
             with self._lock:
                 self._subs[name] = self.node.create_subscription(
                     msg_type, self.topic(name), lambda _: None, qos, raw=True)

@@ -37,7 +37,6 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -48,6 +47,7 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros.qos import STEP_SETPOINT_QOS
 
 from .errors import Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
@@ -111,9 +111,8 @@ class RigRunner:
         self.sim_params = AsyncParameterClient(node, self.simulator)
         self.reset_sim = node.create_client(Trigger, f'{self.simulator}/reset')
         self.reset_ctrl = node.create_client(Trigger, f'{self.controller}/reset')
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'), qos)
+        self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
+                                                  STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)
         self.period_ns = 1_000_000
         self.lockstep = True

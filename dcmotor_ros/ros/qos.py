@@ -14,12 +14,20 @@ is the only useful one in real time and the only one in flight in lockstep.
   (``ros2 topic echo``, bag recorders) are compatible.
 - Commands (``motor/voltage_command``, ``motor/load_torque``, ``setpoint``) are ``VOLATILE``:
   a stale command is never replayed into a new tick, and any reliable publisher matches.
+- The step-test runner's ``setpoint`` publisher (``STEP_SETPOINT_QOS``) keeps its one pending
+  step (``TRANSIENT_LOCAL``, depth 1); the command subscribers, volatile, match it.
+- ``ga_tuner/progress`` (``PROGRESS_QOS``) keeps the last 10 reports for a late listener.
+- The bag recorder subscribes with the reliability of the publishers it finds
+  (:func:`matching_qos`), so that a best-effort publisher is recorded too.
 """
+
+from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
-           'COMMAND_SUB_QOS', 'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'recorder_qos']
+           'COMMAND_SUB_QOS', 'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS',
+           'PROGRESS_QOS', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
@@ -38,6 +46,8 @@ COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
+STEP_SETPOINT_QOS = _profile(1, latched=True)
+PROGRESS_QOS = _profile(10, latched=True)
 
 
 def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
@@ -55,3 +65,28 @@ def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
 
     """
     return _profile(depth, latched)
+
+
+def matching_qos(publishers: Iterable, depth: int) -> QoSProfile:
+    """
+    Return a volatile ``KEEP_LAST`` QoS whose reliability matches every publisher of a topic.
+
+    Parameters
+    ----------
+    publishers : iterable of rclpy.topic_endpoint_info.TopicEndpointInfo
+        The topic's publishers (``node.get_publishers_info_by_topic``).
+    depth : int
+        Samples the subscriber may queue.
+
+    Returns
+    -------
+    QoSProfile
+        ``BEST_EFFORT`` when any publisher is best effort (a reliable reader would not match
+        it), else ``RELIABLE``.
+
+    """
+    best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                      for i in publishers)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                      else ReliabilityPolicy.RELIABLE)
