@@ -32,8 +32,6 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -41,6 +39,7 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
+from dcmotor_ros.ros.session import Session  # noqa: E402
 
 EXECUTORS = ('events', 'single')
 PERIOD_NS = 1_000_000
@@ -86,12 +85,9 @@ class _Probe:
     """Records (source timestamp, value) of topics; spins only inside :meth:`spin_for`."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = Node('bench_probe', context=self.context)
         # The probe takes message info (source timestamps): SingleThreadedExecutor.
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.session = Session('single')
+        self.node = self.session.add_node('bench_probe')
 
     def record(self, msg_type, topic: str, qos) -> list:
         out: list = []
@@ -104,18 +100,16 @@ class _Probe:
         while not predicate():
             if time.monotonic() > deadline:
                 return False
-            self.executor.spin_once(timeout_sec=0.05)
+            self.session.spin_once(0.05)
         return True
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.05)
+            self.session.spin_once(0.05)
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 def _nodes(executor: str, lockstep: bool) -> list:

@@ -63,36 +63,18 @@ def model_rate(horizon: float, seconds: float = 3.0) -> float:
 
 
 class Session:
-    """An rclpy context of this process in the benchmark's domain, spun in a thread."""
+    """An rclpy session of this process in the benchmark's domain, spun in a thread."""
 
     def __init__(self) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-        self.rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('bench_tuner', context=self.context)
-        self.rec = rclpy.create_node('bench_tuner_recorder', context=self.context,
-                                     start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        from dcmotor_ros.ros.session import Session as RosSession
+        self.session = RosSession('single')
+        self.node = self.session.add_node('bench_tuner')
+        self.rec = self.session.add_node('bench_tuner_recorder', spun=False,
+                                         start_parameter_services=False)
+        self.session.start()
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.rec.destroy_node()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,

@@ -19,13 +19,8 @@ import tempfile
 import time
 from typing import Any, Callable, Iterator
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
-from rclpy.node import Node
-
 from dcmotor_ros.ros.client import NodeClient
+from dcmotor_ros.ros.session import Session
 
 #: Generous timeouts: a loaded 2-core CI machine, numba caches possibly cold.
 START_TIMEOUT = 60.0
@@ -158,12 +153,9 @@ class Probe:
     """
 
     def __init__(self, name: str = 'probe', namespace: str = '') -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = Node(name, namespace=namespace, context=self.context)
-        self.executor = EventsExecutor(context=self.context) if EXECUTOR == 'events' else \
-            SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.session = Session(EXECUTOR)
+        self.context, self.executor = self.session.context, self.session.executor
+        self.node = self.session.add_node(name, namespace=namespace)
         self.subscriptions: dict = {}
 
     def __enter__(self) -> 'Probe':
@@ -174,13 +166,11 @@ class Probe:
 
     def close(self) -> None:
         """Destroy the node and shut the context down."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
     def spin(self, seconds: float = 0.05) -> None:
         """Process callbacks for up to ``seconds`` (one wait of the executor)."""
-        self.executor.spin_once(timeout_sec=seconds)
+        self.session.spin_once(seconds)
 
     def wait(self, predicate: Callable[[], bool], what: str, timeout: float = TIMEOUT,
              alive: NodeProcess | None = None) -> None:

@@ -11,25 +11,21 @@ Waits are on conditions with timeouts, never on bare sleeps.
 import json
 import signal
 import sys
-import threading
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.simulate import Scenario, simulate
-from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing
 from dcmotor_ros.hil.processes import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
+from dcmotor_ros.ros.qos import PROGRESS_QOS
+from dcmotor_ros.ros.session import Session
 from rosutil import NodeProcess, Probe
 
 PAPER = (9.917, 7.689, 3.804, 2.019)
@@ -63,24 +59,15 @@ def rig0(ros_env):
 
 
 class Live:
-    """This test's own rclpy context: a node spun in a thread, and a recorder node."""
+    """This test's own rclpy session: a node spun in a thread, and a recorder node."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('tuner_test', context=self.context)
-        self.rec = rclpy.create_node('tuner_test_recorder', context=self.context,
-                                     start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stop = threading.Event()
+        self.session = Session('single')
+        self.node = self.session.add_node('tuner_test')
+        self.rec = self.session.add_node('tuner_test_recorder', spun=False,
+                                         start_parameter_services=False)
         self.runners = []
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        self.session.start()
 
     def runner(self, rig, controller='/pid_controller', horizon=0.3, wait_timeout=60.0):
         r = RigRunner(self.node, self.rec, rig, '/motor_sim', controller,
@@ -92,12 +79,7 @@ class Live:
     def close(self) -> None:
         for r in self.runners:
             r.close()
-        self.stop.set()
-        self.thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.rec.destroy_node()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 @pytest.fixture(scope='module')

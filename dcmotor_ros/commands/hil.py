@@ -135,34 +135,17 @@ class _Progress:
         self.quiet = quiet
         self.bar = None
         self.last: dict[str, str] = {}
-        self._stop = threading.Event()
-        self._thread = None
         if quiet:
             return
-        import rclpy
-        from rclpy.context import Context
         _adopt(env)
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=_no_signals())
         from diagnostic_msgs.msg import DiagnosticStatus
-        from rclpy.executors import SingleThreadedExecutor
         from dcmotor_ros.ros.qos import PROGRESS_QOS
-        self.node = rclpy.create_node('dcmotor_hil_progress', context=self.context,
-                                      start_parameter_services=False)
-        self.node.create_subscription(DiagnosticStatus, '/ga_tuner/progress', self._on_msg,
-                                      PROGRESS_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - context shut down
-                return
+        from dcmotor_ros.ros.session import Session
+        self.session = Session('single', period=0.1)
+        node = self.session.add_node('dcmotor_hil_progress', start_parameter_services=False)
+        node.create_subscription(DiagnosticStatus, '/ga_tuner/progress', self._on_msg,
+                                 PROGRESS_QOS)
+        self.session.start()
 
     def _on_msg(self, msg: Any) -> None:
         kv = {v.key: v.value for v in msg.values}
@@ -189,14 +172,9 @@ class _Progress:
     def close(self) -> None:
         if self.quiet:
             return
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        self.session.close(timeout=2.0)
         if self.bar is not None:
             self.bar.close()
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 def _adopt(env: dict) -> None:
@@ -207,11 +185,6 @@ def _adopt(env: dict) -> None:
             os.environ[key] = env[key]
         else:
             os.environ.pop(key, None)
-
-
-def _no_signals():
-    from rclpy.signals import SignalHandlerOptions
-    return SignalHandlerOptions.NO
 
 
 def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
@@ -336,25 +309,19 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     system = _System(args.out, env)
     rigs = system.start_rigs(1, not args.realtime)
     _adopt(env)
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from dcmotor_ros.core.metrics import metrics_of
     from dcmotor_ros.core.objective import Objective
     from dcmotor_ros.core.simulate import Scenario, simulate
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.runner import RigRunner
     from dcmotor_ros.hil.settings import TunerSettings
-    from dcmotor_ros.core.metrics import metrics_of
-    ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=_no_signals())
-    node = rclpy.create_node('dcmotor_hil', context=ctx)
-    rec_node = rclpy.create_node('dcmotor_hil_recorder', context=ctx,
-                                 start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
+    from dcmotor_ros.ros.session import Session
+    session = Session('single')
+    node = session.add_node('dcmotor_hil')
+    rec_node = session.add_node('dcmotor_hil_recorder', spun=False,
+                                start_parameter_services=False)
     stop = threading.Event()
-    spin = threading.Thread(target=lambda: _spin(executor, stop), daemon=True)
-    spin.start()
+    session.start()
     objective = Objective.parse(args.fitness)
     scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
     runner = RigRunner(node, rec_node, rigs[0], '/motor_sim', '/pid_controller', scenario,
@@ -389,17 +356,5 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     finally:
         stop.set()
         runner.close()
-        spin.join(timeout=2.0)
-        executor.shutdown()
-        rec_node.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        session.close(timeout=2.0)
         system.stop()
-
-
-def _spin(executor: Any, stop: threading.Event) -> None:
-    while not stop.is_set():
-        try:
-            executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - context shut down
-            return

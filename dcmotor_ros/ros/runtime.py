@@ -25,6 +25,7 @@ import sys
 from typing import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -68,14 +69,18 @@ def init(args: list[str] | None = None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
-def make_executor(kind: str | None = None) -> Executor:
-    """Return the executor ``kind`` (default: ``$DCMOTOR_EXECUTOR`` or ``DEFAULT_EXECUTOR``)."""
+def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
+    """
+    Return the executor ``kind`` (default: ``$DCMOTOR_EXECUTOR`` or ``DEFAULT_EXECUTOR``).
+
+    ``context`` is the context it waits in (default: rclpy's global one).
+    """
     kind = kind or os.environ.get('DCMOTOR_EXECUTOR', DEFAULT_EXECUTOR)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == 'single':
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     raise ValueError(f'DCMOTOR_EXECUTOR: must be one of {", ".join(EXECUTORS)}, got {kind!r}')
 
 
