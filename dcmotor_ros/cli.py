@@ -4,7 +4,8 @@
 The ``dcmotor`` command: simulate, tune, reproduce the paper, run the HIL system.
 
 Each subcommand lives in :mod:`dcmotor_ros.commands`.  Bad flags or values print one clear line
-and exit with code 2; a failure of the work itself exits with code 1.
+and exit with code 2; a failure of the work itself (another :class:`DcMotorError`) exits with
+code 1, an interruption with 130.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 
 from dcmotor_ros import commands
 from dcmotor_ros.commands._args import UsageError
-from dcmotor_ros.core.errors import DcMotorError
+from dcmotor_ros.core.errors import CheckpointError, ConfigError, DcMotorError, Interrupted
 
 __all__ = ['main', 'build_parser']
 
@@ -49,15 +50,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except UsageError as exc:
+    except (UsageError, ConfigError, CheckpointError, ValueError) as exc:
         print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
         return 2
-    except (DcMotorError, ValueError) as exc:
-        print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         print(f'dcmotor {args.command}: interrupted', file=sys.stderr)
         return 130
+    except DcMotorError as exc:
+        print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
+        return 1
 
 
 if __name__ == '__main__':

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -250,7 +251,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
         while tuner.alive():
             try:
                 tuner.proc.wait(0.2)
-            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+            except subprocess.TimeoutExpired:
                 pass
         code = tuner.proc.returncode
     except KeyboardInterrupt:
@@ -259,7 +260,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
             tuner.send(signal.SIGINT)
             try:
                 code = tuner.proc.wait(60.0)
-            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+            except subprocess.TimeoutExpired:
                 tuner.stop(signal.SIGKILL)
                 code = 130
     finally:

@@ -1,17 +1,20 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Exceptions raised by the numerical core.
+Exceptions of dcmotor_ros: every one derives from :class:`DcMotorError`.
 
 The core never logs and never exits; it raises one of these and lets the caller (a node, the
-`dcmotor` command) turn it into a log line, a rejected parameter set or an exit code.
+`dcmotor` command) turn it into a log line, a rejected parameter set or an exit code.  Each
+error also subclasses the built-in it stands for (as python-control's do), so that
+``except ValueError`` still catches a :class:`ConfigError`.  The errors of the ROS side
+(:mod:`dcmotor_ros.ros.client`, :mod:`dcmotor_ros.hil.errors`) are rooted here too.
 """
 
-__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError']
+__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError', 'Interrupted']
 
 
 class DcMotorError(Exception):
-    """Base class of every error the core raises."""
+    """Base class of every error of dcmotor_ros."""
 
 
 class ConfigError(DcMotorError, ValueError):
@@ -20,3 +23,7 @@ class ConfigError(DcMotorError, ValueError):
 
 class CheckpointError(DcMotorError):
     """A GA checkpoint file cannot be read or does not match the run it should continue."""
+
+
+class Interrupted(DcMotorError):
+    """The run was stopped from outside (SIGINT, SIGTERM, shutdown) before it finished."""

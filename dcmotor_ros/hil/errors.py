@@ -1,19 +1,17 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
-"""Why a live evaluation or a tuning run did not go through."""
+"""Why a live evaluation or a tuning run did not go through (all rooted in DcMotorError)."""
+
+from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
 __all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController']
 
 
-class Interrupted(Exception):
-    """The run was stopped from outside (SIGINT, SIGTERM, shutdown) before it finished."""
-
-
-class RigFault(Exception):
+class RigFault(DcMotorError, RuntimeError):
     """One attempt failed because of the rig (gap, lost samples, no answer); retry it."""
 
 
-class RigMissing(Exception):
+class RigMissing(DcMotorError, LookupError):
     """A rig's nodes are not there (after waiting); ``missing`` names what is missing."""
 
     def __init__(self, message: str, missing: list | tuple = ()) -> None:
@@ -21,5 +19,5 @@ class RigMissing(Exception):
         self.missing = list(missing)
 
 
-class NotAController(Exception):
+class NotAController(DcMotorError, TypeError):
     """The target node does not declare kp, ki, kd and wd: the tuner refuses to write to it."""

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import collections
 import threading
-import time
 from typing import Callable, Sequence
 
 import numpy as np
 
 from dcmotor_ros.core.objective import PENALTY
+from dcmotor_ros.ros.client import STOP_CHECK
 
 from .bag import BagWriter
 from .records import Evaluation, Recording
@@ -77,7 +77,9 @@ class RigPool:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         todo = collections.deque((i, 1, []) for i in range(X.shape[0]))
         results: list = [None] * X.shape[0]
-        lock = threading.Lock()
+        # Guards todo, results and in_flight; notified whenever an attempt ends (a result in,
+        # a retry queued, an error), which is all an idle worker waits for.
+        lock = threading.Condition()
         errors: list[BaseException] = []
         alive = {r.rig: True for r in self.runners}
 
@@ -91,18 +93,16 @@ class RigPool:
         in_flight = [0]
 
         def worker(runner: RigRunner) -> None:
-            while not self.stop.is_set():
+            while True:
                 with lock:
-                    if todo:
-                        item = todo.popleft()
-                        in_flight[0] += 1
-                    elif in_flight[0] == 0:
+                    # Another rig's evaluation may still come back for a retry; the bound only
+                    # serves to notice ``stop``.
+                    while not todo and in_flight[0] and not self.stop.is_set():
+                        lock.wait(STOP_CHECK)
+                    if self.stop.is_set() or not todo:
                         return
-                    else:
-                        item = None
-                if item is None:
-                    time.sleep(0.01)  # another rig's evaluation may still come back
-                    continue
+                    item = todo.popleft()
+                    in_flight[0] += 1
                 try:
                     if not self._attempt(runner, item, X, generation, todo, finish, lock):
                         return
@@ -114,6 +114,7 @@ class RigPool:
                 finally:
                     with lock:
                         in_flight[0] -= 1
+                        lock.notify_all()
                 if not runner.healthy:
                     try:
                         runner.wait_ready(self.stop)
@@ -147,7 +148,7 @@ class RigPool:
         return results
 
     def _attempt(self, runner: RigRunner, item: tuple, X: np.ndarray, generation: int,
-                 todo: collections.deque, finish: Callable, lock: threading.Lock) -> bool:
+                 todo: collections.deque, finish: Callable, lock: threading.Condition) -> bool:
         """Run one attempt of one evaluation on ``runner``; False when interrupted."""
         i, attempt, reasons = item
         gains = X[i]

@@ -41,6 +41,7 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from dcmotor_ros.core.errors import DcMotorError
 from dcmotor_ros.ros.qos import matching_qos
 
 from .settings import rig_topic
@@ -54,7 +55,7 @@ TOPICS = {'motor/velocity': Float64, 'motor/current': Float64,
 _SIM_TOPICS = ('motor/velocity', 'motor/current', 'motor/joint_states')
 
 
-class RecordingError(Exception):
+class RecordingError(DcMotorError, RuntimeError):
     """The recording of a window is unfit; the message says why."""
 
 

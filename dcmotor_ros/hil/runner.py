@@ -35,11 +35,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64
-from std_srvs.srv import Trigger
 
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
@@ -47,6 +44,7 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
 from dcmotor_ros.ros.qos import STEP_SETPOINT_QOS
 
 from .errors import Interrupted, NotAController, RigFault, RigMissing
@@ -65,6 +63,8 @@ HEARTBEAT_PERIOD = 3.0
 REPAIR_WAIT = HEARTBEAT_PERIOD + 2.0
 #: Seconds without any tick before a rig counts as stopped.
 STALL = HEARTBEAT_PERIOD + 3.0
+#: Bound of each parameter or reset call to a rig's node, s.
+CALL_TIMEOUT = 5.0
 
 
 class RigRunner:
@@ -107,10 +107,8 @@ class RigRunner:
         self.wait_timeout = wait_timeout
         self.stop = stop or threading.Event()
         self.log = log
-        self.params = AsyncParameterClient(node, self.controller)
-        self.sim_params = AsyncParameterClient(node, self.simulator)
-        self.reset_sim = node.create_client(Trigger, f'{self.simulator}/reset')
-        self.reset_ctrl = node.create_client(Trigger, f'{self.controller}/reset')
+        self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop)
+        self.sim_params = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop)
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
                                                   STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)
@@ -132,11 +130,10 @@ class RigRunner:
         names = {(ns.rstrip('/') + '/' + n) for n, ns in
                  self.node.get_node_names_and_namespaces()}
         out = [n for n in (self.simulator, self.controller) if n not in names]
-        for client, what in ((self.reset_sim, f'{self.simulator}/reset'),
-                             (self.reset_ctrl, f'{self.controller}/reset')):
-            if not client.service_is_ready() and what.rsplit('/', 1)[0] not in out:
-                out.append(what)
-        if not self.params.services_are_ready() and self.controller not in out:
+        for client in (self.sim_params, self.params):
+            if not client.reset_ready() and client.target not in out:
+                out.append(f'{client.target}/reset')
+        if not self.params.parameter_services_ready() and self.controller not in out:
             out.append(f'{self.controller} parameter services')
         if not out:
             out += self.recorder.ensure_subscriptions()
@@ -215,29 +212,20 @@ class RigRunner:
 
     # -- services ------------------------------------------------------------------------------
 
-    def _wait(self, future: Any, timeout: float, what: str, interruptible: bool = True) -> Any:
-        t0 = time.monotonic()
-        while not future.done():
-            if interruptible and self.stop.is_set():
-                future.cancel()
-                raise Interrupted('stopped')
-            if time.monotonic() - t0 > timeout:
-                future.cancel()
-                self.healthy = False
-                raise RigFault(f'{what}: no answer within {timeout:g} s')
-            time.sleep(0.001)
-        if future.exception() is not None:
+    def _call(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """Make one call of a :class:`NodeClient`; a missing or failed answer is a rig fault."""
+        try:
+            return call(*args, **kwargs)
+        except (NoAnswer, CallFailed) as exc:
             self.healthy = False
-            raise RigFault(f'{what}: {future.exception()}')
-        return future.result()
+            raise RigFault(str(exc)) from None
 
-    def _get(self, client: AsyncParameterClient, names: Sequence[str]) -> dict:
-        listed = self._wait(client.list_parameters(), 5.0, 'list_parameters').result.names
+    def _get(self, client: NodeClient, names: Sequence[str]) -> dict:
+        listed = self._call(client.list_parameters)
         have = [n for n in names if n in listed]
         if not have:
             return {}
-        values = self._wait(client.get_parameters(have), 5.0, 'get_parameters').values
-        return {n: Parameter.from_parameter_msg(_msg(n, v)).value for n, v in zip(have, values)}
+        return self._call(client.get_parameters, have)
 
     def verify(self) -> None:
         """
@@ -249,14 +237,12 @@ class RigRunner:
             Naming the node and what it lacks.
 
         """
-        listed = set(self._wait(self.params.list_parameters(), 5.0,
-                                'list_parameters').result.names)
+        listed = set(self._call(self.params.list_parameters))
         lacking = [n for n in GAIN_NAMES if n not in listed]
         if lacking:
             raise NotAController(f'{self.controller} does not declare {", ".join(lacking)}: it is '
                                  'not a pid_controller; refusing to write gains into it')
-        desc = self._wait(self.params.describe_parameters(list(GAIN_NAMES)), 5.0,
-                          'describe_parameters').descriptors
+        desc = self._call(self.params.describe_parameters, GAIN_NAMES)
         wrong = [d.name for d in desc if d.type != ParameterType.PARAMETER_DOUBLE]
         if wrong:
             raise NotAController(f'{self.controller}: {", ".join(wrong)} not of type double: it '
@@ -270,15 +256,14 @@ class RigRunner:
 
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
-        params = [Parameter(n, Parameter.Type.DOUBLE, float(v)) for n, v in zip(GAIN_NAMES, gains)]
-        res = self._wait(self.params.set_parameters_atomically(params), 5.0,
-                         'set_parameters_atomically').result
+        res = self._call(self.params.set_parameters_atomically,
+                         {n: float(v) for n, v in zip(GAIN_NAMES, gains)})
         return bool(res.successful), res.reason
 
-    def _trigger(self, client: Any, what: str) -> None:
-        res = self._wait(client.call_async(Trigger.Request()), 5.0, what)
+    def _reset(self, client: NodeClient) -> None:
+        res = self._call(client.reset)
         if not res.success:
-            raise RigFault(f'{what}: {res.message}')
+            raise RigFault(f'{client.target}/reset: {res.message}')
 
     # -- one evaluation ------------------------------------------------------------------------
 
@@ -374,22 +359,21 @@ class RigRunner:
         rec = self.recorder
         try:
             self._hold(True)
-            self._trigger(self.reset_ctrl, f'{self.controller}/reset')
+            self._reset(self.params)
             self._wait_zero_commands()
-            self._trigger(self.reset_sim, f'{self.simulator}/reset')
+            self._reset(self.sim_params)
             self._wait_commands(rec.count('motor/voltage_command') + 2)
-            self._trigger(self.reset_ctrl, f'{self.controller}/reset')
+            self._reset(self.params)
         finally:
             self._hold(False)
 
     def _hold(self, on: bool) -> None:
         values = (0.0, 0.0) if on else self._current_gains
-        params = [Parameter(n, Parameter.Type.DOUBLE, float(v))
-                  for n, v in zip(('current_kp', 'current_ki'), values)]
         # Releasing the hold is not interruptible: a stopped tuner must not leave it on.
-        res = self._wait(self.params.set_parameters_atomically(params), 5.0,
-                         'set_parameters_atomically (current loop hold)',
-                         interruptible=on).result
+        res = self._call(self.params.set_parameters_atomically,
+                         {n: float(v) for n, v in zip(('current_kp', 'current_ki'), values)},
+                         what='set_parameters_atomically (current loop hold)',
+                         interruptible=on)
         if not res.successful:
             raise RigFault(f'{self.controller}: current loop hold refused: {res.reason}')
 
@@ -553,8 +537,3 @@ def _first(a: Any) -> float:
 def _duration(seconds: float):
     from rclpy.duration import Duration
     return Duration(nanoseconds=int(seconds * 1e9))
-
-
-def _msg(name: str, value: Any):
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    return ParameterMsg(name=name, value=value)

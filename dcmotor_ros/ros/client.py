@@ -3,25 +3,44 @@
 """
 A synchronous client of another node's parameter services and ``~/reset``.
 
-What ``ros2 param set`` and ``ros2 service call`` do, from Python: tests and the tuner drive
-the live nodes through it, never through the nodes' internals.  Every call waits on its future
-with a timeout by spinning the caller's executor.
+What ``ros2 param set`` and ``ros2 service call`` do, from Python: the tests and the tuner
+drive the live nodes through it, never through the nodes' internals.  Every call waits on its
+future with a bound, in one of two ways:
+
+* with an ``executor`` (a test's probe, spun on demand): the call spins it until the answer;
+* without (the caller's node is spun by a thread of its own, e.g. a
+  :class:`~dcmotor_ros.ros.session.Session`): the call waits on an event that the future's done
+  callback sets, and looks at the ``stop`` flag, if any, every :data:`STOP_CHECK` s.
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+import threading
+import time
+from typing import Any, Mapping, Sequence
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
-
 from std_srvs.srv import Trigger
 
-__all__ = ['NodeClient']
+from dcmotor_ros.core.errors import DcMotorError, Interrupted
+
+__all__ = ['NodeClient', 'NoAnswer', 'CallFailed', 'Interrupted', 'STOP_CHECK']
+
+#: Longest wait, s, before a threaded call looks at its stop flag again.
+STOP_CHECK = 0.1
+
+
+class NoAnswer(DcMotorError, TimeoutError):
+    """A remote node did not answer a call within its bound; the message names the call."""
+
+
+class CallFailed(DcMotorError, RuntimeError):
+    """A call to a remote node ended with an error; the message names the call."""
 
 
 class NodeClient:
@@ -34,48 +53,118 @@ class NodeClient:
         The caller's node (creates the service clients).
     target : str
         Fully qualified name of the remote node, e.g. ``/rig1/pid_controller``.
-    executor : rclpy.executors.Executor
-        Executor spinning ``node``; spun while a call is pending.
+    executor : rclpy.executors.Executor, optional
+        Executor spinning ``node``, spun while a call is pending; None when another thread
+        spins ``node``.
     timeout : float
         Seconds to wait for the services and for each answer.
+    stop : threading.Event, optional
+        Set from outside to abandon a pending call (it raises :class:`Interrupted`).
+
+    Raises
+    ------
+    NoAnswer
+        From a call without an answer within ``timeout`` s (the message names the target and
+        the call).
+    CallFailed
+        From a call whose future ended with an exception.
 
     """
 
-    def __init__(self, node: Node, target: str, executor: Executor,
-                 timeout: float = 10.0) -> None:
+    def __init__(self, node: Node, target: str, executor: Executor | None = None,
+                 timeout: float = 10.0, stop: threading.Event | None = None) -> None:
         self.target = target
+        self.timeout = timeout
         self._executor = executor
-        self._timeout = timeout
+        self._stop = stop
         self._params = AsyncParameterClient(node, target)
         self._reset = node.create_client(Trigger, f'{target}/reset')
 
+    # -- presence ----------------------------------------------------------------------------
+
+    def parameter_services_ready(self) -> bool:
+        """Return whether the remote parameter services are available now."""
+        return self._params.services_are_ready()
+
+    def reset_ready(self) -> bool:
+        """Return whether the remote ``~/reset`` is available now."""
+        return self._reset.service_is_ready()
+
     def wait_ready(self) -> None:
         """Wait until the remote parameter services and ``~/reset`` are available."""
-        if not (self._params.wait_for_services(self._timeout) and
-                self._reset.wait_for_service(self._timeout)):
-            raise TimeoutError(f'{self.target}: services not available after {self._timeout} s')
+        if not (self._params.wait_for_services(self.timeout) and
+                self._reset.wait_for_service(self.timeout)):
+            raise NoAnswer(f'{self.target}: services not available after {self.timeout} s')
 
-    def _result(self, future: Future) -> Any:
-        self._executor.spin_until_future_complete(future, self._timeout)
+    # -- waiting -----------------------------------------------------------------------------
+
+    def result(self, future: Future, what: str, timeout: float | None = None,
+               interruptible: bool = True) -> Any:
+        """
+        Wait for ``future`` at most ``timeout`` s (default: the client's); return its result.
+
+        ``what`` names the call in the errors; ``interruptible=False`` ignores the stop flag (a
+        call that must go through, such as releasing a hold).
+        """
+        timeout = self.timeout if timeout is None else timeout
+        if self._executor is not None:
+            self._executor.spin_until_future_complete(future, timeout)
+        else:
+            done = threading.Event()
+            future.add_done_callback(lambda _: done.set())
+            deadline = time.monotonic() + timeout
+            stop = self._stop if interruptible else None
+            while not future.done():
+                if stop is not None and stop.is_set():
+                    future.cancel()
+                    raise Interrupted('stopped')
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                done.wait(min(left, STOP_CHECK) if stop is not None else left)
         if not future.done():
-            raise TimeoutError(f'{self.target}: no answer after {self._timeout} s')
+            future.cancel()
+            raise NoAnswer(f'{what}: no answer within {timeout:g} s')
+        if future.exception() is not None:
+            raise CallFailed(f'{what}: {future.exception()}')
         return future.result()
 
-    def set_parameters(self, values: Mapping[str, Any]) -> list[SetParametersResult]:
-        """Set parameters one by one (``set_parameters`` service); one result each."""
-        params = [Parameter(k, value=v) for k, v in values.items()]
-        return list(self._result(self._params.set_parameters(params)).results)
+    # -- calls -------------------------------------------------------------------------------
 
-    def set_parameters_atomically(self, values: Mapping[str, Any]) -> SetParametersResult:
-        """Set parameters all or nothing (``set_parameters_atomically`` service)."""
-        params = [Parameter(k, value=v) for k, v in values.items()]
-        return self._result(self._params.set_parameters_atomically(params)).result
+    def list_parameters(self, timeout: float | None = None) -> list[str]:
+        """Return the names of the remote node's parameters."""
+        return list(self.result(self._params.list_parameters(), 'list_parameters',
+                                timeout).result.names)
 
-    def get_parameters(self, names: list[str]) -> dict[str, Any]:
+    def describe_parameters(self, names: Sequence[str],
+                            timeout: float | None = None) -> list[ParameterDescriptor]:
+        """Return the descriptors of ``names``."""
+        return list(self.result(self._params.describe_parameters(list(names)),
+                                'describe_parameters', timeout).descriptors)
+
+    def get_parameters(self, names: Sequence[str], timeout: float | None = None) -> dict[str, Any]:
         """Return the current values of ``names``."""
-        values = self._result(self._params.get_parameters(names)).values
+        names = list(names)
+        values = self.result(self._params.get_parameters(names), 'get_parameters',
+                             timeout).values
         return {n: parameter_value_to_python(v) for n, v in zip(names, values)}
 
-    def reset(self) -> Trigger.Response:
+    def set_parameters(self, values: Mapping[str, Any],
+                       timeout: float | None = None) -> list[SetParametersResult]:
+        """Set parameters one by one (``set_parameters`` service); one result each."""
+        params = [Parameter(k, value=v) for k, v in values.items()]
+        return list(self.result(self._params.set_parameters(params), 'set_parameters',
+                                timeout).results)
+
+    def set_parameters_atomically(self, values: Mapping[str, Any], timeout: float | None = None,
+                                  what: str = 'set_parameters_atomically',
+                                  interruptible: bool = True) -> SetParametersResult:
+        """Set parameters all or nothing (``set_parameters_atomically`` service)."""
+        params = [Parameter(k, value=v) for k, v in values.items()]
+        return self.result(self._params.set_parameters_atomically(params), what, timeout,
+                           interruptible).result
+
+    def reset(self, timeout: float | None = None) -> Trigger.Response:
         """Call the remote ``~/reset`` (std_srvs/Trigger)."""
-        return self._result(self._reset.call_async(Trigger.Request()))
+        return self.result(self._reset.call_async(Trigger.Request()), f'{self.target}/reset',
+                           timeout)
