@@ -36,7 +36,8 @@ from scipy.optimize import differential_evolution, minimize as sp_minimize
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PlantParams
-from dcmotor_ros.core.objective import Objective, TuningProblem
+from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.problem import TuningProblem
 
 
 class BudgetExhausted(Exception):

@@ -38,7 +38,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from dcmotor_ros.core.config import PlantParams  # noqa: E402
-from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS, TuningProblem  # noqa: E402
+from dcmotor_ros.core.objective import Objective  # noqa: E402
+from dcmotor_ros.core.problem import PAPER_BOUNDS, TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
 

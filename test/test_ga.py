@@ -11,7 +11,8 @@ import pytest
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PlantParams
 from dcmotor_ros.core.errors import CheckpointError
-from dcmotor_ros.core.objective import Objective, TuningProblem
+from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.problem import TuningProblem
 
 LO = np.array([0.0, 0.0, 0.0, 1.0])
 HI = np.array([10.0, 100.0, 10.0, 50.0])

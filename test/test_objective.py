@@ -10,9 +10,9 @@ import pytest
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PAPER_GAINS, PlantParams
-from dcmotor_ros.core.objective import (CONSTRAINT_OFFSET, PAPER_BOUNDS, PENALTY, Constraint,
-                                        Objective, TuningProblem, bound_flags, make_variants,
-                                        parse_bounds, parse_variation)
+from dcmotor_ros.core.objective import CONSTRAINT_OFFSET, Constraint, Objective, PENALTY
+from dcmotor_ros.core.problem import (PAPER_BOUNDS, TuningProblem, bound_flags, make_variants,
+                                      parse_bounds, parse_variation)
 from dcmotor_ros.core.simulate import Scenario, simulate
 
 R, TAU, T_END, DT = 36.652, 0.1, 1.0, 1e-4

@@ -13,7 +13,7 @@ from dcmotor_ros.outputs import reproduce_report as report
 from dcmotor_ros.cli import main
 from dcmotor_ros.core import baseline
 from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams
-from dcmotor_ros.core.objective import PAPER_BOUNDS
+from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.plant import continuous
 
 

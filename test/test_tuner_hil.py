@@ -18,7 +18,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
-from dcmotor_ros.core.objective import PENALTY, Objective
+from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing

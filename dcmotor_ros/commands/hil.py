@@ -25,7 +25,7 @@ from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
-from dcmotor_ros.core.objective import parse_bounds
+from dcmotor_ros.core.problem import parse_bounds
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.outputs.files import write_json

@@ -17,7 +17,7 @@ from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import load_config
 from dcmotor_ros.commands.tune import DEFAULTS, add_run_arguments, build, run_ga
 from dcmotor_ros.core import baseline, metrics
-from dcmotor_ros.core.objective import PAPER_BOUNDS, bound_flags
+from dcmotor_ros.core.problem import PAPER_BOUNDS, bound_flags
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
 from dcmotor_ros.outputs.files import jsonable, write_json
 

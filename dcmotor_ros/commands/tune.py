@@ -18,8 +18,9 @@ from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metric_names, step_info
-from dcmotor_ros.core.objective import (AGGREGATES, Objective, TuningProblem, bound_flags,
-                                        make_variants, parse_bounds, parse_variation)
+from dcmotor_ros.core.objective import AGGREGATES, Objective
+from dcmotor_ros.core.problem import (TuningProblem, bound_flags, make_variants, parse_bounds,
+                                      parse_variation)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
 from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 

@@ -18,7 +18,8 @@ from typing import Any, Mapping
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metric_names
-from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS
+from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
 __all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',

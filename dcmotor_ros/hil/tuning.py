@@ -37,7 +37,8 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metrics_of
-from dcmotor_ros.core.objective import Objective, TuningProblem, bound_flags
+from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.problem import TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 
