@@ -25,10 +25,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from dcmotor_ros.core.config import ROS_KEYS
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
-from dcmotor_ros.ros.params import ROS_KEYS
 from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
 

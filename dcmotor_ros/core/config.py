@@ -43,7 +43,8 @@ _Loader.add_implicit_resolver(
 
 __all__ = [
     'PlantParams', 'SimNodeParams', 'ControllerParams', 'ControllerNodeParams',
-    'read_params_file', 'from_mapping', 'replace', 'check_value', 'field_specs',
+    'read_params_file', 'from_mapping', 'replace', 'check_value', 'field_specs', 'rule',
+    'ROS_KEYS',
     'PAPER_GAINS', 'ANTIWINDUP_MODES', 'DERIVATIVE_MODES',
 ]
 
@@ -58,8 +59,9 @@ PAPER_GAINS = {
     'abs_error': (8.883, 1.642, 7.605, 3.117),
 }
 
-#: Keys a ROS parameter file may carry for any node without the core knowing them.
-_ROS_KEYS = frozenset({'use_sim_time'})
+#: Parameters that rclpy itself declares or interprets; a node accepts them without a schema
+#: and a parameter file may hold them.
+ROS_KEYS = frozenset({'use_sim_time', 'start_type_description_service'})
 
 
 def _p(default: Any, doc: str, unit: str = '', *, gt: float | None = None,
@@ -70,18 +72,21 @@ def _p(default: Any, doc: str, unit: str = '', *, gt: float | None = None,
     return dataclasses.field(default=default, metadata=meta)
 
 
-def _rule(spec: Mapping[str, Any]) -> str:
-    """Say the rule of a field in words."""
-    parts = []
+def rule(spec: Mapping[str, Any], quoted: bool = False) -> str:
+    """
+    Say the rule of a field in words: ``'> 0 and <= 1'``, ``'one of a, b'`` ('' when none).
+
+    ``quoted`` writes the choices as Python literals (``one of 'a', 'b'``), as error messages do.
+    """
     if spec['choices']:
-        return 'one of ' + ', '.join(repr(c) for c in spec['choices'])
-    if spec['gt'] is not None:
-        parts.append(f'> {spec["gt"]:g}')
-    if spec['ge'] is not None:
-        parts.append(f'>= {spec["ge"]:g}')
-    if spec['le'] is not None:
-        parts.append(f'<= {spec["le"]:g}')
-    return 'a finite number ' + ' and '.join(parts) if parts else 'a finite number'
+        return 'one of ' + ', '.join(repr(c) if quoted else c for c in spec['choices'])
+    return ' and '.join(f'{op} {spec[key]:g}' for key, op in (('gt', '>'), ('ge', '>='),
+                                                              ('le', '<='))
+                        if spec[key] is not None)
+
+
+def _number_rule(spec: Mapping[str, Any]) -> str:
+    return ('a finite number ' + rule(spec)).rstrip()
 
 
 def field_specs(cls: type) -> dict[str, dict[str, Any]]:
@@ -124,18 +129,18 @@ def check_value(cls: type, name: str, value: Any) -> Any:
     kind = spec['type']
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f'{name}: must be {_rule(spec)}, got {value!r}')
+            raise ConfigError(f'{name}: must be {_number_rule(spec)}, got {value!r}')
         value = float(value)
         if not math.isfinite(value) or (spec['gt'] is not None and not value > spec['gt']) or \
                 (spec['ge'] is not None and not value >= spec['ge']) or \
                 (spec['le'] is not None and not value <= spec['le']):
-            raise ConfigError(f'{name}: must be {_rule(spec)}, got {value!r}')
+            raise ConfigError(f'{name}: must be {_number_rule(spec)}, got {value!r}')
     elif kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f'{name}: must be an integer, got {value!r}')
     elif kind is str:
         if not isinstance(value, str) or (spec['choices'] and value not in spec['choices']):
-            raise ConfigError(f'{name}: must be {_rule(spec)}, got {value!r}')
+            raise ConfigError(f'{name}: must be {rule(spec, quoted=True)}, got {value!r}')
     return value
 
 
@@ -369,7 +374,7 @@ def read_params_file(path: str | os.PathLike, node: str,
         merged.update(body['ros__parameters'])
     if schemas:
         for key, value in merged.items():
-            if key in _ROS_KEYS:
+            if key in ROS_KEYS:
                 continue
             owner = next((s for s in schemas if key in field_specs(s)), None)
             if owner is None:

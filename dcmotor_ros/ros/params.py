@@ -25,25 +25,13 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from dcmotor_ros.core.config import check_value, field_specs, from_mapping, replace
+from dcmotor_ros.core.config import ROS_KEYS, check_value, field_specs, from_mapping, replace, rule
 from dcmotor_ros.core.errors import ConfigError
 
-__all__ = ['ParameterBinding', 'ScreenedParameters', 'describe', 'ROS_KEYS']
-
-#: Parameters that rclpy itself declares or interprets; a node accepts them without a schema.
-ROS_KEYS = frozenset({'use_sim_time', 'start_type_description_service'})
+__all__ = ['ParameterBinding', 'ScreenedParameters', 'describe']
 
 _TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING,
           bool: Parameter.Type.BOOL}
-
-
-def _rule(spec: Mapping[str, Any]) -> str:
-    """Say the rule of a field in words (empty when there is none)."""
-    if spec['choices']:
-        return 'one of ' + ', '.join(spec['choices'])
-    parts = [f'{op} {spec[key]:g}' for key, op in (('gt', '>'), ('ge', '>='), ('le', '<='))
-             if spec[key] is not None]
-    return ' and '.join(parts)
 
 
 def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> ParameterDescriptor:
@@ -57,7 +45,7 @@ def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> Par
     unit = f' [{spec["unit"]}]' if spec['unit'] else ''
     desc = ParameterDescriptor(name=name, type=_TYPES[spec['type']].value,
                                description=spec['doc'] + unit, read_only=read_only,
-                               additional_constraints=_rule(spec))
+                               additional_constraints=rule(spec))
     if spec['type'] is float and (spec['gt'] is not None or spec['ge'] is not None):
         low = spec['gt'] if spec['gt'] is not None else spec['ge']
         high = spec['le'] if spec['le'] is not None else math.inf
