@@ -6,7 +6,7 @@ The tuning job of the ``ga_tuner`` node: the GA in model, HIL or hybrid mode, an
 One ask/tell loop for every mode; only the scorer of a population differs:
 
 ``model``
-    :class:`~dcmotor_ros.core.objective.TuningProblem` (one batch simulation per generation).
+    :class:`~dcmotor_ros.core.problem.TuningProblem` (one batch simulation per generation).
 ``hil``
     a *live* scorer (:class:`~dcmotor_ros.hil.pool.RigPool`): every individual through the ROS
     loop of a rig, recorded, scored by the same :class:`~dcmotor_ros.core.objective.Objective`.
