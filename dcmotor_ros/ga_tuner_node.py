@@ -24,23 +24,20 @@ from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from dcmotor_ros.core.config import ROS_KEYS
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
-from dcmotor_ros.ros.params import ROS_KEYS
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
+from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
 
 #: Seconds the job has to stop (restore the rigs, close the bag) when the node shuts down.
 SHUTDOWN_TIMEOUT = 30.0
 #: Seconds between two notices while the node waits for its job.
 NOTICE = 5.0
-
-PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class GaTuner(Node):

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 import signal
 import sys
@@ -28,15 +27,15 @@ import threading
 import time
 from typing import Any
 
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
-from dcmotor_ros.core.objective import parse_bounds
+from dcmotor_ros.core.problem import parse_bounds
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil import supervisor as sv
-from dcmotor_ros.results import write_json
+from dcmotor_ros.outputs.files import write_json
 
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
 
@@ -53,20 +52,6 @@ TUNER_STOP_TIMEOUT = 60.0
 NOTICE = 5.0
 
 
-def _number(kind, low=None, strict=False):
-    def parse(text):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
-        if isinstance(v, float) and not math.isfinite(v) or low is not None and (
-                v <= low if strict else v < low):
-            raise argparse.ArgumentTypeError(f'must be {">" if strict else ">="} {low}: '
-                                             f'{text!r}')
-        return v
-    return parse
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the flags of ``dcmotor hil``."""
     d = {k: v[0] for k, v in st.PARAMETERS.items()}
@@ -77,27 +62,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
                         "model, top k re-scored live; 'model': GA on the model only "
                         '(default: hil)')
-    parser.add_argument('--rigs', type=_number(int, 1), default=DEMO['rigs'], metavar='N',
+    parser.add_argument('--rigs', type=number(int, 1), default=DEMO['rigs'], metavar='N',
                         help='simulator + controller pairs, evaluated concurrently (default: 2)')
-    parser.add_argument('--generations', type=_number(int, 1), default=DEMO['generations'],
+    parser.add_argument('--generations', type=number(int, 1), default=DEMO['generations'],
                         metavar='N', help=f'maximum generations (default: '
                         f'{DEMO["generations"]})')
-    parser.add_argument('--population', type=_number(int, 4), default=DEMO['population'],
+    parser.add_argument('--population', type=number(int, 4), default=DEMO['population'],
                         metavar='N', help=f'individuals per generation (default: '
                         f'{DEMO["population"]})')
     parser.add_argument('--profile', choices=PROFILES, default=d['profile'],
                         help='GA profile (default: default)')
-    parser.add_argument('--seed', type=_number(int, 0), default=d['seed'], metavar='N',
+    parser.add_argument('--seed', type=number(int, 0), default=d['seed'], metavar='N',
                         help='GA seed (default: 0)')
-    parser.add_argument('--horizon', type=_number(float, 0, True), default=DEMO['horizon'],
+    parser.add_argument('--horizon', type=number(float, 0, True), default=DEMO['horizon'],
                         metavar='S', help=f'recorded time per evaluation [s] (default: '
                         f'{DEMO["horizon"]:g})')
-    parser.add_argument('--setpoint', type=_number(float), default=d['setpoint'],
+    parser.add_argument('--setpoint', type=number(float), default=d['setpoint'],
                         metavar='RAD_S', help='setpoint step [rad/s] (default: 36.652)')
     parser.add_argument('--bounds', action='append', default=[], metavar='GENE=LO:HI',
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                         'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20')
-    parser.add_argument('--top-k', type=_number(int, 1), default=d['hybrid_top_k'],
+    parser.add_argument('--top-k', type=number(int, 1), default=d['hybrid_top_k'],
                         metavar='K', help='hybrid: individuals re-scored live (default: 3)')
     parser.add_argument('--out', default='hil_results', metavar='DIR',
                         help='results directory (default: hil_results)')
@@ -109,14 +94,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='set the best gains on the controllers at the end')
     parser.add_argument('--resume', metavar='CHECKPOINT',
                         help='continue an interrupted run (DIR/checkpoint.json)')
-    parser.add_argument('--domain-id', type=_number(int, 0), default=None, metavar='N',
+    parser.add_argument('--domain-id', type=number(int, 0), default=None, metavar='N',
                         help='use this ROS domain instead of a free one')
     parser.add_argument('--network', action='store_true',
                         help='allow discovery beyond localhost (default: localhost only)')
-    parser.add_argument('--wait-timeout', type=_number(float, 0, True), default=60.0,
+    parser.add_argument('--wait-timeout', type=number(float, 0, True), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
-    parser.add_argument('--gains', type=_number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
+    parser.add_argument('--gains', type=number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
                         help='evaluate this gain set once on the live loop (no GA)')
     parser.add_argument('--json', metavar='FILE',
                         help='with --gains: write the recorded response and metrics (the JSON '
@@ -136,33 +121,22 @@ class _Session:
     """
 
     def __init__(self, env: dict, quiet: bool) -> None:
-        import rclpy
+        _adopt(env)
         from diagnostic_msgs.msg import DiagnosticStatus
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
-        from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
+        from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
+        from dcmotor_ros.ros.session import Session
         self.quiet = quiet
         self.bar = None
         self.last: dict[str, str] = {}
-        self._stop = threading.Event()
-        _adopt(env)
-        self._rclpy = rclpy
         self._status = DiagnosticStatus
         self._qos = DIAGNOSTICS_QOS
         self._exits: dict[str, Any] = {}
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=_no_signals())
-        self.node = rclpy.create_node('dcmotor_hil', context=self.context,
-                                      start_parameter_services=False)
+        self.session = Session('single', period=0.1)
+        self.node = self.session.add_node('dcmotor_hil', start_parameter_services=False)
         if not quiet:
             self.node.create_subscription(DiagnosticStatus, '/ga_tuner/progress',
                                           self._on_msg, PROGRESS_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=_spin, args=(self.executor, self._stop),
-                                        daemon=True)
-        self._thread.start()
+        self.session.start()
 
     def announce(self, rigs: list[str]) -> None:
         """Create the exit publishers of ``rigs`` (before the tuner starts: matched early)."""
@@ -201,13 +175,9 @@ class _Session:
             print(f'ga_tuner: {line}', file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        self.session.close(timeout=2.0)
         if self.bar is not None:
             self.bar.close()
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 def _adopt(env: dict) -> None:
@@ -218,11 +188,6 @@ def _adopt(env: dict) -> None:
             os.environ[key] = env[key]
         else:
             os.environ.pop(key, None)
-
-
-def _no_signals():
-    from rclpy.signals import SignalHandlerOptions
-    return SignalHandlerOptions.NO
 
 
 def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
@@ -364,29 +329,23 @@ def _summary(out: str, wall: float) -> None:
 def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     """Evaluate ``--gains`` once on one live rig; print and write its response."""
     _adopt(env)
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from dcmotor_ros.core.objective import Objective
     from dcmotor_ros.core.simulate import Scenario
     from dcmotor_ros.hil.runner import RigRunner
+    from dcmotor_ros.ros.session import Session
     system = _supervisor(args, env)
     stop = threading.Event()
     result: list[int] = []
     errors: list[BaseException] = []
-    ctx = spin = runner = worker = None
+    session = runner = worker = None
     with sv.handle_signals():
         try:
             system.start_rig('/rig0', not args.realtime)
-            ctx = Context()
-            rclpy.init(context=ctx, signal_handler_options=_no_signals())
-            node = rclpy.create_node('dcmotor_hil', context=ctx)
-            rec_node = rclpy.create_node('dcmotor_hil_recorder', context=ctx,
-                                         start_parameter_services=False)
-            executor = SingleThreadedExecutor(context=ctx)
-            executor.add_node(node)
-            spin = threading.Thread(target=_spin, args=(executor, stop), daemon=True)
-            spin.start()
+            session = Session('single')
+            node = session.add_node('dcmotor_hil')
+            rec_node = session.add_node('dcmotor_hil_recorder', spun=False,
+                                        start_parameter_services=False)
+            session.start()
             scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
             runner = RigRunner(node, rec_node, '/rig0', '/motor_sim', '/pid_controller',
                                scenario, Objective.parse(args.fitness),
@@ -418,13 +377,8 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
             stop.set()
             if runner is not None:
                 runner.close()
-            if spin is not None:
-                spin.join(timeout=2.0)
-                executor.shutdown()
-                rec_node.destroy_node()
-                node.destroy_node()
-            if ctx is not None:
-                rclpy.try_shutdown(context=ctx)
+            if session is not None:
+                session.close(timeout=2.0)
             system.stop()
 
 
@@ -442,7 +396,7 @@ def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, wher
     from dcmotor_ros.core.simulate import simulate
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.settings import TunerSettings
-    from dcmotor_ros.hil.tuning import metrics_of
+    from dcmotor_ros.core.metrics import metrics_of
     runner.wait_ready()
     pool = RigPool([runner], TunerSettings().max_retries, stop,
                    log=lambda t: print(t, file=sys.stderr))
@@ -472,11 +426,3 @@ def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, wher
         write_json(args.json, doc)
         print(f'wrote {args.json}', file=sys.stderr)
     return 0
-
-
-def _spin(executor: Any, stop: threading.Event) -> None:
-    while not stop.is_set():
-        try:
-            executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - context shut down
-            return
