@@ -4,7 +4,8 @@
 The ``motor_sim`` node: the seed paper's drive at the PWM rate, in real time or in lockstep.
 
 Every tick k it publishes the sensors' view of state x_k (``motor/velocity``, ``motor/current``),
-the shaft's true state (``motor/joint_states``, stamped with the simulation time k / rate_hz),
+the shaft's true state (``motor/joint_states``, stamped on the node's clock: the simulated time
+k / rate_hz in lockstep, in real time the ROS time of the first tick plus k / rate_hz),
 then advances x_k to x_{k+1} with :func:`~dcmotor_ros.core.plant.plant_step`, the compiled step
 of the batch simulator, over one period with the voltage command held:
 
@@ -79,6 +80,7 @@ class MotorSim(ScreenedParameters, Node):
         plant_output(self._x)
         plant_step(self._plant, self._x.copy(), self._u, self._load, self._variant)
         self._k = 0
+        self._stamp0 = 0 if self._lockstep else self.get_clock().now().nanoseconds
         self._invalid = {'motor/voltage_command': 0, 'motor/load_torque': 0}
         self._stale = False  # lockstep: the next command answers a tick from before a reset
         self._stale_dropped = 0
@@ -196,7 +198,7 @@ class MotorSim(ScreenedParameters, Node):
         self._pub_velocity.publish(self._msg_velocity)
         if self._lockstep:
             self._waiting_since = time.monotonic()
-        sec, nanosec = divmod(self._k * self._period_ns, 10**9)
+        sec, nanosec = divmod(self._stamp0 + self._k * self._period_ns, 10**9)
         x = self._x[0]
         joint = self._msg_joint
         joint.header.stamp.sec, joint.header.stamp.nanosec = sec, nanosec

@@ -8,6 +8,7 @@ loop running on the paper's setpoint.
 """
 
 import math
+import time
 
 import pytest
 from rosutil import NodeProcess, Probe, START_TIMEOUT
@@ -93,6 +94,8 @@ def test_rate_and_stamps(rig):
     stamps = [j.header.stamp.sec * 10**9 + j.header.stamp.nanosec for j in joints]
     # Simulation time advances by exactly one period per tick, with no gap on the topic.
     assert all(b - a == 10**6 for a, b in zip(stamps, stamps[1:]))
+    # ... on the node's clock: ROS time (the system clock's), not a count from 1970.
+    assert abs(stamps[0] - time.time_ns()) < 3600 * 10**9
     assert joints[0].name == ['motor']
     assert len(joints[0].position) == len(joints[0].velocity) == len(joints[0].effort) == 1
     # The tick rate, from the simulator's own tick count and clock (not from our receipt,

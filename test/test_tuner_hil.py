@@ -9,6 +9,7 @@ Waits are on conditions with timeouts, never on bare sleeps.
 """
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -147,6 +148,38 @@ def test_live_step_equals_the_batch_model(rig0, live):
         'current_kp': ControllerParams().current_kp, 'current_ki': ControllerParams().current_ki}
 
 
+def test_the_bag_records_what_the_graph_says(rig0, live, tmp_path):
+    runner = live.runner('/t0')
+    runner.wait_ready()
+    ev, rec = evaluate(runner, PAPER)
+    assert ev.valid, ev.reason
+    # Lockstep: the joint states are stamped with the simulated time (the rig's /clock).
+    assert rec.stamps[0] % 1_000_000 == 0 and rec.stamps[-1] < 3600 * 10**9
+    with bag.BagWriter(tmp_path / 'b', distro='jazzy') as writer:
+        writer.write_recording(rec, runner.offered_qos())
+        writer.write_evaluation(ev)
+    with open(tmp_path / 'b' / 'metadata.yaml', encoding='utf-8') as fh:
+        info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t['topic_metadata']
+              for t in info['topics_with_message_count']}
+    for name in bag.RIG_TOPICS:
+        meta = topics[f'/t0/{name}']
+        pubs = live.node.get_publishers_info_by_topic(f'/t0/{name}')
+        assert pubs, name
+        # The hash rosbag2 records is the one the publishers announce.
+        assert meta['type_description_hash'] == str(pubs[0].topic_type_hash), name
+        assert [(q['reliability'], q['durability']) for q in meta['offered_qos_profiles']] == [
+            (p.qos_profile.reliability.name.lower(), p.qos_profile.durability.name.lower())
+            for p in pubs], name
+    latched = {n: topics[f'/t0/{n}']['offered_qos_profiles'][0]['durability']
+               for n in bag.RIG_TOPICS}
+    assert latched == {'setpoint': 'transient_local', 'motor/velocity': 'transient_local',
+                       'motor/current': 'transient_local',
+                       'motor/joint_states': 'transient_local',
+                       'motor/voltage_command': 'volatile'}
+    assert topics['/ga_tuner/evaluation']['offered_qos_profiles'] == []
+
+
 def test_a_rejected_gain_set_is_recorded_with_its_reason(rig0, live):
     runner = live.runner('/t0')
     runner.wait_ready()
@@ -227,6 +260,15 @@ def test_hil_run_outputs_bag_and_progress(reference_run):
     rec = bag.read_recording(path, best)
     assert Objective.parse('itae').score_response(rec.response())[0] == best.cost == doc['cost']
     assert list(best.gains) == [doc['gains'][k] for k in ('kp', 'ki', 'kd', 'wd')]
+    # rosbag2's records: the distro, the profiles offered on the rig's topics.
+    with open(f'{path}/metadata.yaml', encoding='utf-8') as fh:
+        info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+    assert info['ros_distro'] == (os.environ.get('ROS_DISTRO') or 'jazzy')
+    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in info['topics_with_message_count']}
+    assert offered['/t0/motor/velocity'][0]['durability'] == 'transient_local'
+    assert offered['/t0/motor/voltage_command'][0]['durability'] == 'volatile'
+    assert offered['/t0/setpoint'] and offered['/ga_tuner/evaluation'] == []
     # The live cost of the best gains is the model's (lockstep).
     assert doc['hil_cost'] == pytest.approx(doc['model_cost'], rel=1e-12)
 

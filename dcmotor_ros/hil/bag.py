@@ -5,8 +5,14 @@ The run's rosbag2: every HIL evaluation's messages and one record per evaluation
 
 Written with the ``rosbags`` library (no hand-written container format): rosbag2 metadata
 version 9, storage ``mcap`` (Jazzy's default; the summary carries the statistics record that
-``ros2 bag info`` reads) or ``sqlite3``.  Topics, for each rig namespace ``<ns>`` (``''`` for a
-rig in the root namespace):
+``ros2 bag info`` reads) or ``sqlite3``, with what rosbag2 itself records: ``ros_distro`` from
+``$ROS_DISTRO`` (default ``jazzy``); each topic's ``offered_qos_profiles`` as its publishers
+offered them, read from the ROS graph when the recorder subscribed (the graph reports neither
+history nor depth: ``history: unknown``, ``depth: 0``, as in a ``ros2 bag record`` bag; a topic
+no ROS publisher offered, like the evaluation records, has none, ``[]``); its
+``type_description_hash`` (RIHS01), which each mcap channel also carries as ``topic_type_hash``
+beside the ``offered_qos_profiles`` text, both as rosbag2's mcap plugin writes them.  Topics,
+for each rig namespace ``<ns>`` (``''`` for a rig in the root namespace):
 
 =============================  ==========================  ====================================
 topic                          type                        one message per
@@ -20,10 +26,11 @@ topic                          type                        one message per
                                DiagnosticStatus
 =============================  ==========================  ====================================
 
-Every message is stamped (bag receive time) with the rig's *simulation* time of the tick it
-belongs to: a measurement with the tick it was taken at, a command with the tick it answers, the
-setpoint with the first tick it was in effect, the evaluation record with the last tick of its
-recording.  Each rig keeps its own simulation clock (monotonic across resets), so one rig's
+Every message is stamped (bag receive time) with the rig's time of the tick it belongs to, the
+stamp of the tick's joint state (the simulator's ROS clock: ROS time in real time, simulated
+time in lockstep): a measurement with the tick it was taken at, a command with the tick it
+answers, the setpoint with the first tick it was in effect, the evaluation record with the last
+tick of its recording.  Each rig keeps its own clock (monotonic across resets), so one rig's
 stamps never overlap within itself; two rigs' stamps interleave.
 
 The evaluation record is a DiagnosticStatus (readable by ``ros2 topic echo``, rqt and any
@@ -43,21 +50,24 @@ container writer keeps the open chunk in memory.
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import re
 import threading
-from typing import Iterable
+from io import BytesIO
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
-from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                QosReliability, QosTime)
+from rosbags.interfaces import Qos, QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_typestore
 
 from .records import Evaluation, Recording
 
-__all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'STORAGES',
-           'EVALUATION_TOPIC', 'RIG_TOPICS']
+__all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'qos_yaml',
+           'ros_distro', 'STORAGES', 'EVALUATION_TOPIC', 'RIG_TOPICS', 'DEFAULT_ROS_DISTRO']
 
 STORAGES = ('mcap', 'sqlite3')
 EVALUATION_TOPIC = '/ga_tuner/evaluation'
@@ -72,11 +82,8 @@ RIG_TOPICS = {
 _STATUS = 'diagnostic_msgs/msg/DiagnosticStatus'
 _LEVEL = {'valid': 0, 'rejected': 1, 'failed': 2}
 _TYPES = get_typestore(Stores.ROS2_JAZZY)
-_INF = QosTime(sec=9223372036, nsec=854775807)
-_QOS = Qos(history=QosHistory.KEEP_LAST, depth=1000, reliability=QosReliability.RELIABLE,
-           durability=QosDurability.VOLATILE, deadline=_INF, lifespan=_INF,
-           liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INF,
-           avoid_ros_namespace_conventions=False)
+#: ``ros_distro`` of a bag written where ``ROS_DISTRO`` is not set.
+DEFAULT_ROS_DISTRO = 'jazzy'
 _INT_KEYS = ('generation', 'individual', 'attempts', 'start_ns', 'end_ns', 'samples')
 _FLOAT_KEYS = ('cost', 'wall_s')
 _STR_KEYS = ('status', 'reason', 'rig', 'source')
@@ -91,6 +98,87 @@ def _stamp(ns: int):
     return T(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
+def ros_distro() -> str:
+    """Return the distribution a bag records: ``$ROS_DISTRO``, else ``'jazzy'``."""
+    return os.environ.get('ROS_DISTRO') or DEFAULT_ROS_DISTRO
+
+
+def _duration(name: str, t: QosTime) -> list[str]:
+    return [f'  {name}:', f'    sec: {t.sec}', f'    nsec: {t.nsec}']
+
+
+def qos_yaml(profiles: Sequence[Qos]) -> str:
+    """
+    Render offered QoS profiles as the text rosbag2 stores in an mcap channel's metadata.
+
+    rosbag2 (metadata version 9) encodes each profile as a map in the order history, depth,
+    reliability, durability, deadline, lifespan, liveliness, liveliness_lease_duration,
+    avoid_ros_namespace_conventions, the policies by their rmw names (``keep_last``,
+    ``transient_local``, ``unknown``...), and dumps the sequence with yaml-cpp's block style,
+    without a final newline; an empty sequence is ``[]``.
+
+    Examples
+    --------
+    >>> qos_yaml([])
+    '[]'
+
+    """
+    lines: list[str] = []
+    for q in profiles:
+        lines += [f'- history: {q.history.name.lower()}', f'  depth: {q.depth}',
+                  f'  reliability: {q.reliability.name.lower()}',
+                  f'  durability: {q.durability.name.lower()}']
+        lines += _duration('deadline', q.deadline) + _duration('lifespan', q.lifespan)
+        lines += [f'  liveliness: {q.liveliness.name.lower()}']
+        lines += _duration('liveliness_lease_duration', q.liveliness_lease_duration)
+        lines += ['  avoid_ros_namespace_conventions: '
+                  f'{"true" if q.avoid_ros_namespace_conventions else "false"}']
+    return '\n'.join(lines) if lines else '[]'
+
+
+class _McapStorage(McapWriter):
+    """rosbags' mcap storage with the channel metadata of rosbag2's mcap plugin."""
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        for key, value in (('offered_qos_profiles',
+                            qos_yaml(connection.ext.offered_qos_profiles)),
+                           ('topic_type_hash', connection.digest)):
+            write_string(meta, key)
+            write_string(meta, value)
+        self.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                     connection.ext.serialization_format, meta.getvalue()))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+
+_DISTRO_LINE = re.compile(r'^(\s*ros_distro: )rosbags$', re.MULTILINE)
+
+
+class _Writer(Writer):
+    """rosbags' writer recording ``ros_distro`` (it writes ``rosbags``) and rosbag2's channels."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
+
+    def __init__(self, path: str, distro: str, **kwargs) -> None:
+        super().__init__(path, **kwargs)
+        plain = re.fullmatch(r'[A-Za-z][A-Za-z0-9_.-]*', distro)
+        self._distro = distro if plain else json.dumps(distro)
+
+    def _fix(self, text: str) -> str:
+        return _DISTRO_LINE.sub(lambda m: m.group(1) + self._distro, text, count=1)
+
+    def close(self) -> None:
+        storage = self.storage
+        close = storage.close
+        # The storage keeps a copy of metadata.yaml (the mcap metadata record, sqlite's table).
+        storage.close = lambda version, text: close(version, self._fix(text))
+        super().close()
+        tmp = self.metapath.with_suffix('.yaml.tmp')
+        tmp.write_text(self._fix(self.metapath.read_text('utf8')), 'utf8')
+        tmp.replace(self.metapath)
+
+
 class BagWriter:
     """
     A rosbag2 being recorded: open on construction, closed by :meth:`close` or ``with``.
@@ -103,6 +191,8 @@ class BagWriter:
         ``'mcap'`` (default) or ``'sqlite3'``.
     custom_data : dict, optional
         String pairs stored in ``metadata.yaml`` (objective, mode, seed...).
+    distro : str, optional
+        ``ros_distro`` of the bag; default :func:`ros_distro`.
 
     Raises
     ------
@@ -114,12 +204,13 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike, storage: str = 'mcap',
-                 custom_data: dict | None = None) -> None:
+                 custom_data: dict | None = None, distro: str | None = None) -> None:
         if storage not in STORAGES:
             raise ValueError(f'storage: must be one of {", ".join(STORAGES)}, got {storage!r}')
         self.path = os.fspath(path)
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-        self._writer = Writer(self.path, version=9, storage_plugin=plugin)
+        self._writer = _Writer(self.path, distro or ros_distro(), version=9,
+                               storage_plugin=plugin)
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(str(key), str(value))
         self._writer.open()
@@ -128,21 +219,35 @@ class BagWriter:
         self.closed = False
         self.counts: dict[str, int] = {}
 
-    def _connection(self, topic: str, msgtype: str):
+    def _connection(self, topic: str, msgtype: str, offered: Sequence[Qos]):
         conn = self._conns.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=_TYPES,
-                                               offered_qos_profiles=[_QOS])
+                                               offered_qos_profiles=list(offered))
             self._conns[topic] = conn
             self.counts[topic] = 0
         return conn
 
-    def _write(self, topic: str, msgtype: str, stamp_ns: int, data: bytes) -> None:
-        self._writer.write(self._connection(topic, msgtype), int(stamp_ns), data)
+    def _write(self, topic: str, msgtype: str, stamp_ns: int, data: bytes,
+               offered: Sequence[Qos] = ()) -> None:
+        self._writer.write(self._connection(topic, msgtype, offered), int(stamp_ns), data)
         self.counts[topic] += 1
 
-    def write_recording(self, rec: Recording) -> None:
-        """Write one evaluation's messages (raw bytes as received when the recording has them)."""
+    def write_recording(self, rec: Recording,
+                        offered: Mapping[str, Sequence[Qos]] | None = None) -> None:
+        """
+        Write one evaluation's messages (raw bytes as received when the recording has them).
+
+        Parameters
+        ----------
+        rec : Recording
+            The evaluation's messages.
+        offered : mapping, optional
+            Rig topic (``'motor/velocity'``...) -> the QoS profiles its publishers offered, as
+            read from the graph; recorded with the topic when the bag first writes it (a topic
+            left out gets none, ``[]``, as rosbag2 writes for a topic nobody published).
+
+        """
         F64 = _TYPES.types['std_msgs/msg/Float64']
         JS = _TYPES.types['sensor_msgs/msg/JointState']
         H = _TYPES.types['std_msgs/msg/Header']
@@ -175,7 +280,8 @@ class BagWriter:
             if self.closed:
                 raise RuntimeError(f'bag {self.path} is closed')
             for name, msgtype, s, data in out:
-                self._write(_topic(rec.rig, name), msgtype, s, data)
+                self._write(_topic(rec.rig, name), msgtype, s, data,
+                            (offered or {}).get(name, ()))
 
     def write_evaluation(self, ev: Evaluation, stamp_ns: int | None = None) -> None:
         """Write the record of one evaluation on ``/ga_tuner/evaluation``."""

@@ -81,10 +81,10 @@ class RigPool:
         errors: list[BaseException] = []
         alive = {r.rig: True for r in self.runners}
 
-        def finish(i: int, ev: Evaluation, rec: Recording | None) -> None:
+        def finish(i: int, ev: Evaluation, rec: Recording | None, runner: RigRunner) -> None:
             if bag is not None:
                 if rec is not None:
-                    bag.write_recording(rec)
+                    bag.write_recording(rec, runner.offered_qos())
                 bag.write_evaluation(ev, ev.end_ns)
             results[i] = (ev, rec)
 
@@ -164,7 +164,7 @@ class RigPool:
                 self.log(f'evaluation {generation}/{i} failed after {attempt} attempts: '
                          f'{reasons[-1]}')
                 with lock:
-                    finish(i, ev, None)
+                    finish(i, ev, None, runner)
             else:
                 self.log(f'evaluation {generation}/{i} on {runner.rig}: {exc}; retrying '
                          f'({attempt}/{self.max_retries})')
@@ -172,7 +172,7 @@ class RigPool:
                     todo.append((i, attempt + 1, reasons))
             return True
         with lock:
-            finish(i, ev, rec)
+            finish(i, ev, rec, runner)
         return True
 
     def apply(self, gains: Sequence[float]) -> list[str]:

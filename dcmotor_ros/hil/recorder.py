@@ -33,18 +33,22 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from .settings import rig_topic
 
-__all__ = ['Recorder', 'Ticks', 'float64_values', 'header_stamps', 'RecordingError', 'Incomplete']
+__all__ = ['Recorder', 'Ticks', 'float64_values', 'header_stamps', 'offered_qos', 'RecordingError',
+           'Incomplete']
 
 _TYPES = get_typestore(Stores.ROS2_JAZZY)
 _CDR_LE = b'\x00\x01\x00\x00'
@@ -65,6 +69,33 @@ class Incomplete(RecordingError):
     the process was not scheduled) when the writer repairs it, after its next heartbeat: up
     to Fast DDS's heartbeat period (3 s) later.  Worth waiting for, unlike the other defects.
     """
+
+
+def _time(d: Duration) -> QosTime:
+    sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+    return QosTime(sec=sec, nsec=nsec)
+
+
+def offered_qos(infos: Iterable) -> list[Qos]:
+    """
+    Return the QoS profiles publishers offer, as the graph reports them.
+
+    ``infos`` are the ``TopicEndpointInfo`` of :meth:`Node.get_publishers_info_by_topic`; the
+    profiles come in the form a bag records them (``rosbags``), one per publisher, in order.
+    The graph carries the policies that matter for matching; history and depth are not sent in
+    discovery, so they read ``UNKNOWN`` and 0 (as in any ``ros2 bag record`` bag).
+    """
+    out = []
+    for info in infos:
+        q = info.qos_profile
+        out.append(Qos(history=QosHistory(int(q.history)), depth=int(q.depth),
+                       reliability=QosReliability(int(q.reliability)),
+                       durability=QosDurability(int(q.durability)),
+                       deadline=_time(q.deadline), lifespan=_time(q.lifespan),
+                       liveliness=QosLiveliness(int(q.liveliness)),
+                       liveliness_lease_duration=_time(q.liveliness_lease_duration),
+                       avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+    return out
 
 
 def float64_values(raws: list[bytes]) -> np.ndarray:
@@ -160,6 +191,8 @@ class Recorder:
         self.node = node
         self._depth = depth
         self._subs: dict[str, Any] = {}
+        #: Topic -> the QoS profiles its publishers offered when the recorder subscribed.
+        self.offered: dict[str, list[Qos]] = {}
         self._streams = {name: _Stream() for name in TOPICS}
         self._lock = threading.Lock()
         self._armed = False
@@ -183,6 +216,7 @@ class Recorder:
                 continue
             best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
                               for i in infos)
+            self.offered[name] = offered_qos(infos)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
                              reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
                              else ReliabilityPolicy.RELIABLE)

@@ -50,7 +50,7 @@ from dcmotor_ros.core.simulate import Scenario
 
 from .errors import Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
-from .recorder import Incomplete, Recorder, RecordingError
+from .recorder import Incomplete, offered_qos, Recorder, RecordingError
 from .settings import rig_node, rig_topic
 
 __all__ = ['RigRunner', 'Interrupted', 'RigFault', 'RigMissing', 'NotAController']
@@ -535,6 +535,18 @@ class RigRunner:
 
     def _bag_stamp(self, sim_ns: int) -> int:
         return int(sim_ns) + self._offset
+
+    def offered_qos(self) -> dict:
+        """
+        Return rig topic -> the QoS profiles its publishers offered, read from the graph.
+
+        The recorded topics' as the recorder found them when it subscribed; ``setpoint``'s
+        (this runner's publisher and any other) read now.
+        """
+        out = dict(self.recorder.offered)
+        out['setpoint'] = offered_qos(self.node.get_publishers_info_by_topic(
+            rig_topic(self.rig, 'setpoint')))
+        return out
 
     def close(self) -> None:
         """Stop the recorder thread."""
