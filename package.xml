@@ -9,6 +9,7 @@
   <maintainer email="dev@dcmotor-ros.invalid">dcmotor_ros developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the nodes and dcmotor -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -16,6 +17,14 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rmw_fastrtps_cpp</exec_depend>
+  <!-- launch/hil.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- Python libraries, by rosdep key.  python3-numba resolves on Debian but has no Ubuntu
+       noble (Jazzy) entry in rosdep's python.yaml, and rosbags (>= 0.11.9, < 0.12) has no
+       rosdep key: there `pip install numba rosbags==0.11.9` (setup.py lists both). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
