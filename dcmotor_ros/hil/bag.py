@@ -140,6 +140,7 @@ class _McapStorage(McapWriter):
     """rosbags' mcap storage with the channel metadata of rosbag2's mcap plugin."""
 
     def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        # ``offered_qos_profiles`` is rosbags' own rendering; rosbag2's is written instead.
         meta = BytesIO()
         for key, value in (('offered_qos_profiles',
                             qos_yaml(connection.ext.offered_qos_profiles)),
