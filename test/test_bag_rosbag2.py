@@ -8,6 +8,8 @@ plain YAML.  The live counterpart (profiles and hashes read from a running rig's
 test_tuner_hil.py.
 """
 
+import sqlite3
+
 import numpy as np
 import pytest
 import yaml
@@ -113,6 +115,13 @@ def test_metadata_yaml_has_distro_offered_qos_and_hashes(tmp_path, storage, monk
     assert topics['/rig0/setpoint']['offered_qos_profiles'] == []
     # The start is the recording's clock, not 1970.
     assert info['starting_time']['nanoseconds_since_epoch'] == 1_700_000_000_000_000_000
+    if storage == 'sqlite3':  # rosbag2 keeps a copy of metadata.yaml in the database
+        db = sqlite3.connect(next((tmp_path / 'b').glob('*.db3')))
+        try:
+            (text,), = db.execute('SELECT metadata FROM metadata').fetchall()
+        finally:
+            db.close()
+        assert yaml.safe_load(text)['ros_distro'] == 'jazzy'
 
 
 def test_distro_from_the_environment(tmp_path, monkeypatch):
