@@ -54,7 +54,7 @@ from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
 from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
-from .recorder import Incomplete, Recorder, RecordingError
+from .recorder import Incomplete, offered_qos, Recorder, RecordingError
 from .settings import rig_node, rig_topic
 from .supervisor import EXIT_TOPIC
 
@@ -591,6 +591,18 @@ class RigRunner:
 
     def _bag_stamp(self, sim_ns: int) -> int:
         return int(sim_ns) + self._offset
+
+    def offered_qos(self) -> dict:
+        """
+        Return rig topic -> the QoS profiles its publishers offered, read from the graph.
+
+        The recorded topics' as the recorder found them when it subscribed; ``setpoint``'s
+        (this runner's publisher and any other) read now.
+        """
+        out = dict(self.recorder.offered)
+        out['setpoint'] = offered_qos(self.node.get_publishers_info_by_topic(
+            rig_topic(self.rig, 'setpoint')))
+        return out
 
     def close(self) -> None:
         """Stop the recorder thread."""
