@@ -29,11 +29,41 @@ motor_sim:
     tacho_gain: 0.02728364072901888
     # Tacho-generator lag [s]
     tacho_time_constant: 0.025
+    # Kinetic (Coulomb) friction torque T_C [N m]
+    coulomb_friction: 0.0
+    # Static friction at standstill T_brk; 0 means equal to coulomb_friction, else must be >= it [N m]
+    breakaway_friction: 0.0
+    # Velocity scale w_s of the Stribeck fall from breakaway to Coulomb friction [rad/s]
+    stribeck_velocity: 0.1
+    # Extra transport/computation delay: the command answering tick k is applied over [k + d, k + d + 1) [ticks]
+    command_delay: 0
+    # Standard deviation of white noise added to the measured (tacho) velocity [rad/s]
+    velocity_noise_std: 0.0
+    # Standard deviation of white noise added to the measured current [A]
+    current_noise_std: 0.0
+    # Seed of the generator of the tacho and current noise
+    noise_seed: 0
+    # Quantization of both sensor signals over +-sensor_full_scale (2^adc_bits codes); 0 = ideal [bits]
+    adc_bits: 0
+    # Sensor voltage range, +-; both measurements saturate there (5 V: 523 A, 183.26 rad/s); 0 = no saturation [V]
+    sensor_full_scale: 0.0
+    # Converter input magnitude below which the bridge outputs 0 V (linear beyond it, offset by the dead zone); after the input saturation [V]
+    converter_dead_zone: 0.0
+    # alpha of Ra(T) = Ra (1 + alpha (T - ambient_temperature)); copper 0.00393 [1/K]
+    resistance_temperature_coefficient: 0.0
+    # Winding-to-ambient thermal resistance: the winding heats by the copper losses i^2 Ra(T) over it; 0 = no heating [K/W]
+    thermal_resistance: 0.0
+    # Winding thermal time constant [s]
+    thermal_time_constant: 600.0
+    # Ambient temperature, at which Ra = armature_resistance [degC]
+    ambient_temperature: 25.0
+    # The bridge trips (0 V, latched until ~/clear_fault or ~/reset) after abs(i_a) > overcurrent_trip for overcurrent_trip_time; 0 = never [A]
+    overcurrent_trip: 0.0
+    # How long abs(i_a) must exceed overcurrent_trip to trip (rounded up to whole periods, at least one) [s]
+    overcurrent_trip_time: 0.005
     # 'realtime': a timer at rate_hz, the latest command held; 'lockstep': tick k+1 only after the command for tick k arrived
     mode: 'realtime'
     # No voltage command for this long -> 0 V applied (drive disabled) until commands resume; 0 disables the watchdog [s]
     watchdog_timeout: 0.1
-    # Standard deviation of white noise added to the published tacho velocity [rad/s]
-    velocity_noise_std: 0.0
-    # Seed of the tacho noise generator
-    noise_seed: 0
+    # Offer ~/reset (state back to rest); false: no ~/reset, as a real rig cannot be put back at rest by a service
+    reset_service: true

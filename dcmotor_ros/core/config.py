@@ -84,6 +84,12 @@ def _rule(spec: Mapping[str, Any]) -> str:
     return 'a finite number ' + ' and '.join(parts) if parts else 'a finite number'
 
 
+def _int_rule(spec: Mapping[str, Any]) -> str:
+    """Say the range of an integer field in words."""
+    return ' and '.join(f'{op} {spec[key]:g}' for key, op in (('ge', '>='), ('le', '<='))
+                        if spec[key] is not None)
+
+
 def field_specs(cls: type) -> dict[str, dict[str, Any]]:
     """
     Describe the fields of a parameter dataclass.
@@ -133,6 +139,12 @@ def check_value(cls: type, name: str, value: Any) -> Any:
     elif kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f'{name}: must be an integer, got {value!r}')
+        if (spec['ge'] is not None and not value >= spec['ge']) or \
+                (spec['le'] is not None and not value <= spec['le']):
+            raise ConfigError(f'{name}: must be an integer {_int_rule(spec)}, got {value!r}')
+    elif kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f'{name}: must be true or false, got {value!r}')
     elif kind is str:
         if not isinstance(value, str) or (spec['choices'] and value not in spec['choices']):
             raise ConfigError(f'{name}: must be {_rule(spec)}, got {value!r}')
@@ -169,6 +181,42 @@ class PlantParams:
     tacho_gain: float = _p(5.0 / 183.26, 'Tacho-generator gain, 5/183.26', 'V/(rad/s)',
                            gt=0.0)
     tacho_time_constant: float = _p(25e-3, 'Tacho-generator lag', 's', gt=0.0)
+    # -- a rig that is not the model (docs/rigs.md); every default leaves the paper's drive --
+    coulomb_friction: float = _p(0.0, 'Kinetic (Coulomb) friction torque T_C', 'N m', ge=0.0)
+    breakaway_friction: float = _p(0.0, 'Static friction at standstill T_brk; 0 means equal '
+                                   'to coulomb_friction, else must be >= it', 'N m', ge=0.0)
+    stribeck_velocity: float = _p(0.1, 'Velocity scale w_s of the Stribeck fall from breakaway '
+                                  'to Coulomb friction', 'rad/s', gt=0.0)
+    command_delay: int = _p(0, 'Extra transport/computation delay: the command answering tick '
+                            'k is applied over [k + d, k + d + 1)', 'ticks', ge=0, le=1000)
+    velocity_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
+                                   'measured (tacho) velocity', 'rad/s', ge=0.0)
+    current_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
+                                  'measured current', 'A', ge=0.0)
+    noise_seed: int = _p(0, 'Seed of the generator of the tacho and current noise', ge=0)
+    adc_bits: int = _p(0, 'Quantization of both sensor signals over +-sensor_full_scale '
+                       '(2^adc_bits codes); 0 = ideal', 'bits', ge=0, le=32)
+    sensor_full_scale: float = _p(0.0, 'Sensor voltage range, +-; both measurements saturate '
+                                  'there (5 V: 523 A, 183.26 rad/s); 0 = no saturation', 'V',
+                                  ge=0.0)
+    converter_dead_zone: float = _p(0.0, 'Converter input magnitude below which the bridge '
+                                    'outputs 0 V (linear beyond it, offset by the dead zone); '
+                                    'after the input saturation', 'V', ge=0.0)
+    resistance_temperature_coefficient: float = _p(
+        0.0, 'alpha of Ra(T) = Ra (1 + alpha (T - ambient_temperature)); copper 0.00393', '1/K',
+        ge=0.0)
+    thermal_resistance: float = _p(0.0, 'Winding-to-ambient thermal resistance: the winding '
+                                   'heats by the copper losses i^2 Ra(T) over it; 0 = no '
+                                   'heating', 'K/W', ge=0.0)
+    thermal_time_constant: float = _p(600.0, 'Winding thermal time constant', 's', gt=0.0)
+    ambient_temperature: float = _p(25.0, 'Ambient temperature, at which Ra = '
+                                    'armature_resistance', 'degC', ge=-273.15)
+    overcurrent_trip: float = _p(0.0, 'The bridge trips (0 V, latched until ~/clear_fault or '
+                                 '~/reset) after abs(i_a) > overcurrent_trip for '
+                                 'overcurrent_trip_time; 0 = never', 'A', ge=0.0)
+    overcurrent_trip_time: float = _p(0.005, 'How long abs(i_a) must exceed overcurrent_trip to '
+                                      'trip (rounded up to whole periods, at least one)', 's',
+                                      ge=0.0)
 
     @property
     def dt(self) -> float:
@@ -180,13 +228,31 @@ class PlantParams:
         """La / Ra in seconds (73.74 ms for the paper's motor)."""
         return self.armature_inductance / self.armature_resistance
 
+    @property
+    def breakaway(self) -> float:
+        """Effective breakaway friction T_brk, N m (coulomb_friction when given as 0)."""
+        return self.breakaway_friction if self.breakaway_friction > 0.0 else \
+            self.coulomb_friction
+
     def __post_init__(self) -> None:
         _validate(self)
+        if 0.0 < self.breakaway_friction < self.coulomb_friction:
+            raise ConfigError(f'breakaway_friction: must be 0 (= coulomb_friction) or >= '
+                              f'coulomb_friction {self.coulomb_friction!r}, got '
+                              f'{self.breakaway_friction!r}')
+        if self.adc_bits > 0 and self.sensor_full_scale <= 0.0:
+            raise ConfigError(f'sensor_full_scale: must be > 0 when adc_bits > 0 (the range '
+                              f'quantized), got {self.sensor_full_scale!r}')
 
 
 @dataclasses.dataclass(frozen=True)
 class SimNodeParams:
-    """Parameters of the ``motor_sim`` node that are not physics."""
+    """
+    Parameters of the ``motor_sim`` node that are not physics.
+
+    The sensor noise (``velocity_noise_std``, ``current_noise_std``, ``noise_seed``) is in
+    :class:`PlantParams`, so that the batch model reads it from the same parameter file.
+    """
 
     mode: str = _p('realtime', "'realtime': a timer at rate_hz, the latest command held; "
                    "'lockstep': tick k+1 only after the command for tick k arrived",
@@ -194,9 +260,8 @@ class SimNodeParams:
     watchdog_timeout: float = _p(0.1, 'No voltage command for this long -> 0 V applied (drive '
                                  'disabled) until commands resume; 0 disables the watchdog',
                                  's', ge=0.0)
-    velocity_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
-                                   'published tacho velocity', 'rad/s', ge=0.0)
-    noise_seed: int = _p(0, 'Seed of the tacho noise generator')
+    reset_service: bool = _p(True, 'Offer ~/reset (state back to rest); false: no ~/reset, as '
+                             'a real rig cannot be put back at rest by a service')
 
 
 def _current_pi_defaults(bandwidth: float = 200.0) -> tuple[float, float]:

@@ -4,9 +4,11 @@
 Closed-loop batch simulation of many controllers on one or more plant variants.
 
 Each sample k runs, for every row of the batch: measure (``plant_output``), control
-(``controller_step``, or a held open-loop input), record, then advance the plant over the period
-(``plant_step``).  These are the same compiled functions that the ROS nodes call with N = 1, so
-a lockstep run of the nodes reproduces :func:`simulate` to rounding.
+(``controller_step``, or the open-loop input of the sample), record, then advance the plant over
+the period (``plant_step``).  These are the same compiled functions that the ROS nodes call with
+N = 1, with every effect of the rig (friction, delay, dead zone, heating, trip, sensor noise,
+saturation and quantization; docs/rigs.md), so a lockstep run of the nodes reproduces
+:func:`simulate` to rounding, seeded noise included.
 
 Rows are the cross product of gain vectors and plant variants, individual-major: row
 ``i * V + v`` holds individual ``i`` on variant ``v``.
@@ -22,7 +24,7 @@ import numpy as np
 
 from .config import ControllerParams, PlantParams
 from .controller import N_CTRL_STATES, _control, pack
-from .plant import N_STATES, DiscretePlant, _output, _step
+from .plant import DiscretePlant, SensorNoise, _measure, _step
 
 __all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SETPOINT']
 
@@ -101,7 +103,8 @@ class Response:
     current : ndarray, shape (R, T)
         Sensor-measured armature current, A.
     voltage : ndarray, shape (R, T)
-        Converter control input in effect over each period (after saturation), V.
+        Converter command of each tick after the input saturation, V (with ``command_delay``
+        d it takes effect over period k + d; then the dead zone and the trip apply).
     reference : ndarray, shape (R, T)
         Setpoint of each row, rad/s.
     load_torque : ndarray, shape (R, T)
@@ -141,36 +144,37 @@ class Response:
 
 
 @numba.njit(cache=True)
-def _closed_loop(Ad, Bd, u_max, case, P, ref, load, noise, open_loop, use_open_loop,
+def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_open_loop,
                  X, S, w_m_out, w_out, i_m_out, u_out):  # pragma: no cover - compiled
-    tmp = np.empty(X.shape[1])
+    tmp = np.empty(Ad.shape[1])
     for n in range(X.shape[0]):
         c = case[n]
         x = X[n]
         s = S[n]
         p = P[n]
+        q = Q[c]
         ad = Ad[c]
-        bd = Bd[c]
+        bx = Bx[c]
+        sd = Sd[c]
+        sb = Sb[c]
+        z = noise[c]
         for k in range(ref.shape[1]):
-            w_m, i_m = _output(x)
-            if noise.shape[0] > 0:
-                w_m += noise[n, k]
+            w_m, i_m = _measure(x, q, z[k, 0], z[k, 1])
             if use_open_loop:
-                u = open_loop
+                u = open_loop[n, k]
             else:
                 u = _control(s, p, ref[c, k], w_m, i_m)
             w_m_out[n, k] = w_m
             w_out[n, k] = x[2]
             i_m_out[n, k] = i_m
-            u_out[n, k] = _step(ad, bd, u_max[c], x, u, load[c, k], tmp)
+            u_out[n, k] = _step(ad, bx, sd, sb, q, x, u, load[c, k], tmp)
 
 
 def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
              controller: ControllerParams | None = None,
              gains: np.ndarray | None = None,
              scenario: Scenario | Sequence[Scenario] | None = None,
-             *, open_loop: float | None = None, velocity_noise_std: float = 0.0,
-             rng: np.random.Generator | None = None) -> Response:
+             *, open_loop: float | np.ndarray | None = None) -> Response:
     """
     Simulate N controllers on V plant variants from rest, in one compiled call.
 
@@ -186,17 +190,23 @@ def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
     scenario : Scenario or sequence of V Scenarios, optional
         The test; one per variant, or one for all (default: ``Scenario()``, the paper's step).
         All must have the same horizon.
-    open_loop : float, optional
-        Hold the converter input at this voltage instead of closing the loop.
-    velocity_noise_std : float
-        White noise added to the tacho-measured velocity, rad/s; needs ``rng``.
-    rng : numpy.random.Generator, optional
-        Source of the noise.
+    open_loop : float or array_like of shape (T,) or (N, T), optional
+        Open loop instead of the controller: the voltage command of every sample (a float
+        holds it over the horizon; N rows are N input sequences, in place of N gain vectors).
+        It takes the path of a controller's command: input saturation, ``command_delay``, dead
+        zone, trip.
 
     Returns
     -------
     Response
         Arrays of shape (N * V, T).
+
+    Notes
+    -----
+    Sensor noise comes from the plant parameters (``velocity_noise_std``, ``current_noise_std``,
+    ``noise_seed``): every row on variant v sees the noise that a ``motor_sim`` node started
+    with variant v's parameters draws (:class:`~dcmotor_ros.core.plant.SensorNoise`), so all the
+    individuals of a batch are compared on the same noise (common random numbers).
 
     Examples
     --------
@@ -226,9 +236,15 @@ def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
     n_t = ref.shape[1]
 
     if open_loop is not None:
-        if not np.isfinite(open_loop):
-            raise ValueError(f'open_loop: must be a finite voltage, got {open_loop!r}')
-        g = np.full((1, 4), np.nan)
+        u_ol = np.asarray(open_loop, dtype=float)
+        u_ol = np.ascontiguousarray(np.broadcast_to(u_ol, (1, n_t)) if u_ol.ndim == 0 else
+                                    np.atleast_2d(u_ol))
+        if u_ol.ndim != 2 or u_ol.shape[1] != n_t:
+            raise ValueError(f'open_loop: must be a voltage or of shape (T,) or (N, T) with T = '
+                             f'{n_t} samples, got shape {np.shape(open_loop)}')
+        if not np.isfinite(u_ol).all():
+            raise ValueError('open_loop: voltages must be finite')
+        g = np.full((u_ol.shape[0], 4), np.nan)
     else:
         g = np.atleast_2d(np.asarray(controller.gains if gains is None else gains, float))
         if g.ndim != 2 or g.shape[1] != 4:
@@ -244,18 +260,13 @@ def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
     variant = np.tile(np.arange(n_var), n_ind)
     P = pack(controller, g)[individual] if open_loop is None else np.zeros((rows, 14))
     P = np.ascontiguousarray(P)
-    if velocity_noise_std > 0:
-        if rng is None:
-            raise ValueError('velocity_noise_std > 0 needs an explicit rng')
-        noise = rng.normal(0.0, velocity_noise_std, (rows, n_t))
-    else:
-        noise = np.zeros((0, 0))
-    X = np.zeros((rows, N_STATES))
+    u_rows = u_ol[individual] if open_loop is not None else np.zeros((0, 0))
+    noise = np.ascontiguousarray([SensorNoise(p).block(n_t) for p in dplant.params])
+    X = dplant.rest(rows)
     S = np.zeros((rows, N_CTRL_STATES))
     out = [np.empty((rows, n_t)) for _ in range(4)]
-    _closed_loop(dplant.Ad, dplant.Bd, dplant.u_max, variant, P, ref, load, noise,
-                 0.0 if open_loop is None else float(open_loop), open_loop is not None,
-                 X, S, *out)
+    _closed_loop(dplant.Ad, dplant.Bx, dplant.Sd, dplant.Sb, dplant.Q, variant, P, ref, load,
+                 noise, np.ascontiguousarray(u_rows), open_loop is not None, X, S, *out)
     return Response(t=np.arange(n_t) * dplant.dt, velocity=out[0], velocity_true=out[1],
                     current=out[2], voltage=out[3], reference=ref[variant],
                     load_torque=load[variant], gains=g[individual],

@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, Iterable, Mapping
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -51,7 +52,8 @@ def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> Par
     Build the ParameterDescriptor of one dataclass field.
 
     The description carries the unit in brackets; a lower bound (``gt``/``ge``, with ``le`` as
-    the upper one, else +inf) becomes a FloatingPointRange; strict bounds and choices are
+    the upper one, else +inf) becomes a FloatingPointRange (an IntegerRange for an integer
+    field with ``ge``); strict bounds and choices are
     stated in ``additional_constraints`` and enforced by :class:`ParameterBinding`.
     """
     unit = f' [{spec["unit"]}]' if spec['unit'] else ''
@@ -63,6 +65,10 @@ def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> Par
         high = spec['le'] if spec['le'] is not None else math.inf
         desc.floating_point_range = [FloatingPointRange(from_value=float(low),
                                                         to_value=float(high), step=0.0)]
+    elif spec['type'] is int and spec['ge'] is not None:
+        high = spec['le'] if spec['le'] is not None else 2**63 - 1
+        desc.integer_range = [IntegerRange(from_value=int(spec['ge']), to_value=int(high),
+                                           step=1)]
     return desc
 
 
