@@ -16,9 +16,22 @@ of the batch simulator, over one period with the voltage command held:
   advances only when the command for tick k has arrived; the loop then equals
   :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.
 
-Reset (``~/reset``): the state goes back to rest and the command held to 0 V; in lockstep the
-command answering the last tick published before the reset (computed from the old motion) is
-not applied: the reset motor advances over that period with 0 V, so the next tick is at rest.
+The step carries every effect of the rig (friction, ``command_delay``, dead zone, winding
+heating, overcurrent trip; docs/rigs.md) and the measurements every sensor effect (seeded noise,
+saturation, quantization), in both modes; the delay FIFO, the temperature and the trip latch are
+rows of the core's state array, not node variables.  The noise generator restarts from
+``noise_seed`` at start-up and whenever a noise parameter changes.
+
+Reset (``~/reset``, offered only with ``reset_service: true``): the state goes back to rest
+(ambient temperature, empty delay FIFO, bridge re-enabled; the trip count stays) and the command
+held to 0 V; in lockstep the command answering the last tick published before the reset
+(computed from the old motion) is not applied: the reset motor advances over that period with
+0 V, so the next tick is at rest.  ``~/clear_fault`` re-enables a tripped bridge.
+
+Outputs besides the samples: ``motor/temperature`` (sensor_msgs/Temperature, degC, stamped with
+the simulation time) every ``TEMPERATURE_EVERY`` ticks; on ``/diagnostics`` a tripped bridge is
+ERROR (with ``trips``), a measured current at the sensor's full scale WARN (``full_scale_ticks``
+counts them), the winding temperature a value.
 
 Watchdog (real time): no command for ``watchdog_timeout`` -> 0 V applied (drive disabled) until
 commands resume; said once in the log and on ``/diagnostics``.  In lockstep time stands still
@@ -35,26 +48,29 @@ from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 import numpy as np
 
 from dcmotor_ros.core.config import PlantParams, SimNodeParams
-from dcmotor_ros.core.plant import DiscretePlant, N_STATES, plant_output, plant_step
+from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step, SensorNoise
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import (CLOCK_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
                                  MEASUREMENT_QOS)
 from dcmotor_ros.ros.runtime import run
 
-__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD']
+__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'TEMPERATURE_EVERY']
 
 #: Period of the simulator's /diagnostics status, s (and at once on a watchdog change).
 DIAGNOSTICS_PERIOD = 1.0
 #: Ticks a late real-time timer call may catch up at once; a longer stall is an overrun.
 MAX_CATCH_UP = 10
+#: ``motor/temperature`` is published on every tick k with k % TEMPERATURE_EVERY == 0 (10 Hz at
+#: 1 kHz: the winding's thermal time constants are seconds to minutes).
+TEMPERATURE_EVERY = 100
 _POS, _VEL = 3, 2
 
 
@@ -65,19 +81,22 @@ class MotorSim(ScreenedParameters, Node):
         super().__init__('motor_sim')
         self._params = ParameterBinding(self, [PlantParams, SimNodeParams],
                                         on_change=self._on_params,
-                                        read_only=('rate_hz', 'mode'))
+                                        read_only=('rate_hz', 'mode', 'reset_service'))
         plant, sim = self._params[PlantParams], self._params[SimNodeParams]
         self._lockstep = sim.mode == 'lockstep'
         self._plant = DiscretePlant.from_params(plant)
         self._period_ns = round(1e9 / plant.rate_hz)
-        self._rng = np.random.default_rng(sim.noise_seed)
-        self._x = np.zeros((1, N_STATES))
+        self._noise = SensorNoise(plant)
+        self._x = self._plant.rest()
         self._u = np.zeros(1)
         self._load = np.zeros(1)
         self._variant = np.zeros(1, dtype=np.int64)
         # Load the compiled kernels now, not in the first tick (numba's cache loads lazily).
-        plant_output(self._x)
+        plant_output(self._x, self._plant, np.zeros(2))
         plant_step(self._plant, self._x.copy(), self._u, self._load, self._variant)
+        self._tripped = False
+        self._full_scale_ticks = 0
+        self._at_full_scale = False
         self._k = 0
         self._invalid = {'motor/voltage_command': 0, 'motor/load_torque': 0}
         self._stale = False  # lockstep: the next command answers a tick from before a reset
@@ -92,6 +111,8 @@ class MotorSim(ScreenedParameters, Node):
         self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS)
         self._pub_joint = self.create_publisher(JointState, 'motor/joint_states',
                                                 MEASUREMENT_QOS)
+        self._pub_temperature = self.create_publisher(Temperature, 'motor/temperature',
+                                                      MEASUREMENT_QOS)
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
@@ -100,12 +121,16 @@ class MotorSim(ScreenedParameters, Node):
                                  COMMAND_SUB_QOS)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
                                  COMMAND_SUB_QOS)
-        self.create_service(Trigger, '~/reset', self._on_reset)
+        if sim.reset_service:
+            self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._msg_velocity, self._msg_current = Float64(), Float64()
         self._msg_joint = JointState(name=['motor'], position=[0.0], velocity=[0.0],
                                      effort=[0.0])
         self._msg_clock = ClockMsg()
+        self._msg_temperature = Temperature(variance=0.0)
+        self._msg_temperature.header.frame_id = 'motor'
 
         if self._lockstep:
             self.create_timer(max(sim.watchdog_timeout, 0.05), self._check_wait,
@@ -167,29 +192,46 @@ class MotorSim(ScreenedParameters, Node):
         self._load[0] = msg.data
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        self._x[:] = 0.0
+        self._plant.reset(self._x)
         self._u[0] = 0.0  # the command held was computed from the motion before the reset
         # In lockstep the last tick published before the reset is still awaiting its answer:
         # that command belongs to the old motion, so the reset motor advances with 0 V instead.
         self._stale = self._lockstep
         response.success = True
         response.message = f'state at rest from tick {self._k + 1}'
+        self._check_trip()
+        return response
+
+    def _on_clear_fault(self, request: Trigger.Request, response: Trigger.Response):
+        was = bool(self._plant.tripped(self._x)[0])
+        self._plant.clear_fault(self._x)
+        self._check_trip()
+        response.success = True
+        response.message = 'bridge re-enabled' if was else 'no fault to clear'
         return response
 
     def _on_params(self, changed: dict) -> None:
         if PlantParams in changed:
-            self._plant = DiscretePlant.from_params(changed[PlantParams])
-        if SimNodeParams in changed:
-            self._rng = np.random.default_rng(changed[SimNodeParams].noise_seed)
+            old, new = self._plant.params[0], changed[PlantParams]
+            self._plant = DiscretePlant.from_params(new)
+            self._x = self._plant.resize(self._x)
+            noise = ('velocity_noise_std', 'current_noise_std', 'noise_seed')
+            if any(getattr(old, n) != getattr(new, n) for n in noise):
+                self._noise = SensorNoise(new)
 
     # -- the tick -------------------------------------------------------------------------
 
     def _publish_tick(self) -> None:
         """Publish the samples of tick k: the controller's inputs first, then the rest."""
-        w_m, i_m = plant_output(self._x)[0]
-        std = self._params[SimNodeParams].velocity_noise_std
-        if std > 0.0:
-            w_m += self._rng.normal(0.0, std)
+        w_m, i_m = plant_output(self._x, self._plant, self._noise.next())[0]
+        low, high = self._plant.current_range()
+        full = bool(i_m <= low or i_m >= high)
+        self._full_scale_ticks += full
+        if full != self._at_full_scale:
+            self._at_full_scale = full
+            if full:
+                self.get_logger().warning(f'measured current {i_m:g} A at the sensor full scale')
+                self._publish_diagnostics()
         self._msg_velocity.data = float(w_m)
         self._msg_current.data = float(i_m)
         self._pub_current.publish(self._msg_current)
@@ -204,6 +246,11 @@ class MotorSim(ScreenedParameters, Node):
         joint.velocity[0] = float(x[_VEL])
         joint.effort[0] = float(self._plant.torque(x))
         self._pub_joint.publish(joint)
+        if self._k % TEMPERATURE_EVERY == 0:
+            temp = self._msg_temperature
+            temp.header.stamp.sec, temp.header.stamp.nanosec = sec, nanosec
+            temp.temperature = float(self._plant.temperature(self._x)[0])
+            self._pub_temperature.publish(temp)
         if self._pub_clock is not None:
             self._msg_clock.clock.sec, self._msg_clock.clock.nanosec = sec, nanosec
             self._pub_clock.publish(self._msg_clock)
@@ -212,6 +259,27 @@ class MotorSim(ScreenedParameters, Node):
         """Advance the plant over one period with the command and load held: x_k -> x_k+1."""
         plant_step(self._plant, self._x, self._u, self._load, self._variant)
         self._k += 1
+        if self._plant.params[0].overcurrent_trip > 0.0 and \
+                bool(self._plant.tripped(self._x)[0]) != self._tripped:
+            self._check_trip()
+
+    def _check_trip(self) -> None:
+        """Say a change of the trip latch (core state) in the log and on /diagnostics."""
+        tripped = bool(self._plant.tripped(self._x)[0])
+        if tripped == self._tripped:
+            return
+        self._tripped = tripped
+        if tripped:
+            self.get_logger().error(f'{self._trip_reason()}: bridge off (0 V) until '
+                                    '~/clear_fault or ~/reset')
+        else:
+            self.get_logger().info('bridge re-enabled')
+        self._publish_diagnostics()
+
+    def _trip_reason(self) -> str:
+        p = self._plant.params[0]
+        return (f'overcurrent trip: |i_a| > {p.overcurrent_trip:g} A for '
+                f'{p.overcurrent_trip_time:g} s (trip {int(self._plant.trips(self._x)[0])})')
 
     # -- watchdog and diagnostics ---------------------------------------------------------
 
@@ -237,10 +305,14 @@ class MotorSim(ScreenedParameters, Node):
         sim = self._params[SimNodeParams]
         waiting = self._lockstep and self._waiting_since is not None and \
             time.monotonic() - self._waiting_since > max(sim.watchdog_timeout, 0.05)
-        if not self._drive_enabled:
+        if self._tripped:
+            level, message = diagnostics.ERROR, self._trip_reason() + ': bridge off (0 V)'
+        elif not self._drive_enabled:
             level, message = diagnostics.WARN, 'no voltage command: drive disabled (0 V)'
         elif waiting:
             level, message = diagnostics.WARN, f'lockstep: waiting for command of tick {self._k}'
+        elif self._at_full_scale:
+            level, message = diagnostics.WARN, 'measured current at the sensor full scale'
         else:
             level, message = diagnostics.OK, f'{sim.mode}: running'
         values = {'mode': sim.mode, 'tick': self._k, 'sim_time': self._k * self._period_ns / 1e9,
@@ -250,7 +322,10 @@ class MotorSim(ScreenedParameters, Node):
                   'velocity': float(self._x[0, _VEL]),
                   'invalid_voltage_commands': self._invalid['motor/voltage_command'],
                   'invalid_load_torques': self._invalid['motor/load_torque'],
-                  'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped}
+                  'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped,
+                  'tripped': self._tripped, 'trips': int(self._plant.trips(self._x)[0]),
+                  'temperature': float(self._plant.temperature(self._x)[0]),
+                  'full_scale_ticks': self._full_scale_ticks}
         self._pub_diag.publish(diagnostics.status_array(
             self.get_fully_qualified_name(), level, message, values,
             self.get_clock().now().to_msg()))
