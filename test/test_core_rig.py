@@ -9,13 +9,16 @@ integration of the nonlinear ODE with its own stick/slip logic, closed forms, an
 """
 
 import math
+import pathlib
 
 import numba
 import numpy as np
 import pytest
 
+from dcmotor_ros.commands.simulate import load_config
 from dcmotor_ros.core.config import ControllerParams, PlantParams, replace
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step
 from dcmotor_ros.core.simulate import Scenario, simulate
 
@@ -392,3 +395,39 @@ def test_invalid_effects_are_rejected_naming_the_field(changes, field):
 def test_breakaway_zero_means_coulomb():
     assert replace(P0, coulomb_friction=20.0).breakaway == 20.0
     assert replace(P0, coulomb_friction=20.0, breakaway_friction=20.0).breakaway == 20.0
+
+
+# -- the shipped rigs ---------------------------------------------------------------------------
+
+RIGS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'rigs'
+
+
+@pytest.mark.parametrize('rig', ['paper', 'sticky', 'laggy', 'trip'])
+def test_shipped_rig_loads_and_simulates(rig):
+    path = RIGS / f'{rig}.yaml'
+    assert path.read_text().startswith('# Rig'), 'each rig says what it represents'
+    plant, ctrl = load_config([str(path)])
+    resp = simulate(plant, ctrl)
+    ideal = simulate(P0, ControllerParams())
+    itae = step_info(resp.t, resp.velocity, resp.reference)['itae'][0]
+    assert np.isfinite(itae)
+    assert (plant == P0) == (rig == 'paper')
+    if rig in ('paper', 'trip'):  # the paper's gains do not trip the trip rig
+        assert_same(resp, ideal)
+    else:
+        assert np.max(np.abs(resp.velocity - ideal.velocity)) > 0.1
+
+
+def test_trip_rig_trips_aggressive_gains_only():
+    plant, ctrl = load_config([str(RIGS / 'trip.yaml')])
+    aggressive = (10.0, 100.0, 10.0, 50.0)
+    for gains, trips in ((ctrl.gains, False), (aggressive, True)):
+        got = simulate(plant, ctrl, [gains])
+        ideal = simulate(P0, ctrl, [gains])
+        assert np.any(got.velocity_true != ideal.velocity_true) == trips, gains
+
+
+def test_setup_installs_the_rigs():
+    setup = (RIGS.parent.parent / 'setup.py').read_text()
+    assert "glob('config/rigs/*.yaml')" in setup
+    assert sorted(p.stem for p in RIGS.glob('*.yaml')) == ['laggy', 'paper', 'sticky', 'trip']

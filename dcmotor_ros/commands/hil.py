@@ -23,6 +23,7 @@ from typing import Any
 
 from dcmotor_ros.cli import UsageError
 from dcmotor_ros.commands.simulate import format_metrics, response_json
+from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import parse_bounds
@@ -107,6 +108,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', metavar='FILE',
                         help='with --gains: write the recorded response and metrics (the JSON '
                         'of dcmotor simulate --json)')
+    parser.add_argument('--sim-params', metavar='RIG_YAML',
+                        help='parameter file of every rig\'s motor_sim (e.g. '
+                        'config/rigs/sticky.yaml); the tuner is not told what is in it')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
 
 
@@ -125,10 +129,10 @@ class _System:
         self.procs.append(p)
         return p
 
-    def start_rigs(self, n: int, lockstep: bool) -> list[str]:
+    def start_rigs(self, n: int, lockstep: bool, sim_params: str | None = None) -> list[str]:
         rigs = [f'/rig{i}' for i in range(n)]
         for rig in rigs:
-            for name, argv in pr.rig_commands(rig, lockstep):
+            for name, argv in pr.rig_commands(rig, lockstep, sim_params):
                 self.start(name, argv)
         return rigs
 
@@ -261,6 +265,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError('--json: only with --gains (a tuning run writes DIR/results.json)')
     if args.setpoint == 0.0:
         raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
+    if args.sim_params:
+        # Checked here, so that a bad file fails at once and not in N rig processes; the tuner
+        # never reads it (it meets the rig through its topics and parameters only).
+        read_params_file(args.sim_params, 'motor_sim', (PlantParams, SimNodeParams))
+        args.sim_params = os.path.abspath(args.sim_params)
     os.makedirs(args.out, exist_ok=True)
     env = pr.isolated_env(args.domain_id, args.network)
     where = (f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
@@ -286,7 +295,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
     interrupted = False
     try:
         if args.mode != 'model':
-            system.start_rigs(args.rigs, not args.realtime)
+            system.start_rigs(args.rigs, not args.realtime, args.sim_params)
         progress = _Progress(env, args.quiet)
         tuner = system.start('ga_tuner', pr.tuner_command(params))
         while tuner.alive():
@@ -349,7 +358,7 @@ def _summary(out: str, wall: float) -> None:
 def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     """Evaluate ``--gains`` once on one live rig; print and write its response."""
     system = _System(args.out, env)
-    rigs = system.start_rigs(1, not args.realtime)
+    rigs = system.start_rigs(1, not args.realtime, args.sim_params)
     _adopt(env)
     import rclpy
     from rclpy.context import Context

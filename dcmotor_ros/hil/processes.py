@@ -91,19 +91,22 @@ def isolated_env(domain_id: int | None = None, network: bool = False,
     return env
 
 
-def rig_commands(namespace: str, lockstep: bool = True) -> list[tuple[str, list[str]]]:
+def rig_commands(namespace: str, lockstep: bool = True,
+                 sim_params: str | None = None) -> list[tuple[str, list[str]]]:
     """
     Return ``(name, argv)`` of the simulator and the controller of one rig.
 
     In lockstep the controller runs on the simulation time (``use_sim_time``), so its watchdog
     counts simulated time and never fires while the loop waits; each rig's ``/clock`` is
-    remapped into its namespace so that two rigs' clocks do not mix.
+    remapped into its namespace so that two rigs' clocks do not mix.  ``sim_params`` is a
+    parameter file for the simulator (a rig of config/rigs/; its ``mode`` is overridden).
     """
     ns = '/' + namespace.strip('/')
     tag = ns.strip('/').replace('/', '_') or 'root'
     clock = ['-r', f'/clock:={ns.rstrip("/")}/clock'] if ns != '/' else []
     common = ['--ros-args', '-r', f'__ns:={ns}'] + clock
-    sim = [sys.executable, '-m', 'dcmotor_ros.motor_sim_node', *common,
+    params = ['--params-file', sim_params] if sim_params else []
+    sim = [sys.executable, '-m', 'dcmotor_ros.motor_sim_node', *common, *params,
            '-p', f'mode:={"lockstep" if lockstep else "realtime"}']
     ctrl = [sys.executable, '-m', 'dcmotor_ros.pid_controller_node', *common]
     if lockstep:
