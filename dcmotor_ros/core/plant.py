@@ -366,7 +366,10 @@ class DiscretePlant:
         return self.params[variant].motor_constant * x[..., _IA]
 
 
-@numba.njit(cache=True, inline='always')
+# The per-sample functions allocate nothing and are compiled without numba's reference counting
+# (_nrt=False): IR-inlined into the batch loop (inline='always'), their branches kept an atomic
+# incref/decref of every array argument per sample, which tripled the cost of the ideal plant.
+@numba.njit(cache=True, _nrt=False)
 def _sensor(value: float, gain: float, q: np.ndarray) -> float:
     """Saturate and quantize one measurement (engineering units) in sensor volts."""
     v = value * gain
@@ -379,7 +382,7 @@ def _sensor(value: float, gain: float, q: np.ndarray) -> float:
     return value
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, _nrt=False)
 def _measure(x: np.ndarray, q: np.ndarray, z_w: float, z_i: float) -> tuple[float, float]:
     """Measured velocity (rad/s) and current (A) of one state, with noise ``std * z``."""
     w_m = x[_WM]
@@ -394,7 +397,7 @@ def _measure(x: np.ndarray, q: np.ndarray, z_w: float, z_i: float) -> tuple[floa
     return w_m, i_m
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, _nrt=False)
 def _linear(a: np.ndarray, b: np.ndarray, x: np.ndarray, u: float, torque: float,
             volts: float, tmp: np.ndarray) -> None:
     """Exact linear step of the six linear states in place, inputs held over the period."""
@@ -407,7 +410,7 @@ def _linear(a: np.ndarray, b: np.ndarray, x: np.ndarray, u: float, torque: float
         x[i] = tmp[i]
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, _nrt=False)
 def _step(Ad: np.ndarray, Bx: np.ndarray, Sd: np.ndarray, Sb: np.ndarray, q: np.ndarray,
           x: np.ndarray, u: float, load: float, tmp: np.ndarray) -> float:
     """Advance one state vector by one period in place (``tmp``: scratch); return sat(u)."""
