@@ -12,6 +12,11 @@ EventsExecutor, ``single``: the SingleThreadedExecutor), nodes as separate proce
 - lockstep: simulated ticks per second, and the raw two-process rclpy ping-pong (Float64 echo,
   same QoS and executor) as the physical limit; their ratio.
 
+Effects on vs off: the real-time rate, jitter and the lockstep throughput are measured again with
+every effect of docs/rigs.md on (``config/rigs/laggy.yaml`` plus the friction and heating of
+``config/rigs/sticky.yaml`` and an armed trip: ``bench_simulate.every_effect``); goal: no
+measurable cost (>= 995 Hz and p99 jitter <= 1 ms still).
+
 ``python bench/bench_hil.py [--json] [--seconds S]``; ``--json`` prints ``rate_hz``,
 ``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``, ``pingpong_per_s``,
 ``lockstep_ratio`` of the better executor (and everything under ``executors``).
@@ -24,9 +29,11 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
+import yaml
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
@@ -41,6 +48,8 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
+
+from bench_simulate import every_effect  # noqa: E402
 
 EXECUTORS = ('events', 'single')
 PERIOD_NS = 1_000_000
@@ -118,8 +127,10 @@ class _Probe:
         rclpy.try_shutdown(context=self.context)
 
 
-def _nodes(executor: str, lockstep: bool) -> list:
+def _nodes(executor: str, lockstep: bool, params: str | None = None) -> list:
     sim = ['-m', 'dcmotor_ros.motor_sim_node', '--ros-args', '-p', 'watchdog_timeout:=1.0']
+    if params:
+        sim += ['--params-file', params]
     ctrl = ['-m', 'dcmotor_ros.pid_controller_node', '--ros-args', '-p',
             'watchdog_timeout:=1.0']
     if lockstep:
@@ -135,9 +146,14 @@ def _setpoint(probe: _Probe) -> None:
     pub.publish(Float64(data=36.652))
 
 
-def bench_realtime(executor: str, seconds: float) -> dict:
-    """Real-time loop: rate, jitter, latency, CPU."""
-    procs = _nodes(executor, lockstep=False)
+def _percentile(a: np.ndarray, q: float) -> float:
+    """Return the q-th percentile of ``a``, NaN when ``a`` is empty (no sample matched)."""
+    return float(np.percentile(a, q)) if a.size else float('nan')
+
+
+def bench_realtime(executor: str, seconds: float, params: str | None = None) -> dict:
+    """Real-time loop: rate, jitter, latency, CPU (``params``: the simulator's file)."""
+    procs = _nodes(executor, lockstep=False, params=params)
     probe = _Probe()
     try:
         vel = probe.record(Float64, 'motor/velocity', recorder_qos(depth=50000, latched=False))
@@ -166,17 +182,17 @@ def bench_realtime(executor: str, seconds: float) -> dict:
                 'jitter_p50_ms': float(np.percentile(jitter, 50)),
                 'jitter_p99_ms': float(np.percentile(jitter, 99)),
                 'jitter_max_ms': float(jitter.max()),
-                'latency_p50_ms': float(np.percentile(latency, 50)),
-                'latency_p99_ms': float(np.percentile(latency, 99)),
+                'latency_p50_ms': _percentile(latency, 50),
+                'latency_p99_ms': _percentile(latency, 99),
                 'cpu_motor_sim_pct': cpu[0], 'cpu_pid_controller_pct': cpu[1]}
     finally:
         probe.close()
         _stop(procs)
 
 
-def bench_lockstep(executor: str, seconds: float) -> dict:
+def bench_lockstep(executor: str, seconds: float, params: str | None = None) -> dict:
     """Lockstep loop: simulated ticks per wall second, from /clock."""
-    procs = _nodes(executor, lockstep=True)
+    procs = _nodes(executor, lockstep=True, params=params)
     probe = _Probe()
     try:
         clock = probe.record(Clock, '/clock', recorder_qos(depth=1, latched=True))
@@ -279,17 +295,25 @@ def main() -> int:
     _isolate()
     configure_middleware()
     results = {}
-    for executor in EXECUTORS:
-        r = bench_realtime(executor, args.seconds)
-        r.update(bench_lockstep(executor, args.seconds))
-        r.update(bench_pingpong(executor, args.seconds))
-        r['lockstep_ratio'] = r['lockstep_ticks_per_s'] / r['pingpong_per_s']
-        results[executor] = r
+    with tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='every_effect_') as fh:
+        yaml.safe_dump({'/**/motor_sim': {'ros__parameters': every_effect()}}, fh)
+        fh.flush()
+        for executor in EXECUTORS:
+            r = bench_realtime(executor, args.seconds)
+            r.update(bench_lockstep(executor, args.seconds))
+            r.update(bench_pingpong(executor, args.seconds))
+            r['lockstep_ratio'] = r['lockstep_ticks_per_s'] / r['pingpong_per_s']
+            on = bench_realtime(executor, args.seconds, fh.name)
+            on.update(bench_lockstep(executor, args.seconds, fh.name))
+            r['effects'] = on
+            results[executor] = r
     best = max(EXECUTORS, key=lambda e: results[e]['lockstep_ticks_per_s'])
     keys = ('rate_hz', 'jitter_p99_ms', 'latency_p99_ms', 'lockstep_ticks_per_s',
             'pingpong_per_s', 'lockstep_ratio')
     if args.json:
-        print(json.dumps({**{k: results[best][k] for k in keys}, 'executor': best,
+        effects = {f'effects_{k}': results[best]['effects'][k]
+                   for k in ('rate_hz', 'jitter_p99_ms', 'lockstep_ticks_per_s')}
+        print(json.dumps({**{k: results[best][k] for k in keys}, **effects, 'executor': best,
                           'executors': results}, indent=2))
         return 0
     load = os.getloadavg()
@@ -306,6 +330,12 @@ def main() -> int:
         print(f'  lockstep    {r["lockstep_ticks_per_s"]:8.0f} ticks/s '
               f'({r["lockstep_ticks_per_s"] / 1000:.2f}x real time, goal >= 3x)   ping-pong '
               f'{r["pingpong_per_s"]:.0f}/s   ratio {r["lockstep_ratio"]:.2f} (goal >= 0.5)')
+        e = r['effects']
+        print(f'  effects on  rate {e["rate_hz"]:8.1f} Hz   jitter p50/p99/max '
+              f'{e["jitter_p50_ms"]:.3f}/{e["jitter_p99_ms"]:.3f}/{e["jitter_max_ms"]:.3f} ms   '
+              f'CPU motor_sim {e["cpu_motor_sim_pct"]:.0f} %   lockstep '
+              f'{e["lockstep_ticks_per_s"]:.0f} ticks/s '
+              f'({e["lockstep_ticks_per_s"] / r["lockstep_ticks_per_s"]:.2f} of effects off)')
     print(f'\nbetter executor (lockstep throughput): {best}')
     return 0
 

@@ -14,6 +14,10 @@ transfer functions.  The peer is linear (it has no clip), so it does less than t
 an unsaturated step checks that both compute the same closed loop.  Two peer figures are given:
 the closed loops pre-built (only ``forced_response`` timed), and building each closed loop too.
 
+Effects on vs off: the same workload on a rig with every effect of docs/rigs.md on
+(``config/rigs/laggy.yaml`` plus the friction and heating of ``config/rigs/sticky.yaml`` and an
+armed overcurrent trip), per-evaluation cost and its ratio to the ideal drive's.
+
 Usage: ``python bench/bench_simulate.py [--json] [--repeat R] [--peer-max M] [--seed S]``.
 Benchmarks print; they never assert a time.
 """
@@ -28,13 +32,15 @@ import time
 
 import control as ct
 import numpy as np
+import yaml
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
 
-from dcmotor_ros.core.config import ControllerParams, PlantParams  # noqa: E402
+from dcmotor_ros.core.config import ControllerParams, from_mapping, PlantParams  # noqa: E402
 from dcmotor_ros.core.plant import DiscretePlant  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario, simulate  # noqa: E402
 
+RIGS = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, 'config', 'rigs')
 LOW = np.array([0.0, 0.0, 0.0, 1.0])
 HIGH = np.array([10.0, 100.0, 10.0, 50.0])
 
@@ -84,6 +90,16 @@ def closed_loop(plant: ct.StateSpace, c: ControllerParams, gains) -> ct.StateSpa
     ]
     return ct.interconnect(blocks, inplist=['r', 'tl'], outlist=['wm', 'w', 'im', 'u'],
                            inputs=['r', 'tl'], outputs=['wm', 'w', 'im', 'u'])
+
+
+def every_effect() -> dict:
+    """Return motor_sim parameters with every effect on: laggy.yaml, sticky.yaml, a trip."""
+    values: dict = {}
+    for rig in ('laggy', 'sticky'):
+        with open(os.path.join(RIGS, f'{rig}.yaml'), encoding='utf-8') as fh:
+            values.update(yaml.safe_load(fh)['/**/motor_sim']['ros__parameters'])
+    values.update(overcurrent_trip=700.0)
+    return values
 
 
 def random_gains(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -179,6 +195,7 @@ def main(argv=None) -> int:
                     for i, f in enumerate(('velocity', 'velocity_true', 'current', 'voltage')))
 
     dplant = DiscretePlant.from_params(p)
+    effects = DiscretePlant.from_params(from_mapping(PlantParams, every_effect()))
     results = {}
     for n in (50, 1000):
         gains = random_gains(n, rng)
@@ -190,6 +207,11 @@ def main(argv=None) -> int:
         after, _ = time_simulate(dplant, c, gains, scenario, args.repeat // 2)
         runs = np.concatenate([before, after])
         median = float(np.median(runs))
+        # Effects on and off, interleaved call by call so that drifts in load hit both alike.
+        on, off = [], []
+        for _ in range(args.repeat):
+            off.append(time_simulate(dplant, c, gains, scenario, 1)[0][0])
+            on.append(time_simulate(effects, c, gains, scenario, 1)[0][0])
         diff = np.max(np.abs(resp.velocity[:m] - peer[:, 0]), axis=1)
         saturated = int(np.sum(diff > 1e-6 * np.max(np.abs(peer[:, 0]), axis=1)))
         results[n] = {
@@ -204,6 +226,9 @@ def main(argv=None) -> int:
             'speedup': prebuilt / median,
             'speedup_with_build': with_build / median,
             'saturated_fraction': saturated / m,
+            'effects_off_per_eval_us': float(np.median(off)) * 1e6,
+            'effects_on_per_eval_us': float(np.median(on)) * 1e6,
+            'effects_ratio': float(np.median(on) / np.median(off)),
         }
 
     report = {
@@ -249,6 +274,13 @@ def main(argv=None) -> int:
           'closed loops pre-built; "+build": interconnect() of each closed loop included.')
     print('saturated: share of those individuals whose response the clip changed (the linear '
           'peer has no clip, so it does less work than the simulator).')
+    print('\neffects on vs off (laggy.yaml + sticky friction and heating + armed trip), median '
+          f'of {args.repeat} interleaved calls, goal ratio <= 1.5:')
+    for r in results.values():
+        print(f'{r["n"]:>5} off {r["effects_off_per_eval_us"]:8.1f} us/eval   on '
+              f'{r["effects_on_per_eval_us"]:8.1f} us/eval   ratio {r["effects_ratio"]:.2f}')
+    load = os.getloadavg()
+    print(f'load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs')
     return 0
 
 
