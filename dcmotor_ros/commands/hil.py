@@ -29,6 +29,7 @@ from typing import Any
 
 from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import format_metrics, response_json
+from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.problem import parse_bounds
@@ -106,6 +107,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', metavar='FILE',
                         help='with --gains: write the recorded response and metrics (the JSON '
                         'of dcmotor simulate --json)')
+    parser.add_argument('--sim-params', metavar='RIG_YAML',
+                        help='parameter file of every rig\'s motor_sim (e.g. '
+                        'config/rigs/sticky.yaml); the tuner is not told what is in it')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
 
 
@@ -222,6 +226,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError('--json: only with --gains (a tuning run writes DIR/results.json)')
     if args.setpoint == 0.0:
         raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
+    if args.sim_params:
+        # Checked here, so that a bad file fails at once and not in N rig processes; the tuner
+        # never reads it (it meets the rig through its topics and parameters only).
+        read_params_file(args.sim_params, 'motor_sim', (PlantParams, SimNodeParams))
+        args.sim_params = os.path.abspath(args.sim_params)
     os.makedirs(args.out, exist_ok=True)
     env = pr.isolated_env(args.domain_id, args.network)
     where = (f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
@@ -271,7 +280,7 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
         try:
             if args.mode != 'model':
                 for rig in rigs:
-                    system.start_rig(rig, not args.realtime)
+                    system.start_rig(rig, not args.realtime, args.sim_params)
             session = _Session(env, args.quiet)
             session.announce(rigs)
             system.on_death.append(session.process_exit)
@@ -340,7 +349,7 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     session = runner = worker = None
     with sv.handle_signals():
         try:
-            system.start_rig('/rig0', not args.realtime)
+            system.start_rig('/rig0', not args.realtime, args.sim_params)
             session = Session('single')
             node = session.add_node('dcmotor_hil')
             rec_node = session.add_node('dcmotor_hil_recorder', spun=False,
