@@ -120,13 +120,15 @@ class GaTuner(Node):
         from dcmotor_ros.core.simulate import Scenario
         from dcmotor_ros.hil.pool import RigPool
         from dcmotor_ros.hil.runner import RigRunner
+        from dcmotor_ros.hil.safety import Safety
         s = self.settings
         self.recorder_node = rclpy.create_node('ga_tuner_recorder', context=self.context,
                                                start_parameter_services=False)
         scenario = Scenario(setpoint=s.setpoint, horizon=s.horizon)
         runners = [RigRunner(self, self.recorder_node, rig, s.simulator, s.controller, scenario,
                              Objective.parse(s.fitness), wait_timeout=s.wait_timeout,
-                             stop=self.stop, log=self._log) for rig in s.rigs]
+                             stop=self.stop, log=self._log, safety=Safety.from_settings(s),
+                             read_plant=s.mode == 'hybrid') for rig in s.rigs]
         errors = []
 
         def ready(r):
@@ -148,7 +150,12 @@ class GaTuner(Node):
         return RigPool(runners, s.max_retries, self.stop, self._log)
 
     def _model_of(self, runner):
-        """Read the plant and controller the rig runs, so the model is the same loop."""
+        """
+        Read the controller the rig runs, and (hybrid mode only) the simulator's plant.
+
+        In ``hil`` mode the model (results.json's ``model_cost``) is the nominal plant: the
+        runner never reads a rig's physical parameters unless ``hybrid`` needs them.
+        """
         from dcmotor_ros.core import config as cfg
         plant, ctrl = runner.read_config()
         try:

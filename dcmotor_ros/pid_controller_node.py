@@ -6,9 +6,16 @@ The ``pid_controller`` node: the cascade PID of the core, one command per measur
 A tick is complete when both ``motor/velocity`` and ``motor/current`` have arrived since the
 last command; the node then runs :func:`~dcmotor_ros.core.controller.controller_step` (the
 compiled step of the batch simulator, N = 1) with the latest ``setpoint`` and publishes
-``motor/voltage_command``.  Until the first setpoint arrives a complete tick is held unanswered
-and answered when it does: in lockstep the loop therefore starts on the first setpoint, and the
-run equals :func:`~dcmotor_ros.core.simulate.simulate` with that setpoint from t = 0.
+``motor/voltage_command``, then, in the same callback, the setpoint that command was computed
+with on ``controller/setpoint`` (std_msgs/Float64, rad/s, the QoS of the command: reliable,
+volatile, writer depth 5000).  The two topics are published once each per command, in that
+order, by one process, so the n-th sample of one answers the same tick as the n-th of the other
+(equal publication sequence numbers): a recorder finds the first tick of a setpoint step
+exactly, from the setpoint applied, whatever the command was (0 V, noise, a dead zone).  The
+watchdog's 0 V is followed by its setpoint too.  Until the first setpoint arrives a complete
+tick is held unanswered and answered when it does: in lockstep the loop therefore starts on the
+first setpoint, and the run equals :func:`~dcmotor_ros.core.simulate.simulate` with that
+setpoint from t = 0.
 
 Gains and every other control parameter change through the ROS parameter services: a set is
 checked with the core's rules (a bad one is rejected with the parameter and the rule named, and
@@ -66,6 +73,7 @@ class PidController(ScreenedParameters, Node):
 
         self._pub_command = self.create_publisher(Float64, 'motor/voltage_command',
                                                   COMMAND_QOS)
+        self._pub_setpoint = self.create_publisher(Float64, 'controller/setpoint', COMMAND_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
         self.create_subscription(Float64, 'motor/velocity', self._on_velocity,
@@ -75,6 +83,7 @@ class PidController(ScreenedParameters, Node):
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, COMMAND_SUB_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._msg_command = Float64()
+        self._msg_setpoint = Float64()
         self._watchdog_timer = None
         self._diag_timer = None
         self._make_timers()
@@ -125,6 +134,8 @@ class PidController(ScreenedParameters, Node):
         self._command = float(u[0])
         self._msg_command.data = self._command
         self._pub_command.publish(self._msg_command)
+        self._msg_setpoint.data = self._setpoint
+        self._pub_setpoint.publish(self._msg_setpoint)
         self._velocity = self._current = None
         self._ticks += 1
         self._last_tick = self.get_clock().now()
@@ -163,6 +174,8 @@ class PidController(ScreenedParameters, Node):
             self._command = 0.0
             self._msg_command.data = 0.0
             self._pub_command.publish(self._msg_command)
+            self._msg_setpoint.data = self._setpoint
+            self._pub_setpoint.publish(self._msg_setpoint)
             self.get_logger().warning(f'no measurements for {timeout:g} s: 0 V commanded, '
                                       'integrators held')
             self._publish_diagnostics()

@@ -102,6 +102,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--wait-timeout', type=_number(float, 0, True), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
+    parser.add_argument('--abort-current', type=_number(float), default=d['abort_current'],
+                        metavar='A', help='safety supervisor: abort an evaluation whose '
+                        "|current| exceeds A (default 0: 1.2 x the controller's current_limit)")
+    parser.add_argument('--abort-velocity', type=_number(float), default=d['abort_velocity'],
+                        metavar='RAD_S', help='abort an evaluation whose |velocity| exceeds '
+                        'RAD_S (default 0: max(3 |setpoint|, |setpoint| + 10))')
     parser.add_argument('--gains', type=_number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
                         help='evaluate this gain set once on the live loop (no GA)')
     parser.add_argument('--json', metavar='FILE',
@@ -236,7 +242,8 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
         'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
         'rigs': rigs, 'storage': args.storage, 'output_dir': os.path.abspath(out),
         'apply_best': args.apply_best, 'resume': os.path.abspath(args.resume) if args.resume
-        else '', 'wait_timeout': args.wait_timeout,
+        else '', 'wait_timeout': args.wait_timeout, 'abort_current': args.abort_current,
+        'abort_velocity': args.abort_velocity,
     }
     try:
         bounds = parse_bounds(args.bounds)
@@ -358,6 +365,7 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     from dcmotor_ros.core.simulate import Scenario, simulate
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.runner import RigRunner
+    from dcmotor_ros.hil.safety import Safety
     from dcmotor_ros.hil.settings import TunerSettings
     from dcmotor_ros.hil.tuning import metrics_of
     ctx = Context()
@@ -374,15 +382,18 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
     runner = RigRunner(node, rec_node, rigs[0], '/motor_sim', '/pid_controller', scenario,
                        objective, wait_timeout=args.wait_timeout, stop=stop,
-                       log=lambda t: print(t, file=sys.stderr))
+                       log=lambda t: print(t, file=sys.stderr),
+                       safety=Safety(abort_current=args.abort_current,
+                                     abort_velocity=args.abort_velocity))
     try:
         runner.wait_ready()
         pool = RigPool([runner], TunerSettings().max_retries, stop,
                        log=lambda t: print(t, file=sys.stderr))
         ev, rec = pool.evaluate([args.gains], -1, None)[0]
-        if rec is None:
-            what = 'the controller rejected the gains' if ev.status == 'rejected' else \
-                f'no fit recording after {ev.attempts} attempts'
+        if rec is None or not ev.valid:
+            what = {'rejected': 'the controller rejected the gains', 'aborted': 'aborted',
+                    'tripped': 'the rig tripped'}.get(
+                        ev.status, f'no fit recording after {ev.attempts} attempts')
             print(f'dcmotor hil: {what}: {ev.reason}', file=sys.stderr)
             return 1
         resp = rec.response(args.gains)

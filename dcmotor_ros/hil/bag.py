@@ -70,7 +70,7 @@ RIG_TOPICS = {
     'motor/joint_states': 'sensor_msgs/msg/JointState',
 }
 _STATUS = 'diagnostic_msgs/msg/DiagnosticStatus'
-_LEVEL = {'valid': 0, 'rejected': 1, 'failed': 2}
+_LEVEL = {'valid': 0, 'rejected': 1, 'failed': 2, 'aborted': 2, 'tripped': 2}
 _TYPES = get_typestore(Stores.ROS2_JAZZY)
 _INF = QosTime(sec=9223372036, nsec=854775807)
 _QOS = Qos(history=QosHistory.KEEP_LAST, depth=1000, reliability=QosReliability.RELIABLE,
@@ -80,6 +80,8 @@ _QOS = Qos(history=QosHistory.KEEP_LAST, depth=1000, reliability=QosReliability.
 _INT_KEYS = ('generation', 'individual', 'attempts', 'start_ns', 'end_ns', 'samples')
 _FLOAT_KEYS = ('cost', 'wall_s')
 _STR_KEYS = ('status', 'reason', 'rig', 'source')
+#: Keys later than the first bags: read with their defaults when absent.
+_OPTIONAL_KEYS = {'initial_velocity': float, 'breach_tick': int, 'end_tick': int}
 
 
 def _topic(rig: str, name: str) -> str:
@@ -188,6 +190,10 @@ class BagWriter:
             values[key] = repr(float(getattr(ev, key)))
         for key in _STR_KEYS + _INT_KEYS[2:]:
             values[key] = str(getattr(ev, key))
+        for key, kind in _OPTIONAL_KEYS.items():
+            v = kind(getattr(ev, key))
+            if v == v:  # not NaN: absent reads back as the default
+                values[key] = repr(v)
         for name, v in ev.metrics.items():
             values[f'metric.{name}'] = repr(float(v))
         message = ev.status + (f': {ev.reason}' if ev.reason else '')
@@ -222,6 +228,7 @@ def _parse_evaluation(msg) -> Evaluation:
     fields = {k: int(kv[k]) for k in _INT_KEYS}
     fields.update({k: float(kv[k]) for k in _FLOAT_KEYS})
     fields.update({k: kv[k] for k in _STR_KEYS})
+    fields.update({k: kind(kv[k]) for k, kind in _OPTIONAL_KEYS.items() if k in kv})
     return Evaluation(gains=tuple(float(kv[n]) for n in ('kp', 'ki', 'kd', 'wd')),
                       metrics=metrics, **fields)
 

@@ -19,7 +19,13 @@ Ticks are identified without trusting arrival order:
 * the controller answers each tick once; the command answering tick k is the first one
   published after tick k's joint state and before tick k + 1's (lockstep guarantees it; in real
   time it holds unless the command is more than a period late), which fixes the controller's
-  sequence offset once per controller lifetime.
+  sequence offset once per controller lifetime;
+* the controller publishes, after each command, the setpoint it computed that command with
+  (``controller/setpoint``): the two streams have equal sequence numbers, so each command's
+  setpoint is known exactly and a setpoint step starts at the first tick whose command used it.
+
+While a :class:`~dcmotor_ros.hil.safety.Supervisor` is attached, every velocity and current
+sample is checked against its abort limit as it is taken, in the take thread.
 
 A hole in any sequence (a lost sample), a jump of the simulation time by more than one period
 (a gap), a restart of a publisher (its sequence numbers start again) or the wrong number of
@@ -49,7 +55,8 @@ __all__ = ['Recorder', 'Ticks', 'float64_values', 'header_stamps', 'RecordingErr
 _TYPES = get_typestore(Stores.ROS2_JAZZY)
 _CDR_LE = b'\x00\x01\x00\x00'
 TOPICS = {'motor/velocity': Float64, 'motor/current': Float64,
-          'motor/joint_states': JointState, 'motor/voltage_command': Float64}
+          'motor/joint_states': JointState, 'motor/voltage_command': Float64,
+          'controller/setpoint': Float64}
 _SIM_TOPICS = ('motor/velocity', 'motor/current', 'motor/joint_states')
 
 
@@ -165,6 +172,7 @@ class Recorder:
         self._armed = False
         self._running = True
         self._last_js = 0
+        self.supervisor: Any = None
         self._thread = threading.Thread(target=self._loop, name=f'recorder{rig}', daemon=True)
 
     def topic(self, name: str) -> str:
@@ -218,6 +226,9 @@ class Recorder:
                     self._last_js = time.monotonic()
                 if self._armed:
                     stream.add(bytes(raw), info)
+                    sup = self.supervisor
+                    if sup is not None and name in ('motor/velocity', 'motor/current'):
+                        sup.check(name, float64_values([stream.raw[-1]]), len(stream) - 1)
         return n
 
     def _loop(self) -> None:
@@ -251,7 +262,29 @@ class Recorder:
 
     def commands(self, start: int = 0) -> np.ndarray:
         """Return the voltage commands kept since :meth:`arm`, from position ``start`` on."""
-        return float64_values(self._streams['motor/voltage_command'].tail(start))
+        return self.samples('motor/voltage_command', start)
+
+    def samples(self, topic: str, start: int = 0) -> np.ndarray:
+        """Return the values of a Float64 topic kept since :meth:`arm`, from ``start`` on."""
+        return float64_values(self._streams[topic].tail(start))
+
+    def applied_setpoints(self, start: int = 0) -> np.ndarray:
+        """
+        Return the setpoint each command from position ``start`` on was computed with, rad/s.
+
+        Matched by publication sequence number (NaN where that setpoint was not taken yet).
+        """
+        seq, _, _ = self._streams['motor/voltage_command'].snapshot()
+        sp_seq, _, sp_raw = self._streams['controller/setpoint'].snapshot()
+        if sp_seq.size:
+            rows = _rows(sp_seq, seq[start:])
+        else:
+            rows = np.full(max(seq.size - start, 0), -1)
+        out = np.full(rows.size, np.nan)
+        ok = rows >= 0
+        if ok.any():
+            out[ok] = float64_values([sp_raw[i] for i in rows[ok]])
+        return out
 
     def stop(self) -> None:
         """End the thread."""
@@ -310,6 +343,13 @@ class Recorder:
             idx[upper == np.iinfo(np.int64).max] = -1  # the last tick: not known yet
         ticks.index['motor/voltage_command'] = idx
         ticks.raw['motor/voltage_command'] = raw
+        sp_seq, _, sp_raw = snaps['controller/setpoint']
+        ticks.raw['controller/setpoint'] = sp_raw
+        ticks.command_seq = seq
+        ticks.setpoint_seq = sp_seq
+        ticks.index['controller/setpoint'] = np.where(
+            idx >= 0, _rows(sp_seq, seq[np.maximum(idx, 0)]) if seq.size and sp_seq.size
+            else -1, -1)
         ticks.lower, ticks.command_src = lower, src
         t = src[np.maximum(idx, 0)] if src.size else np.zeros(js_seq.size, np.int64)
         ticks.in_step = (idx >= 0) & (t > lower) & (t < upper)
@@ -383,6 +423,8 @@ class Ticks:
         self.in_step = np.zeros(stamps.size, dtype=bool)
         self.lower = np.zeros(stamps.size, dtype=np.int64)
         self.command_src = np.zeros(0, dtype=np.int64)
+        self.command_seq = np.zeros(0, dtype=np.int64)
+        self.setpoint_seq = np.zeros(0, dtype=np.int64)
 
     def __len__(self) -> int:
         return int(self.stamps.size)

@@ -27,8 +27,11 @@ from dcmotor_ros.core.simulate import Response
 __all__ = ['Recording', 'Evaluation', 'check_recording', 'STATUSES']
 
 #: ``valid``: scored on a complete recording; ``rejected``: the controller refused the gains
-#: (penalized, with its reason); ``failed``: no complete recording within the retry budget.
-STATUSES = ('valid', 'rejected', 'failed')
+#: (penalized, with its reason); ``failed``: no complete recording within the retry budget;
+#: ``aborted``: the safety supervisor stopped the step at a sample beyond an abort limit
+#: (penalized; the reason names the signal, value, limit and tick); ``tripped``: the rig
+#: reported a fault (level ERROR on /diagnostics) during the step (penalized, fault cleared).
+STATUSES = ('valid', 'rejected', 'failed', 'aborted', 'tripped')
 
 
 @dataclasses.dataclass
@@ -169,6 +172,12 @@ class Evaluation:
         Ticks in the recording.
     wall_s : float
         Wall time the evaluation took, s.
+    initial_velocity : float
+        Measured velocity at the step's first tick, rad/s (0 after an exact reset; within the
+        rest tolerance after rest by control; NaN when nothing was recorded).
+    breach_tick, end_tick : int
+        Aborted: the tick of the breach and the recording's last tick, counted from the step's
+        first tick (-1 otherwise).
 
     """
 
@@ -186,6 +195,9 @@ class Evaluation:
     end_ns: int = 0
     samples: int = 0
     wall_s: float = 0.0
+    initial_velocity: float = math.nan
+    breach_tick: int = -1
+    end_tick: int = -1
 
     @property
     def valid(self) -> bool:
@@ -201,4 +213,5 @@ class Evaluation:
         d['gains'] = [float(g) for g in self.gains]
         d['metrics'] = {k: clean(float(v)) for k, v in self.metrics.items()}
         d['cost'] = clean(float(self.cost))
+        d['initial_velocity'] = clean(float(self.initial_velocity))
         return d

@@ -12,12 +12,34 @@ does, in this order:
    writes gains into an unrelated node;
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
    refusal is returned as a *rejected* evaluation with the controller's reason (penalized);
-3. publish the setpoint step (reliable, transient local, acknowledged before going on);
-4. reset the controller then the simulator (their ``~/reset`` services);
-5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command`` and
-   ``motor/joint_states`` from the first tick after the reset for the horizon, by simulation
-   time (:class:`~dcmotor_ros.hil.recorder.Recorder`);
+3. bring the loop to rest, setpoint 0 (see *Rest* below);
+4. publish the setpoint step (reliable, transient local, acknowledged before going on);
+5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command``,
+   ``motor/joint_states`` and ``controller/setpoint`` from the step's first tick for the
+   horizon, by simulation time (:class:`~dcmotor_ros.hil.recorder.Recorder`), the safety
+   supervisor watching every sample (:mod:`~dcmotor_ros.hil.safety`);
 6. score the recording with the same :class:`~dcmotor_ros.core.objective.Objective` as the model.
+
+The rig is not assumed to be the model: the runner never reads the simulator's parameters
+(``read_plant=False``, the default; ``hybrid`` mode sets it to build its model from them).  The
+period is the controller's ``rate_hz``; lockstep or real time is the ``mode`` value of the
+simulator's status on ``/diagnostics`` (a status, not a physical parameter).  The step's first
+tick is the first one whose command the controller computed with the new setpoint (it
+publishes that setpoint with each command on ``controller/setpoint``), whatever the command.
+
+Rest: with the simulator's ``~/reset`` the loop is put exactly at rest (controller reset,
+simulator reset, the current loop held at 0 V meanwhile).  Without it (``reset_service: false``,
+a real rig) the loop is brought to rest by control: the safe gains (one atomic call), setpoint
+0, until ``|velocity|`` and ``|current|`` stay within the rest tolerances for the settle time
+(at most ``rest_timeout`` s of ticks), then the controller's integrators are reset (its
+``~/reset``) and the gains under test set.  Either way the two ticks before the step must be
+within the tolerances.
+
+Outcomes besides *valid* and *rejected*: *aborted* (a sample beyond an abort limit: the safe
+gains and setpoint 0 are set at once from the recorder's thread, the recording is cut at the
+breach tick, penalized) and *tripped* (the simulator reported level ERROR on ``/diagnostics``
+during the evaluation, e.g. an overcurrent trip: its ``~/clear_fault`` is called, penalized).
+A trip reported only after the evaluation is cleared before the next one.
 
 A recording with gaps or lost samples, a rig that stops ticking or does not answer, raise
 :class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Works with the simulator in
@@ -39,6 +61,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
@@ -47,10 +70,13 @@ from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros import diagnostics
+from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
 
 from .errors import Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, Recorder, RecordingError
+from .safety import Breach, Safety, Supervisor, abort_limits
 from .settings import rig_node, rig_topic
 
 __all__ = ['RigRunner', 'Interrupted', 'RigFault', 'RigMissing', 'NotAController']
@@ -90,13 +116,20 @@ class RigRunner:
         Set to abort whatever is waiting.
     log : callable
         ``log(text)`` for waiting notices.
+    safety : Safety, optional
+        Abort limits, safe gains, rest tolerances (defaults: :class:`Safety`'s).
+    read_plant : bool
+        Read the simulator's physical parameters into :attr:`plant` (``hybrid`` mode's model);
+        False (the default): never call the simulator's parameter services, :attr:`plant`
+        stays the nominal :class:`~dcmotor_ros.core.config.PlantParams`.
 
     """
 
     def __init__(self, node: Node, recorder_node: Node, rig: str, simulator: str,
                  controller: str, scenario: Scenario, objective: Objective, *,
                  wait_timeout: float = 30.0, stop: threading.Event | None = None,
-                 log: Callable[[str], None] = print) -> None:
+                 log: Callable[[str], None] = print, safety: Safety | None = None,
+                 read_plant: bool = False) -> None:
         self.node = node
         self.rig = rig
         self.simulator = rig_node(rig, simulator)
@@ -106,14 +139,27 @@ class RigRunner:
         self.wait_timeout = wait_timeout
         self.stop = stop or threading.Event()
         self.log = log
+        self.safety = safety or Safety()
+        self.read_plant = read_plant
         self.params = AsyncParameterClient(node, self.controller)
-        self.sim_params = AsyncParameterClient(node, self.simulator)
+        self.sim_params = AsyncParameterClient(node, self.simulator) if read_plant else None
         self.reset_sim = node.create_client(Trigger, f'{self.simulator}/reset')
         self.reset_ctrl = node.create_client(Trigger, f'{self.controller}/reset')
+        self.clear_fault = node.create_client(Trigger, f'{self.simulator}/clear_fault')
+        self._status_lock = threading.Lock()
+        self._status: dict = {}  # the simulator's latest /diagnostics status
+        self._errors = 0  # ERROR statuses of the simulator received
+        node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'), qos)
         self.recorder = Recorder(recorder_node, rig)
+        self.supervisor = Supervisor(self._on_breach)
+        self.recorder.supervisor = self.supervisor
+        self._abort_future: Any = None
+        self.has_reset = True
+        self.safe_gains: tuple | None = None
         self.period_ns = 1_000_000
         self.lockstep = True
         self.plant = cfg.PlantParams()
@@ -132,24 +178,28 @@ class RigRunner:
         names = {(ns.rstrip('/') + '/' + n) for n, ns in
                  self.node.get_node_names_and_namespaces()}
         out = [n for n in (self.simulator, self.controller) if n not in names]
-        for client, what in ((self.reset_sim, f'{self.simulator}/reset'),
-                             (self.reset_ctrl, f'{self.controller}/reset')):
-            if not client.service_is_ready() and what.rsplit('/', 1)[0] not in out:
-                out.append(what)
+        if not self.reset_ctrl.service_is_ready() and self.controller not in out:
+            out.append(f'{self.controller}/reset')
         if not self.params.services_are_ready() and self.controller not in out:
             out.append(f'{self.controller} parameter services')
+        if self.read_plant and not self.sim_params.services_are_ready() and \
+                self.simulator not in out:
+            out.append(f'{self.simulator} parameter services')
         if not out:
             out += self.recorder.ensure_subscriptions()
         if not out and not self.recorder.matched():
             out.append(f'{rig_topic(self.rig, "motor/*")} publishers')
+        if not out and 'level' not in self.status():
+            out.append(f'{self.simulator} status on {diagnostics.TOPIC}')
         return out
 
     def wait_ready(self, stop: threading.Event | None = None) -> None:
         """
         Wait until the rig's nodes, services and topics are there and the loop ticks.
 
-        Also checks that the controller is a pid_controller and reads the plant and controller
-        parameters the rig runs (for the hold of the current loop and the step alignment).
+        Also checks that the controller is a pid_controller, reads its parameters (the period,
+        the hold of the current loop, the derived abort current, the safe gains on first sight)
+        and, with ``read_plant`` only, the simulator's.
 
         Raises
         ------
@@ -189,14 +239,21 @@ class RigRunner:
         self.verify()
         plant, ctrl = self.read_config()
         try:
-            self.plant = cfg.from_mapping(cfg.PlantParams, plant, self.simulator)
+            if self.read_plant:
+                self.plant = cfg.from_mapping(cfg.PlantParams, plant, self.simulator)
             self.controller_params = cfg.from_mapping(cfg.ControllerParams, ctrl,
                                                       self.controller)
         except ConfigError as exc:
             raise NotAController(f'rig {self.rig}: unreadable parameters: {exc}') from None
-        self.period_ns = int(round(1e9 / self.plant.rate_hz))
-        mode = self._get(self.sim_params, ['mode']).get('mode', 'lockstep')
-        self.lockstep = mode == 'lockstep'
+        self.period_ns = int(round(1e9 / self.controller_params.rate_hz))
+        self.lockstep = self.status().get('values', {}).get('mode') == 'lockstep'
+        if self.safe_gains is None:  # the gains the controller had when first seen
+            self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
+        has_reset = self.reset_sim.service_is_ready() or self.reset_sim.wait_for_service(2.0)
+        if has_reset != self.has_reset or not self.healthy:
+            self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
+                                            f'no {self.simulator}/reset: rest by control'))
+        self.has_reset = has_reset
         self._current_gains = (self.controller_params.current_kp,
                                self.controller_params.current_ki)
         if self._current_gains == (0.0, 0.0):
@@ -263,10 +320,57 @@ class RigRunner:
                                  'is not a pid_controller; refusing to write gains into it')
 
     def read_config(self) -> tuple[dict, dict]:
-        """Return the rig's plant and controller parameters as declared by its nodes."""
-        plant = self._get(self.sim_params, list(cfg.field_specs(cfg.PlantParams)))
+        """
+        Return the rig's plant and controller parameters as declared by its nodes.
+
+        The plant's only with ``read_plant`` (else ``{}``: a real rig has no physical
+        parameters to read).
+        """
+        plant = self._get(self.sim_params, list(cfg.field_specs(cfg.PlantParams))) \
+            if self.read_plant else {}
         ctrl = self._get(self.params, list(cfg.field_specs(cfg.ControllerParams)))
         return plant, ctrl
+
+    # -- the simulator's status, trips -----------------------------------------------------
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name != self.simulator:
+                continue
+            with self._status_lock:
+                self._status = {'level': status.level, 'message': status.message,
+                                'values': {kv.key: kv.value for kv in status.values}}
+                if status.level == diagnostics.ERROR:
+                    self._errors += 1
+
+    def status(self) -> dict:
+        """Return the simulator's latest status: ``level``, ``message``, ``values`` (or {})."""
+        with self._status_lock:
+            return dict(self._status)
+
+    def _trip_mark(self) -> tuple[int, str | None]:
+        with self._status_lock:
+            return self._errors, self._status.get('values', {}).get('trips')
+
+    def _tripped_since(self, mark: tuple[int, str | None]) -> str:
+        """Return the simulator's ERROR message if it reported one since ``mark``, else ''."""
+        errors, trips = mark
+        with self._status_lock:
+            now = self._status.get('values', {}).get('trips')
+            if (now is not None and now != trips) or (now is None and self._errors > errors):
+                return self._status.get('message') or 'level ERROR'
+        return ''
+
+    def _clear_fault(self, why: str) -> None:
+        """Call the simulator's ``~/clear_fault``; RigFault when it has none or refuses."""
+        if not (self.clear_fault.service_is_ready() or self.clear_fault.wait_for_service(2.0)):
+            self.healthy = False
+            raise RigFault(f'{self.simulator} tripped ({why}) and offers no ~/clear_fault')
+        self._trigger(self.clear_fault, f'{self.simulator}/clear_fault')
+        with self._status_lock:  # cleared: a stale ERROR status is no longer the state
+            if self._status.get('level') == diagnostics.ERROR:
+                self._status['level'] = diagnostics.OK
+        self.log(f'rig {self.rig}: {self.simulator} tripped ({why}); fault cleared')
 
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
@@ -283,14 +387,27 @@ class RigRunner:
     # -- one evaluation ------------------------------------------------------------------------
 
     def evaluate(self, gains: Sequence[float], generation: int, individual: int,
-                 attempt: int = 1) -> tuple[Evaluation, Recording | None]:
+                 attempt: int = 1, scenario: Scenario | None = None
+                 ) -> tuple[Evaluation, Recording | None]:
         """
         Score ``gains`` on the live loop.
+
+        Parameters
+        ----------
+        gains : sequence of 4 floats
+            kp, ki, kd, wd.
+        generation, individual, attempt : int
+            Where the evaluation belongs (copied into its record).
+        scenario : Scenario, optional
+            Setpoint and horizon of this step (an identification experiment's size and
+            direction); default: the runner's.
 
         Returns
         -------
         evaluation, recording
-            A *valid* evaluation and its recording, or a *rejected* one (penalized) and None.
+            A *valid* evaluation and its recording; an *aborted* one (penalized) and the
+            recording cut at the breach; a *tripped* one (penalized) and its recording or None;
+            a *rejected* one (penalized) and None.
 
         Raises
         ------
@@ -302,6 +419,11 @@ class RigRunner:
         """
         t_wall = time.monotonic()
         gains = tuple(float(v) for v in gains)
+        scenario = scenario or self.scenario
+        if self.status().get('level') == diagnostics.ERROR:  # a trip seen after the last one
+            self._clear_fault(self.status().get('message') or 'level ERROR')
+        if not self.has_reset:
+            self._rest_by_control()
         ok, reason = self.set_gains(gains)
         if not ok:
             return Evaluation(generation, individual, gains, PENALTY, status='rejected',
@@ -309,53 +431,231 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        rec = self._record_step(gains)
-        resp = rec.response(gains)
-        cost = float(self.objective.score_response(resp)[0])
+        mark = self._trip_mark()
+        try:
+            rec, breach = self._record_step(gains, scenario)
+        except RigFault as exc:
+            why = self._tripped_since(mark)
+            if not why:
+                raise
+            self._clear_fault(why)
+            return Evaluation(generation, individual, gains, PENALTY, status='tripped',
+                              reason=f'{why} ({exc})', rig=self.rig, attempts=attempt,
+                              start_ns=self._bag_stamp(self.last_stamp),
+                              end_ns=self._bag_stamp(self.last_stamp),
+                              wall_s=time.monotonic() - t_wall), None
+        why = self._tripped_since(mark)
+        if why:
+            self._clear_fault(why)
         from .tuning import metrics_of
-        ev = Evaluation(generation, individual, gains, cost, rig=self.rig, attempts=attempt,
+        resp = rec.response(gains)
+        ev = Evaluation(generation, individual, gains, PENALTY, rig=self.rig, attempts=attempt,
                         metrics=metrics_of(resp), start_ns=int(rec.stamps[0]),
                         end_ns=int(rec.stamps[-1]), samples=len(rec),
-                        wall_s=time.monotonic() - t_wall)
+                        initial_velocity=float(rec.velocity[0]))
+        if breach is not None:
+            ev.status, ev.reason = 'aborted', breach['reason']
+            ev.breach_tick, ev.end_tick = breach['tick'], len(rec) - 1
+        elif why:
+            ev.status, ev.reason = 'tripped', why
+        else:
+            ev.cost = float(self.objective.score_response(resp)[0])
+        ev.wall_s = time.monotonic() - t_wall
         return ev, rec
 
-    def _record_step(self, gains: tuple) -> Recording:
-        """Bring the loop to rest, step the setpoint, record the horizon; return it."""
-        samples = self.scenario.samples(self.period_ns * 1e-9)
-        r = float(self.scenario.setpoint)
+    def _record_step(self, gains: tuple, scenario: Scenario) -> tuple[Recording, dict | None]:
+        """
+        Bring the loop to rest, step the setpoint, record the horizon; return it.
+
+        Returns
+        -------
+        recording, breach
+            The recording (cut at the breach tick when the supervisor aborted the step) and
+            the breach (``reason``, ``tick`` from the step's first tick, ``intervention``: the
+            ticks from the breach to the first command computed with the supervisor's setpoint
+            0, -1 if not recorded) or None.
+
+        """
+        samples = scenario.samples(self.period_ns * 1e-9)
+        r = float(scenario.setpoint)
         rec = self.recorder
+        breach = None
         rec.arm()
         try:
             self._publish_setpoint(0.0)
-            self._rest()
+            if self.has_reset:
+                self._rest()
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
+            current_limit = self.controller_params.current_limit
+            self.supervisor.arm(*abort_limits(self.safety.abort_current,
+                                              self.safety.abort_velocity, current_limit, r))
             self._publish_setpoint(r)
-            first, ticks_then = self._wait_first_nonzero(mark)
-            if self.lockstep:
-                self._wait_commands(max(first, mark) + samples + 1)
+            first, ticks_then = self._wait_first_applied(mark, r, samples)
+            fired = self.supervisor.fired
+            if fired.is_set():
+                pass
+            elif self.lockstep:
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/voltage_command') >= first + samples + 1,
+                            f'{self.controller}: not answering ticks')
             else:  # the controller may skip ticks in real time: count the ticks
-                self._until(lambda: rec.count('motor/joint_states') >= ticks_then + samples + 2,
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/joint_states') >= ticks_then + samples + 2,
                             f'{self.simulator}: not ticking')
-            cut = self._complete_cut(gains, samples, mark, first)
+            self.supervisor.disarm()
+            if fired.is_set():
+                self._finish_abort()
+                cut, breach = self._complete_cut(
+                    lambda ticks: self._cut_aborted(ticks, samples, mark, first,
+                                                    self.supervisor.breach))
+            else:
+                cut = self._complete_cut(lambda ticks: self._cut(ticks, samples, mark, first))
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
+            self.supervisor.disarm()
             rec.disarm()
+        n = len(cut['stamps'])
         stamps = self._bag_stamps(cut['stamps'])
         js = cut['raw']['motor/joint_states']
         state = [_TYPES.deserialize_cdr(b, 'sensor_msgs/msg/JointState') for b in js]
-        out = Recording(rig=self.rig, stamps=stamps, setpoint=np.full(samples, r),
+        out = Recording(rig=self.rig, stamps=stamps, setpoint=np.full(n, r),
                         velocity=cut['velocity'], current=cut['current'],
                         voltage=cut['voltage'],
                         position=np.array([_first(m.position) for m in state]),
                         velocity_true=np.array([_first(m.velocity) for m in state]),
                         effort=np.array([_first(m.effort) for m in state]), raw=cut['raw'])
-        defect = check_recording(out, samples, self.period_ns)
+        defect = check_recording(out, n, self.period_ns)
         if defect:
             raise RigFault(defect)
         self.last_stamp = int(cut['stamps'][-1])
-        return out
+        return out, breach
+
+    # -- the safety supervisor ---------------------------------------------------------------
+
+    def _safe_parameters(self) -> list[Parameter]:
+        return [Parameter(n, Parameter.Type.DOUBLE, float(v))
+                for n, v in zip(GAIN_NAMES, self.safe_gains or self.controller_params.gains)]
+
+    def _on_breach(self, breach: Breach) -> None:
+        """In the recorder's take thread: safe gains (one atomic call) and setpoint 0, now."""
+        self._abort_future = self.params.set_parameters_atomically(self._safe_parameters())
+        self.setpoint_pub.publish(Float64(data=0.0))
+
+    def _finish_abort(self) -> None:
+        """Wait for the supervisor's calls to be answered and acknowledged; RigFault if not."""
+        res = self._wait(self._abort_future, 5.0, 'set_parameters_atomically (safe gains)',
+                         interruptible=False).result
+        if not res.successful:
+            self.healthy = False
+            raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
+        if not self.setpoint_pub.wait_for_all_acked(_duration(STALL)):
+            self.healthy = False
+            raise RigFault(f'{rig_topic(self.rig, "setpoint")}: setpoint 0 not acknowledged')
+        # Let the commands computed with setpoint 0 come in (the measured intervention).
+        self._wait_commands(self.recorder.count('motor/voltage_command') + 2)
+
+    def _cut_aborted(self, ticks: Any, samples: int, mark: int, first: int,
+                     breach: Breach) -> tuple[dict, dict]:
+        """Cut the step's window at the breach tick; return it and the breach record."""
+        rows = np.flatnonzero(ticks.index[breach.topic] == breach.row)
+        if not rows.size:
+            raise Incomplete(f'{breach.topic}: the breach sample not lined up yet')
+        kb = int(rows[0])
+        n_cmd = len(ticks.raw['motor/voltage_command'])
+        k0 = ticks.tick_of_command(first) if 0 <= first < n_cmd else kb
+        k0 = min(k0, kb)
+        self._check_rest(ticks, k0, mark)
+        try:
+            cut = ticks.window(k0, min(kb - k0 + 1, samples), self.period_ns, self.lockstep)
+        except Incomplete:
+            raise
+        except RecordingError as exc:
+            raise RigFault(str(exc)) from None
+        sp = ticks.values('controller/setpoint', slice(kb + 1, None))
+        zero = np.flatnonzero(sp == 0.0)
+        return cut, {'reason': breach.reason(kb - k0), 'tick': kb - k0,
+                     'intervention': int(zero[0]) + 1 if zero.size else -1}
+
+    # -- rest ----------------------------------------------------------------------------------
+
+    def _rest_by_control(self) -> None:
+        """
+        Bring the loop to rest without ``~/reset``: safe gains, setpoint 0, settle, reset.
+
+        Waits until ``|velocity| <= rest_velocity_tolerance`` and ``|current| <=
+        rest_current_tolerance`` on ``rest_settle_time`` s of consecutive ticks, at most
+        ``rest_timeout`` s of ticks; then resets the controller's integrators.
+
+        Raises
+        ------
+        RigFault
+            When the safe gains are refused or the loop does not settle in time.
+
+        """
+        sf = self.safety
+        res = self._wait(self.params.set_parameters_atomically(self._safe_parameters()), 5.0,
+                         'set_parameters_atomically (safe gains)').result
+        if not res.successful:
+            raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
+        rec = self.recorder
+        rec.arm()
+        try:
+            self._publish_setpoint(0.0)
+            dt = self.period_ns * 1e-9
+            need = max(1, int(math.ceil(sf.rest_settle_time / dt)))
+            limit = int(math.ceil(sf.rest_timeout / dt))
+            streams = {'motor/velocity': sf.rest_velocity_tolerance,
+                       'motor/current': sf.rest_current_tolerance}
+            cursor = {name: 0 for name in streams}
+            run = {name: 0 for name in streams}
+            last = {name: math.nan for name in streams}
+
+            def settled() -> bool:
+                for name, tol in streams.items():
+                    v = rec.samples(name, cursor[name])
+                    cursor[name] += v.size
+                    for x in v:
+                        run[name] = run[name] + 1 if abs(x) <= tol else 0
+                    if v.size:
+                        last[name] = float(v[-1])
+                if all(n >= need for n in run.values()):
+                    return True
+                if cursor['motor/velocity'] > limit:
+                    raise RigFault(
+                        f'{self.rig}: not at rest after {sf.rest_timeout:g} s of control with '
+                        f'the safe gains (waiting for |velocity| <= '
+                        f'{sf.rest_velocity_tolerance:g} rad/s and |current| <= '
+                        f'{sf.rest_current_tolerance:g} A for {sf.rest_settle_time:g} s; last '
+                        f'{last["motor/velocity"]:.4g} rad/s, {last["motor/current"]:.4g} A)')
+                return False
+
+            self._until(settled, f'{self.simulator}: not ticking while coming to rest')
+            self._trigger(self.reset_ctrl, f'{self.controller}/reset')
+        finally:
+            rec.disarm()
+
+    def _check_rest(self, ticks: Any, k0: int, mark: int) -> None:
+        """Check the two ticks before ``k0``: recorded, setpoint 0, within the tolerances."""
+        u = ticks.values('motor/voltage_command')
+        w = ticks.values('motor/velocity')
+        i = ticks.values('motor/current')
+        n_cmd = len(ticks.raw['motor/voltage_command'])
+        k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
+        before = slice(max(k0 - 2, 0), k0)
+        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or np.isnan(i[before]).any():
+            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
+        sp = ticks.values('controller/setpoint', before)
+        sf = self.safety
+        if k0 - k_rest < 2 or np.any(sp != 0.0) or \
+                np.any(np.abs(w[before]) > sf.rest_velocity_tolerance) or \
+                np.any(np.abs(i[before]) > sf.rest_current_tolerance):
+            raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
+                           f'setpoint {sp.tolist()}, u {u[before].tolist()}, '
+                           f'w {w[before].tolist()}, i {i[before].tolist()})')
+
+    # -- the step ------------------------------------------------------------------------------
 
     def _publish_setpoint(self, value: float) -> None:
         self.setpoint_pub.publish(Float64(data=value))
@@ -414,32 +714,33 @@ class RigRunner:
         self._until(lambda: rec.count('motor/voltage_command') >= count,
                     f'{self.controller}: not answering ticks')
 
-    def _wait_first_nonzero(self, start: int) -> tuple[int, int]:
+    def _wait_first_applied(self, start: int, setpoint: float, samples: int) -> tuple[int, int]:
         """
-        Wait for the first non-zero command from position ``start`` on.
+        Wait for the first command from position ``start`` on computed with ``setpoint``.
 
         Returns
         -------
         position, ticks
-            Its position in the command stream (-1 when none came within 50 horizons: the
-            gains answer a step with 0 V) and the ticks recorded when it was seen.
+            Its position in the command stream (-1 when the supervisor fired first) and the
+            ticks recorded when it was seen.
 
         """
         rec = self.recorder
         cursor = [start]
         found: list[int] = []
-        limit = start + 50 * self.scenario.samples(self.period_ns * 1e-9)
 
         def check() -> bool:
-            u = rec.commands(cursor[0])
-            nz = np.flatnonzero(u != 0.0)
-            if nz.size:
-                found.append(cursor[0] + int(nz[0]))
-            cursor[0] += u.size
-            return bool(found) or cursor[0] > limit
+            sp = rec.applied_setpoints(cursor[0])
+            hit = np.flatnonzero(sp == setpoint)
+            if hit.size:
+                found.append(cursor[0] + int(hit[0]))
+                return True
+            nan = np.flatnonzero(np.isnan(sp))  # not taken yet: look again from there
+            cursor[0] += int(nan[0]) if nan.size else sp.size
+            return self.supervisor.fired.is_set()
 
-        self._until(check, f'{self.controller}: no response to the setpoint step',
-                    stall=STALL + self.scenario.horizon)
+        self._until(check, f'{self.controller}: no command computed with the setpoint step',
+                    stall=STALL + samples * self.period_ns * 1e-9)
         return (found[0] if found else -1), rec.count('motor/joint_states')
 
     def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL) -> None:
@@ -457,9 +758,9 @@ class RigRunner:
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
-    def _complete_cut(self, gains: tuple, samples: int, mark: int, first: int) -> dict:
+    def _complete_cut(self, cut: Callable[[Any], Any]) -> Any:
         """
-        Cut the step's window once it is complete.
+        Cut the step's window once it is complete: ``cut(ticks)``.
 
         Samples the transport dropped reach the recorder when their writer repairs them (see
         :class:`~dcmotor_ros.hil.recorder.Incomplete`): wait up to ``REPAIR_WAIT`` s for them,
@@ -469,7 +770,7 @@ class RigRunner:
         while True:
             ticks = self.recorder.ticks_since_arm(self.lockstep)
             try:
-                return self._cut(ticks, gains, samples, mark, first)
+                return cut(ticks)
             except Incomplete as exc:
                 if time.monotonic() > deadline:
                     raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
@@ -477,50 +778,25 @@ class RigRunner:
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 
-    def _cut(self, ticks: Any, gains: tuple, samples: int, mark: int, first: int) -> dict:
+    def _cut(self, ticks: Any, samples: int, mark: int, first: int) -> dict:
         """
         Find the step's first tick, check the rest before it, cut the window.
 
-        The first command computed with the new setpoint is the first non-zero one after the
-        loop was at rest (position ``first`` in the command stream), less the leading zero
-        commands the model predicts for these gains (usually none: with kp = kd = 0 the first
-        answer is still 0 V); it answers the newest tick sampled before it was published.
+        The step's first tick is the one the first command computed with the new setpoint
+        answers (position ``first`` in the command stream, known from ``controller/setpoint``):
+        the newest tick sampled before that command was published.
         """
-        u = ticks.values('motor/voltage_command')
-        w = ticks.values('motor/velocity')
-        i = ticks.values('motor/current')
-        lead = self._leading_zeros(gains, samples)
         n_cmd = len(ticks.raw['motor/voltage_command'])
-        if lead >= samples:  # the whole response is 0 V: any window at rest will do
-            k0 = len(ticks) - samples - 1
-        elif first < 0 or first >= n_cmd:
+        if first < 0 or first >= n_cmd:
             raise RigFault('no response to the setpoint step recorded')
-        else:
-            k0 = ticks.tick_of_command(first) - lead
-        k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
-        before = slice(max(k0 - 2, 0), k0)
-        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or np.isnan(i[before]).any():
-            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
-        if k0 - k_rest < 2 or np.any(u[before] != 0.0) or np.any(w[before] != 0.0) or \
-                np.any(i[before] != 0.0):
-            raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
-                           f'u {u[before].tolist()}, w {w[before].tolist()}, '
-                           f'i {i[before].tolist()})')
+        k0 = ticks.tick_of_command(first)
+        self._check_rest(ticks, k0, mark)
         try:
             return ticks.window(k0, samples, self.period_ns, self.lockstep)
         except Incomplete:
             raise
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
-
-    def _leading_zeros(self, gains: tuple, samples: int) -> int:
-        from dcmotor_ros.core.simulate import simulate
-        n = min(samples, 5)
-        resp = simulate(self.plant, self.controller_params, np.array([gains]),
-                        Scenario(setpoint=self.scenario.setpoint, horizon=(n - 1) *
-                                 self.period_ns * 1e-9))
-        nz = np.flatnonzero(resp.voltage[0] != 0.0)
-        return int(nz[0]) if nz.size else samples
 
     # -- bag time ------------------------------------------------------------------------------
 

@@ -21,6 +21,8 @@ from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
+from .safety import parse_gains
+
 __all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',
            'params_yaml']
 
@@ -63,6 +65,20 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
     'max_retries': (3, '', 'Retries of an evaluation whose recording has gaps or whose rig '
                     'died, before it is marked failed (penalized)'),
     'wait_timeout': (30.0, 's', 'Give up when a rig\'s nodes are missing for this long'),
+    'abort_current': (0.0, 'A', 'Safety supervisor: a measured |current| above this aborts the '
+                      'evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 1.2 x '
+                      "the controller's current_limit"),
+    'abort_velocity': (0.0, 'rad/s', 'Safety supervisor: a measured |velocity| above this '
+                       'aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s)'),
+    'safe_gains': ('', '', "Gains 'kp, ki, kd, wd' set on an abort and for rest by control; "
+                   "'': the controller's gains when the tuner first sees it"),
+    'rest_velocity_tolerance': (1.0, 'rad/s', 'At rest: |velocity| within this (rest by '
+                                'control, and the two ticks before every step)'),
+    'rest_current_tolerance': (5.0, 'A', 'At rest: |current| within this'),
+    'rest_settle_time': (0.05, 's', 'Rest by control (a rig without ~/reset): the loop must '
+                         'stay within the rest tolerances this long (simulation time)'),
+    'rest_timeout': (10.0, 's', 'Rest by control: give the attempt up (retried) when the loop '
+                     'is not at rest after this much simulation time'),
 }
 
 
@@ -91,6 +107,13 @@ class TunerSettings:
     resume: str = ''
     max_retries: int = PARAMETERS['max_retries'][0]
     wait_timeout: float = PARAMETERS['wait_timeout'][0]
+    abort_current: float = PARAMETERS['abort_current'][0]
+    abort_velocity: float = PARAMETERS['abort_velocity'][0]
+    safe_gains: str = PARAMETERS['safe_gains'][0]
+    rest_velocity_tolerance: float = PARAMETERS['rest_velocity_tolerance'][0]
+    rest_current_tolerance: float = PARAMETERS['rest_current_tolerance'][0]
+    rest_settle_time: float = PARAMETERS['rest_settle_time'][0]
+    rest_timeout: float = PARAMETERS['rest_timeout'][0]
 
     @property
     def bounds_dict(self) -> dict[str, tuple[float, float]]:
@@ -181,6 +204,13 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     _check(s.hybrid_top_k >= 1, 'hybrid_top_k', 'an integer >= 1', s.hybrid_top_k)
     _check(s.max_retries >= 0, 'max_retries', 'an integer >= 0', s.max_retries)
     _check(s.wait_timeout > 0.0, 'wait_timeout', '> 0 s', s.wait_timeout)
+    for name in ('rest_velocity_tolerance', 'rest_current_tolerance', 'rest_timeout'):
+        _check(getattr(s, name) > 0.0, name, '> 0', getattr(s, name))
+    _check(s.rest_settle_time >= 0.0, 'rest_settle_time', '>= 0 s', s.rest_settle_time)
+    try:
+        parse_gains(s.safe_gains)
+    except ValueError as exc:
+        raise ConfigError(f'safe_gains: {exc}') from None
     _check(len(set(s.rigs)) == len(s.rigs), 'rigs', 'distinct namespaces', list(s.rigs))
     for rig in s.rigs:
         _check(rig.startswith('/'), 'rigs', "absolute namespaces such as '/' or '/rig0'",

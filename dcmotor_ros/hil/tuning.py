@@ -44,7 +44,7 @@ from dcmotor_ros.results import tune_record, write_json, write_params_file
 from . import settings as st
 from .bag import BagWriter
 from .errors import Interrupted
-from .records import Evaluation, Recording
+from .records import STATUSES, Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'metrics_of', 'expected_evaluations',
            'top_k', 'resumed_settings']
@@ -171,7 +171,7 @@ class TuningJob:
         self.config = ga.make_config(settings.profile, population=settings.population_size,
                                      max_generations=settings.max_generations,
                                      stall_generations=settings.stall_generations)
-        self.counts = {s: 0 for s in ('valid', 'rejected', 'failed', 'retries', 'model')}
+        self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model')}
         self.counts.update(self.meta.get('counts', {}))
         self.bags: list[str] = list(self.meta.get('bags', []))
         self.best_live: tuple[float, Evaluation, Recording] | None = None

@@ -1,0 +1,202 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+What a live evaluation may do to a rig: the abort limits, the safe gains and the rest criteria.
+
+Safety supervisor
+    Every ``motor/velocity`` and ``motor/current`` sample of a step is checked as the recorder
+    takes it (:meth:`Supervisor.check`, in the recorder's take thread).  The first sample beyond
+    its limit is a *breach*: the runner's ``on_breach`` handler sets the safe gains (one
+    ``set_parameters_atomically`` call) and the setpoint 0 at once, the recording is cut at the
+    breach tick, and the evaluation ends as ``aborted`` (penalized) with the signal, the value,
+    the limit and the tick.  The loop is brought back to rest before the next evaluation.
+
+Limits (:func:`abort_limits`), a setting of 0 or less meaning *derived*:
+
+- ``abort_current`` = 1.2 x the controller's ``current_limit``: the velocity PID's current
+  reference is clipped at ``current_limit`` and the current PI tracks it, so a healthy loop stays
+  below; 20 % above it the current loop has lost control (a short, a tripped inner loop, a
+  rig that is not what the controller assumes);
+- ``abort_velocity`` = max(3 |setpoint|, |setpoint| + 10 rad/s): a response beyond 200 %
+  overshoot is not worth finishing, whatever its cost would have been; the 10 rad/s floor keeps
+  small identification steps from aborting on noise.
+
+Rest
+    An evaluation starts from rest: ``|velocity| <= rest_velocity_tolerance`` and
+    ``|current| <= rest_current_tolerance`` on ``rest_settle_ticks`` consecutive ticks (and on
+    the two ticks before the step).  With the simulator's ``~/reset`` the rest is exact, as
+    before; without it (a real rig, ``reset_service: false``) the loop is brought to rest by
+    control (see :class:`~dcmotor_ros.hil.runner.RigRunner`) and is at rest only within the
+    tolerances: the recording then starts from the state the loop is in, the objective scores
+    that response as it is (no correction), and the velocity measured at the step's first tick is
+    kept in the evaluation's ``initial_velocity``.
+
+Nothing here imports rclpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from typing import Any, Sequence
+
+__all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits', 'parse_gains']
+
+#: Factor over the controller's current_limit of the derived ``abort_current``.
+CURRENT_MARGIN = 1.2
+#: Factor over |setpoint| and floor above it (rad/s) of the derived ``abort_velocity``.
+VELOCITY_FACTOR, VELOCITY_FLOOR = 3.0, 10.0
+
+
+def abort_limits(abort_current: float, abort_velocity: float, current_limit: float,
+                 setpoint: float) -> tuple[float, float]:
+    """
+    Return the (current A, velocity rad/s) abort limits, a value <= 0 meaning derived.
+
+    Examples
+    --------
+    >>> abort_limits(0.0, 0.0, 523.0, 36.652)
+    (627.6, 109.956)
+    >>> abort_limits(50.0, -1.0, 523.0, 2.0)
+    (50.0, 12.0)
+
+    """
+    cur = abort_current if abort_current > 0 else CURRENT_MARGIN * current_limit
+    vel = abort_velocity if abort_velocity > 0 else max(VELOCITY_FACTOR * abs(setpoint),
+                                                        abs(setpoint) + VELOCITY_FLOOR)
+    return float(round(cur, 9)), float(round(vel, 9))
+
+
+def parse_gains(text: str) -> tuple[float, float, float, float] | None:
+    """
+    Parse ``'kp, ki, kd, wd'`` (commas or spaces); ``''`` gives None (the controller's gains).
+
+    Raises
+    ------
+    ValueError
+        When the text is not four finite numbers, kp, ki, kd >= 0 and wd > 0.
+
+    """
+    parts = text.replace(',', ' ').split()
+    if not parts:
+        return None
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f'not four numbers: {text!r}') from None
+    if len(values) != 4 or not all(math.isfinite(v) for v in values) or \
+            min(values[:3]) < 0 or values[3] <= 0:
+        raise ValueError(f'four finite numbers kp, ki, kd >= 0 and wd > 0, got {text!r}')
+    return values  # type: ignore[return-value]
+
+
+@dataclasses.dataclass(frozen=True)
+class Safety:
+    """
+    The supervisor's and the rest's settings (see the module docstring; units in the names).
+
+    Attributes
+    ----------
+    abort_current : float
+        A; <= 0: derived from the controller's current_limit.
+    abort_velocity : float
+        rad/s; <= 0: derived from the setpoint.
+    safe_gains : tuple of 4 floats or None
+        kp, ki, kd, wd set on a breach and for rest by control; None: the controller's gains
+        when the runner first sees it.
+    rest_velocity_tolerance : float
+        rad/s.
+    rest_current_tolerance : float
+        A.
+    rest_settle_time : float
+        s of simulation time the loop must stay within the tolerances.
+    rest_timeout : float
+        s of simulation time rest by control may take before the attempt fails (retried).
+
+    """
+
+    abort_current: float = 0.0
+    abort_velocity: float = 0.0
+    safe_gains: tuple | None = None
+    rest_velocity_tolerance: float = 1.0
+    rest_current_tolerance: float = 5.0
+    rest_settle_time: float = 0.05
+    rest_timeout: float = 10.0
+
+    @classmethod
+    def from_settings(cls, s: Any) -> 'Safety':
+        """Take the fields from a :class:`~dcmotor_ros.hil.settings.TunerSettings`."""
+        return cls(abort_current=s.abort_current, abort_velocity=s.abort_velocity,
+                   safe_gains=parse_gains(s.safe_gains),
+                   rest_velocity_tolerance=s.rest_velocity_tolerance,
+                   rest_current_tolerance=s.rest_current_tolerance,
+                   rest_settle_time=s.rest_settle_time, rest_timeout=s.rest_timeout)
+
+    def at_rest(self, velocity: float, current: float) -> bool:
+        """Whether one tick's measurements are within the rest tolerances."""
+        return abs(velocity) <= self.rest_velocity_tolerance and \
+            abs(current) <= self.rest_current_tolerance
+
+
+@dataclasses.dataclass(frozen=True)
+class Breach:
+    """The first sample beyond its abort limit: topic, value, limit, its row in the stream."""
+
+    topic: str
+    value: float
+    limit: float
+    row: int
+
+    def reason(self, tick: int) -> str:
+        """One line for the evaluation record."""
+        unit = 'A' if self.topic.endswith('current') else 'rad/s'
+        return (f'{self.topic} {self.value:.6g} {unit} beyond the abort limit {self.limit:g} '
+                f'{unit} at tick {tick} of the step: safe gains and setpoint 0 set')
+
+
+class Supervisor:
+    """
+    Check samples against the abort limits while armed; act once on the first breach.
+
+    Parameters
+    ----------
+    on_breach : callable
+        ``on_breach(breach)``, called once, from the thread that calls :meth:`check` (the
+        recorder's take thread): it must not block.
+
+    """
+
+    def __init__(self, on_breach: Any) -> None:
+        self._on_breach = on_breach
+        self._lock = threading.Lock()
+        self._limits: dict[str, float] = {}
+        self.breach: Breach | None = None
+        self.fired = threading.Event()
+
+    def arm(self, current: float, velocity: float) -> None:
+        """Start watching with these limits (A, rad/s); forget any earlier breach."""
+        with self._lock:
+            self.breach = None
+            self.fired.clear()
+            self._limits = {'motor/current': current, 'motor/velocity': velocity}
+
+    def disarm(self) -> None:
+        """Stop watching (the breach, if any, stays readable)."""
+        with self._lock:
+            self._limits = {}
+
+    def check(self, topic: str, values: Sequence[float], first_row: int) -> None:
+        """Check the samples of ``topic`` taken at stream rows ``first_row``, ... in order."""
+        limit = self._limits.get(topic)
+        if limit is None or self.breach is not None:
+            return
+        for k, v in enumerate(values):
+            if not abs(v) <= limit:  # NaN counts as a breach too
+                with self._lock:
+                    if self.breach is not None or not self._limits:
+                        return
+                    self.breach = Breach(topic, float(v), limit, first_row + k)
+                self._on_breach(self.breach)
+                self.fired.set()
+                return
