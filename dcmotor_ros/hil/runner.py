@@ -122,6 +122,9 @@ class RigRunner:
         Read the simulator's physical parameters into :attr:`plant` (``hybrid`` mode's model);
         False (the default): never call the simulator's parameter services, :attr:`plant`
         stays the nominal :class:`~dcmotor_ros.core.config.PlantParams`.
+    rest : str
+        ``'auto'``: rest by the simulator's ``~/reset`` when it offers one, else by control;
+        ``'control'``: always by control (a rig whose reset must not be used).
 
     """
 
@@ -129,7 +132,9 @@ class RigRunner:
                  controller: str, scenario: Scenario, objective: Objective, *,
                  wait_timeout: float = 30.0, stop: threading.Event | None = None,
                  log: Callable[[str], None] = print, safety: Safety | None = None,
-                 read_plant: bool = False) -> None:
+                 read_plant: bool = False, rest: str = 'auto') -> None:
+        if rest not in ('auto', 'control'):
+            raise ValueError(f"rest: 'auto' or 'control', got {rest!r}")
         self.node = node
         self.rig = rig
         self.simulator = rig_node(rig, simulator)
@@ -141,6 +146,7 @@ class RigRunner:
         self.log = log
         self.safety = safety or Safety()
         self.read_plant = read_plant
+        self.rest = rest
         self.params = AsyncParameterClient(node, self.controller)
         self.sim_params = AsyncParameterClient(node, self.simulator) if read_plant else None
         self.reset_sim = node.create_client(Trigger, f'{self.simulator}/reset')
@@ -249,7 +255,8 @@ class RigRunner:
         self.lockstep = self.status().get('values', {}).get('mode') == 'lockstep'
         if self.safe_gains is None:  # the gains the controller had when first seen
             self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
-        has_reset = self.reset_sim.service_is_ready() or self.reset_sim.wait_for_service(2.0)
+        has_reset = self.rest == 'auto' and (self.reset_sim.service_is_ready() or
+                                             self.reset_sim.wait_for_service(2.0))
         if has_reset != self.has_reset or not self.healthy:
             self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
                                             f'no {self.simulator}/reset: rest by control'))
@@ -575,8 +582,10 @@ class RigRunner:
             raise RigFault(str(exc)) from None
         sp = ticks.values('controller/setpoint', slice(kb + 1, None))
         zero = np.flatnonzero(sp == 0.0)
-        return cut, {'reason': breach.reason(kb - k0), 'tick': kb - k0,
-                     'intervention': int(zero[0]) + 1 if zero.size else -1}
+        after = int(zero[0]) + 1 if zero.size else -1
+        reason = breach.reason(kb - k0) + (f' (setpoint 0 in effect {after} ticks later)'
+                                           if after > 0 else '')
+        return cut, {'reason': reason, 'tick': kb - k0, 'intervention': after}
 
     # -- rest ----------------------------------------------------------------------------------
 
@@ -637,7 +646,14 @@ class RigRunner:
             rec.disarm()
 
     def _check_rest(self, ticks: Any, k0: int, mark: int) -> None:
-        """Check the two ticks before ``k0``: recorded, setpoint 0, within the tolerances."""
+        """
+        Check the two ticks before ``k0``: recorded, setpoint 0, within the tolerances.
+
+        After rest by control the current is not checked there: it was held within its
+        tolerance while settling, but the integrators' reset and the gains under test answer
+        the residual velocity error at once (a stiff set draws tens of amperes against 1 rad/s),
+        and that is the state the step starts from.
+        """
         u = ticks.values('motor/voltage_command')
         w = ticks.values('motor/velocity')
         i = ticks.values('motor/current')
@@ -650,7 +666,7 @@ class RigRunner:
         sf = self.safety
         if k0 - k_rest < 2 or np.any(sp != 0.0) or \
                 np.any(np.abs(w[before]) > sf.rest_velocity_tolerance) or \
-                np.any(np.abs(i[before]) > sf.rest_current_tolerance):
+                self.has_reset and np.any(np.abs(i[before]) > sf.rest_current_tolerance):
             raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
                            f'setpoint {sp.tolist()}, u {u[before].tolist()}, '
                            f'w {w[before].tolist()}, i {i[before].tolist()})')

@@ -23,13 +23,15 @@ Limits (:func:`abort_limits`), a setting of 0 or less meaning *derived*:
 
 Rest
     An evaluation starts from rest: ``|velocity| <= rest_velocity_tolerance`` and
-    ``|current| <= rest_current_tolerance`` on ``rest_settle_ticks`` consecutive ticks (and on
-    the two ticks before the step).  With the simulator's ``~/reset`` the rest is exact, as
-    before; without it (a real rig, ``reset_service: false``) the loop is brought to rest by
-    control (see :class:`~dcmotor_ros.hil.runner.RigRunner`) and is at rest only within the
-    tolerances: the recording then starts from the state the loop is in, the objective scores
-    that response as it is (no correction), and the velocity measured at the step's first tick is
-    kept in the evaluation's ``initial_velocity``.
+    ``|current| <= rest_current_tolerance`` for ``rest_settle_time`` s of consecutive ticks;
+    the two ticks before the step are checked again.  With the simulator's ``~/reset`` the rest
+    is exact, as before.  Without it (a real rig, ``reset_service: false``) the loop is brought
+    to rest by control (see :class:`~dcmotor_ros.hil.runner.RigRunner`) and is at rest only
+    within the tolerances; the controller's integrators are then reset and the gains under test
+    set, which answer the residual velocity error at once (so only the velocity is checked on
+    the two ticks before the step).  The recording starts from the state the loop is in, the
+    objective scores that response as it is (no correction for the start), and the velocity
+    measured at the step's first tick is kept in the evaluation's ``initial_velocity``.
 
 Nothing here imports rclpy.
 """

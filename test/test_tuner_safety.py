@@ -1,0 +1,183 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+The live runner on rigs that are not the model: supervisor, rest by control, trips, no peeking.
+
+Real nodes, real DDS, lockstep, this session's isolated domain.  One rig (``/s0``) of today's
+motor_sim serves the supervisor, the parameter-service and the forced rest-by-control tests;
+the tests of a rig without ``~/reset`` and of a tripping rig need motor_sim's
+``reset_service`` and ``overcurrent_trip`` parameters (the realistic rigs) and are skipped, with
+the reason, on a motor_sim that lacks them.
+"""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from test_tuner_hil import Live, PAPER, evaluate, model, start_rig, stop_all
+
+from dcmotor_ros.core import config as cfg
+from dcmotor_ros.core.objective import PENALTY, Objective
+from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.hil.processes import rig_commands
+from dcmotor_ros.hil.runner import RigRunner
+from dcmotor_ros.hil.safety import Safety, abort_limits
+from rosutil import NodeProcess
+
+#: Overshoots to 56.6 rad/s on the paper's drive (the model), far beyond 45 rad/s.
+DIVERGING = (2.0, 100.0, 0.0, 1.0)
+ABORT_VELOCITY = 45.0
+SIM_FIELDS = set(cfg.field_specs(cfg.SimNodeParams)) | set(cfg.field_specs(cfg.PlantParams))
+needs_rigs = pytest.mark.skipif(
+    not {'reset_service', 'overcurrent_trip'} <= SIM_FIELDS,
+    reason='motor_sim has no reset_service / overcurrent_trip parameters yet (the realistic '
+           'rigs of issue 9)')
+
+
+@pytest.fixture(scope='module')
+def rig(ros_env):
+    procs = start_rig('/s0', ros_env)
+    try:
+        yield procs
+    finally:
+        stop_all(procs)
+
+
+@pytest.fixture(scope='module')
+def live():
+    lv = Live()
+    try:
+        yield lv
+    finally:
+        lv.close()
+
+
+def runner(live, rig, **kw):
+    """A runner of ``live``'s node with the RigRunner options ``kw``."""
+    r = RigRunner(live.node, live.rec, rig, '/motor_sim', '/pid_controller',
+                  Scenario(horizon=0.3), Objective.parse('itae'), wait_timeout=60.0,
+                  log=lambda text: None, **kw)
+    live.runners.append(r)
+    return r
+
+
+def test_derived_abort_limits():
+    assert abort_limits(0.0, 0.0, 523.0, 36.652) == (627.6, 109.956)
+    assert abort_limits(-1.0, 0.0, 100.0, -2.0) == (120.0, 12.0)
+    assert abort_limits(50.0, 45.0, 523.0, 36.652) == (50.0, 45.0)
+
+
+def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
+    r = runner(live, '/s0', safety=Safety(abort_velocity=ABORT_VELOCITY))
+    r.wait_ready()
+    ev, rec = evaluate(r, DIVERGING)
+    ref = model(DIVERGING, 0.3)
+    breach = int(np.argmax(np.abs(ref.velocity[0]) > ABORT_VELOCITY))
+    assert ev.status == 'aborted' and ev.cost == PENALTY, ev.reason
+    assert 'motor/velocity' in ev.reason and f'at tick {breach}' in ev.reason
+    assert ev.breach_tick == breach
+    assert ev.end_tick == len(rec) - 1 and 0 <= ev.end_tick - ev.breach_tick <= 5
+    # The recording is the live step up to the breach: the model's, sample for sample.
+    np.testing.assert_allclose(rec.velocity, ref.velocity[0, :len(rec)], rtol=0, atol=1e-9)
+    assert abs(rec.velocity[-1]) > ABORT_VELOCITY >= np.abs(rec.velocity[:-1]).max()
+    # The safe gains (the controller's at first sight) are on the controller.
+    assert r.safe_gains != DIVERGING
+    assert r._get(r.params, ['kp', 'ki', 'kd', 'wd']) == dict(zip(('kp', 'ki', 'kd', 'wd'),
+                                                                  r.safe_gains))
+    # The next evaluation starts from rest: it is the model's step exactly.
+    ev2, rec2 = evaluate(r, PAPER)
+    assert ev2.valid and ev2.initial_velocity == 0.0, ev2.reason
+    np.testing.assert_allclose(rec2.velocity, model(PAPER, 0.3).velocity[0], rtol=0, atol=1e-9)
+
+
+def test_the_runner_never_calls_the_simulators_parameter_services(rig, live):
+    created = []
+    create = live.node.create_client
+
+    def recording(srv_type, name, *args, **kw):
+        created.append(name)
+        return create(srv_type, name, *args, **kw)
+
+    live.node.create_client = recording
+    try:
+        r = runner(live, '/s0')
+        r.wait_ready()
+        ev, _ = evaluate(r, PAPER)
+    finally:
+        live.node.create_client = create
+    assert ev.valid, ev.reason
+    sim = [n for n in created if n.startswith('/s0/motor_sim/')]
+    assert sorted(set(sim)) == ['/s0/motor_sim/clear_fault', '/s0/motor_sim/reset'], sim
+    assert r.sim_params is None and r.plant == cfg.PlantParams()
+    # read_plant (hybrid mode) is what creates them: the check above can fail.
+    created.clear()
+    live.node.create_client = recording
+    try:
+        runner(live, '/s0', read_plant=True)
+    finally:
+        live.node.create_client = create
+    assert any(n.startswith('/s0/motor_sim/get_parameters') for n in created), created
+
+
+def test_rest_by_control_on_a_rig_whose_reset_is_not_used(rig, live):
+    r = runner(live, '/s0', rest='control')
+    r.wait_ready()
+    assert not r.has_reset
+    for k in range(2):  # the first step leaves the motor at speed: the second comes to rest
+        ev, rec = evaluate(r, PAPER)
+        assert ev.valid, ev.reason
+        assert abs(ev.initial_velocity) <= r.safety.rest_velocity_tolerance
+        assert rec.velocity[-1] > 30.0
+    # Within the tolerance, not exactly at rest: the simulator's reset was not used.
+    assert ev.initial_velocity != 0.0
+    # A step of another size and direction (an identification experiment), same runner.
+    ev, rec = r.evaluate(PAPER, 0, 0, scenario=Scenario(setpoint=-10.0, horizon=0.2))
+    assert ev.valid and len(rec) == 201 and rec.velocity[-1] < -9.0, ev.reason
+    assert np.all(rec.setpoint == -10.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The realistic rigs of issue 9.
+
+def start_sim(ns, env, **params):
+    """A lockstep rig whose simulator gets ``params`` (``-p name:=value``)."""
+    (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
+    sim = sim + [a for k, v in params.items() for a in ('-p', f'{k}:={json.dumps(v)}')]
+    return [NodeProcess(sim, env), NodeProcess(ctrl, env)]
+
+
+@needs_rigs
+def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
+    procs = start_sim('/s1', ros_env, reset_service=False)
+    try:
+        r = runner(live, '/s1')
+        r.wait_ready()
+        assert not r.has_reset
+        for _ in range(2):
+            ev, rec = evaluate(r, PAPER)
+            assert ev.valid, ev.reason
+            assert abs(ev.initial_velocity) <= r.safety.rest_velocity_tolerance
+    finally:
+        stop_all(procs)
+
+
+@needs_rigs
+def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
+    procs = start_sim('/s2', ros_env, overcurrent_trip=300.0)
+    out = tmp_path / 'out'
+    params = tmp_path / 'trip.yaml'
+    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
+        'seed': 3, 'wait_timeout': 60.0, 'rigs': ['/s2'], 'output_dir': str(out)}}}))
+    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                        '--params-file', str(params)], ros_env)
+    try:
+        assert proc.wait_exit(timeout=150) == 0, proc.output()
+        assert 'fault cleared' in proc.output()
+    finally:
+        proc.close()
+        stop_all(procs)
+    counts = json.loads((out / 'results.json').read_text())['evaluation_counts']
+    assert counts['tripped'] >= 1 and counts['failed'] == 0, counts
