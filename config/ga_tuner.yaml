@@ -51,7 +51,7 @@ ga_tuner:
     max_retries: 3
     # Give up when a rig's nodes are missing for this long [s]
     wait_timeout: 30.0
-    # Safety supervisor: a measured |current| above this aborts the evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 1.2 x the controller's current_limit [A]
+    # Safety supervisor: a measured |current| above this aborts the evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 3 x the controller's current_limit [A]
     abort_current: 0.0
     # Safety supervisor: a measured |velocity| above this aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s) [rad/s]
     abort_velocity: 0.0
@@ -60,7 +60,7 @@ ga_tuner:
     # At rest: |velocity| within this (rest by control, and the two ticks before every step) [rad/s]
     rest_velocity_tolerance: 1.0
     # At rest: |current| within this [A]
-    rest_current_tolerance: 5.0
+    rest_current_tolerance: 10.0
     # Rest by control (a rig without ~/reset): the loop must stay within the rest tolerances this long (simulation time) [s]
     rest_settle_time: 0.05
     # Rest by control: give the attempt up (retried) when the loop is not at rest after this much simulation time [s]

@@ -21,6 +21,7 @@ from test_tuner_hil import Live, PAPER, evaluate, model, start_rig, stop_all
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.processes import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
@@ -64,8 +65,8 @@ def runner(live, rig, **kw):
 
 
 def test_derived_abort_limits():
-    assert abort_limits(0.0, 0.0, 523.0, 36.652) == (627.6, 109.956)
-    assert abort_limits(-1.0, 0.0, 100.0, -2.0) == (120.0, 12.0)
+    assert abort_limits(0.0, 0.0, 523.0, 36.652) == (1569.0, 109.956)
+    assert abort_limits(-1.0, 0.0, 100.0, -2.0) == (300.0, 12.0)
     assert abort_limits(50.0, 45.0, 523.0, 36.652) == (50.0, 45.0)
 
 
@@ -181,3 +182,30 @@ def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
         stop_all(procs)
     counts = json.loads((out / 'results.json').read_text())['evaluation_counts']
     assert counts['tripped'] >= 1 and counts['failed'] == 0, counts
+
+
+def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
+    out = tmp_path / 'out'
+    params = tmp_path / 'abort.yaml'
+    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'population_size': 6, 'max_generations': 1, 'horizon': 0.3,
+        'seed': 1, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
+        'abort_velocity': ABORT_VELOCITY,
+        'bounds': {'kp': [1.0, 3.0], 'ki': [0.0, 60.0], 'kd': [0.0, 0.1], 'wd': [1.0, 2.0]}}}}))
+    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                        '--params-file', str(params)], ros_env)
+    try:
+        assert proc.wait_exit(timeout=150) == 0, proc.output()
+    finally:
+        proc.close()
+    doc = json.loads((out / 'results.json').read_text())
+    evs = bag.read_evaluations(doc['bags'][0])
+    # Lockstep: an evaluation is aborted exactly when the model's step crosses the limit.
+    crossing = {e.gains: bool(np.abs(model(e.gains, 0.3).velocity[0]).max() > ABORT_VELOCITY)
+                for e in evs}
+    assert [e.status for e in evs] == ['aborted' if crossing[e.gains] else 'valid' for e in evs]
+    counts = doc['evaluation_counts']
+    assert counts['aborted'] == sum(crossing.values()) >= 1, counts
+    assert counts['valid'] == len(evs) - counts['aborted'] >= 1, counts
+    assert all(e.cost == PENALTY and e.end_tick - e.breach_tick <= 5 for e in evs
+               if e.status == 'aborted')

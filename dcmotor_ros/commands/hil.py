@@ -104,7 +104,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         '(default: 60)')
     parser.add_argument('--abort-current', type=_number(float), default=d['abort_current'],
                         metavar='A', help='safety supervisor: abort an evaluation whose '
-                        "|current| exceeds A (default 0: 1.2 x the controller's current_limit)")
+                        "|current| exceeds A (default 0: 3 x the controller's current_limit)")
     parser.add_argument('--abort-velocity', type=_number(float), default=d['abort_velocity'],
                         metavar='RAD_S', help='abort an evaluation whose |velocity| exceeds '
                         'RAD_S (default 0: max(3 |setpoint|, |setpoint| + 10))')

@@ -132,7 +132,10 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     if mode != 'model':
         L += ['## Live evaluations', '',
               f'{c["valid"]} valid, {c["rejected"]} rejected by the controller (penalized), '
-              f'{c["failed"]} failed after retries (penalized), {c["retries"]} retries '
+              f'{c["failed"]} failed after retries (penalized), {c.get("aborted", 0)} '
+              'aborted by the safety supervisor (penalized), '
+              f'{c.get("tripped", 0)} tripped the rig (penalized, fault cleared), '
+              f'{c["retries"]} retries '
               '(recordings with gaps or lost samples, or a rig that went away).', '']
     L += ['## Files', '',
           '- `results.json`: everything above, with the per-generation history',

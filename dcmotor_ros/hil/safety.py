@@ -13,10 +13,16 @@ Safety supervisor
 
 Limits (:func:`abort_limits`), a setting of 0 or less meaning *derived*:
 
-- ``abort_current`` = 1.2 x the controller's ``current_limit``: the velocity PID's current
-  reference is clipped at ``current_limit`` and the current PI tracks it, so a healthy loop stays
-  below; 20 % above it the current loop has lost control (a short, a tripped inner loop, a
-  rig that is not what the controller assumes);
+- ``abort_current`` = 3 x the controller's ``current_limit``: the velocity PID's current
+  reference is clipped at ``current_limit``, but the current PI overshoots it, more so the
+  later its commands are applied: over 40 to 500 random gain sets within the paper's bounds the
+  paper's drive peaked at 601 A (lockstep), 676 A (one tick of command delay, as in real time),
+  830 A (two) and 1010 A (three) for a 523 A limit, and a real-time rig on a loaded machine
+  (a command held over several ticks) drew 1058 A with the paper's gains.  Three times the
+  limit is beyond all of these: the current loop has lost control (the stall current of the
+  paper's drive is 24 kA).
+  A rig whose current sensor saturates below it (5 V full scale: 523 A) needs an explicit
+  ``abort_current`` below the full scale for the current check to be able to fire;
 - ``abort_velocity`` = max(3 |setpoint|, |setpoint| + 10 rad/s): a response beyond 200 %
   overshoot is not worth finishing, whatever its cost would have been; the 10 rad/s floor keeps
   small identification steps from aborting on noise.
@@ -39,14 +45,15 @@ Nothing here imports rclpy.
 from __future__ import annotations
 
 import dataclasses
-import math
 import threading
 from typing import Any, Sequence
 
-__all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits', 'parse_gains']
+from .settings import PARAMETERS, parse_gains
+
+__all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits']
 
 #: Factor over the controller's current_limit of the derived ``abort_current``.
-CURRENT_MARGIN = 1.2
+CURRENT_MARGIN = 3.0
 #: Factor over |setpoint| and floor above it (rad/s) of the derived ``abort_velocity``.
 VELOCITY_FACTOR, VELOCITY_FLOOR = 3.0, 10.0
 
@@ -59,7 +66,7 @@ def abort_limits(abort_current: float, abort_velocity: float, current_limit: flo
     Examples
     --------
     >>> abort_limits(0.0, 0.0, 523.0, 36.652)
-    (627.6, 109.956)
+    (1569.0, 109.956)
     >>> abort_limits(50.0, -1.0, 523.0, 2.0)
     (50.0, 12.0)
 
@@ -68,29 +75,6 @@ def abort_limits(abort_current: float, abort_velocity: float, current_limit: flo
     vel = abort_velocity if abort_velocity > 0 else max(VELOCITY_FACTOR * abs(setpoint),
                                                         abs(setpoint) + VELOCITY_FLOOR)
     return float(round(cur, 9)), float(round(vel, 9))
-
-
-def parse_gains(text: str) -> tuple[float, float, float, float] | None:
-    """
-    Parse ``'kp, ki, kd, wd'`` (commas or spaces); ``''`` gives None (the controller's gains).
-
-    Raises
-    ------
-    ValueError
-        When the text is not four finite numbers, kp, ki, kd >= 0 and wd > 0.
-
-    """
-    parts = text.replace(',', ' ').split()
-    if not parts:
-        return None
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f'not four numbers: {text!r}') from None
-    if len(values) != 4 or not all(math.isfinite(v) for v in values) or \
-            min(values[:3]) < 0 or values[3] <= 0:
-        raise ValueError(f'four finite numbers kp, ki, kd >= 0 and wd > 0, got {text!r}')
-    return values  # type: ignore[return-value]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,13 +102,13 @@ class Safety:
 
     """
 
-    abort_current: float = 0.0
-    abort_velocity: float = 0.0
+    abort_current: float = PARAMETERS['abort_current'][0]
+    abort_velocity: float = PARAMETERS['abort_velocity'][0]
     safe_gains: tuple | None = None
-    rest_velocity_tolerance: float = 1.0
-    rest_current_tolerance: float = 5.0
-    rest_settle_time: float = 0.05
-    rest_timeout: float = 10.0
+    rest_velocity_tolerance: float = PARAMETERS['rest_velocity_tolerance'][0]
+    rest_current_tolerance: float = PARAMETERS['rest_current_tolerance'][0]
+    rest_settle_time: float = PARAMETERS['rest_settle_time'][0]
+    rest_timeout: float = PARAMETERS['rest_timeout'][0]
 
     @classmethod
     def from_settings(cls, s: Any) -> 'Safety':

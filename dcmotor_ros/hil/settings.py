@@ -21,10 +21,8 @@ from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
-from .safety import parse_gains
-
 __all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',
-           'params_yaml']
+           'params_yaml', 'parse_gains']
 
 MODES = ('model', 'hil', 'hybrid')
 STORAGES = ('mcap', 'sqlite3')
@@ -66,7 +64,7 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
                     'died, before it is marked failed (penalized)'),
     'wait_timeout': (30.0, 's', 'Give up when a rig\'s nodes are missing for this long'),
     'abort_current': (0.0, 'A', 'Safety supervisor: a measured |current| above this aborts the '
-                      'evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 1.2 x '
+                      'evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 3 x '
                       "the controller's current_limit"),
     'abort_velocity': (0.0, 'rad/s', 'Safety supervisor: a measured |velocity| above this '
                        'aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s)'),
@@ -74,7 +72,7 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
                    "'': the controller's gains when the tuner first sees it"),
     'rest_velocity_tolerance': (1.0, 'rad/s', 'At rest: |velocity| within this (rest by '
                                 'control, and the two ticks before every step)'),
-    'rest_current_tolerance': (5.0, 'A', 'At rest: |current| within this'),
+    'rest_current_tolerance': (10.0, 'A', 'At rest: |current| within this'),
     'rest_settle_time': (0.05, 's', 'Rest by control (a rig without ~/reset): the loop must '
                          'stay within the rest tolerances this long (simulation time)'),
     'rest_timeout': (10.0, 's', 'Rest by control: give the attempt up (retried) when the loop '
@@ -218,6 +216,29 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     for name in ('controller', 'simulator'):
         _check(bool(getattr(s, name).strip('/')), name, 'a node name', getattr(s, name))
     return s
+
+
+def parse_gains(text: str) -> tuple[float, float, float, float] | None:
+    """
+    Parse ``'kp, ki, kd, wd'`` (commas or spaces); ``''`` gives None (the controller's gains).
+
+    Raises
+    ------
+    ValueError
+        When the text is not four finite numbers, kp, ki, kd >= 0 and wd > 0.
+
+    """
+    parts = text.replace(',', ' ').split()
+    if not parts:
+        return None
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f'not four numbers: {text!r}') from None
+    if len(values) != 4 or not all(math.isfinite(v) for v in values) or \
+            min(values[:3]) < 0 or values[3] <= 0:
+        raise ValueError(f'four finite numbers kp, ki, kd >= 0 and wd > 0, got {text!r}')
+    return values  # type: ignore[return-value]
 
 
 def rig_node(rig: str, node: str) -> str:

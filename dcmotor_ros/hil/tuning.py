@@ -310,8 +310,9 @@ class TuningJob:
     def _line(self, e: dict) -> str:
         kp, ki, kd, wd = e['best_gains']
         c = e['counts']
-        live = f' valid {c["valid"]} rejected {c["rejected"]} failed {c["failed"]} retries ' \
-            f'{c["retries"]}' if self.settings.mode == 'hil' else ''
+        live = f' valid {c["valid"]} rejected {c["rejected"]} failed {c["failed"]} aborted ' \
+            f'{c["aborted"]} tripped {c["tripped"]} retries {c["retries"]}' \
+            if self.settings.mode == 'hil' else ''
         return (f'generation {e["generation"]} ({e["phase"]}): {e["evaluations"]}/'
                 f'{e["expected_evaluations"]} evaluations, best {e["best"]:.6g} at kp={kp:.4g} '
                 f'ki={ki:.4g} kd={kd:.4g} wd={wd:.4g}, {e["evals_per_s"]:.2f} evals/s, ETA '
