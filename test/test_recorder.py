@@ -127,3 +127,23 @@ def test_a_command_that_answers_no_tick_is_out_of_step():
     with pytest.raises(RecordingError, match='out of step with the ticks from tick 15') as exc:
         ticks.window(30, 20, PERIOD)
     assert not isinstance(exc.value, Incomplete)
+
+
+def test_each_command_gets_the_setpoint_it_was_computed_with():
+    rec, _ = _feed()
+    # The controller publishes the setpoint of each command right after it, same sequence
+    # numbers; the recorder took them from tick 2 on, and tick 20's not yet.
+    for k in range(2, TICKS):
+        if k == 20:
+            continue
+        info = {'publication_sequence_number': FIRST_SEQ['motor/voltage_command'] + k,
+                'source_timestamp': 1_000_000_000 + 40_000 * (k + 1) + 5_000}
+        rec._streams['controller/setpoint'].add(
+            serialize_message(Float64(data=0.0 if k < 30 else 36.652)), info)
+    want = np.array([np.nan] * 2 + [0.0] * 28 + [36.652] * (TICKS - 30))
+    want[20] = np.nan
+    np.testing.assert_array_equal(rec.applied_setpoints(), want)
+    np.testing.assert_array_equal(rec.applied_setpoints(25), want[25:])
+    ticks = rec.ticks_since_arm()
+    np.testing.assert_array_equal(ticks.values('controller/setpoint'), want)
+    assert int(np.flatnonzero(ticks.values('controller/setpoint') == 36.652)[0]) == 30

@@ -31,10 +31,12 @@ from rosutil import NodeProcess
 DIVERGING = (2.0, 100.0, 0.0, 1.0)
 ABORT_VELOCITY = 45.0
 SIM_FIELDS = set(cfg.field_specs(cfg.SimNodeParams)) | set(cfg.field_specs(cfg.PlantParams))
-needs_rigs = pytest.mark.skipif(
-    not {'reset_service', 'overcurrent_trip'} <= SIM_FIELDS,
-    reason='motor_sim has no reset_service / overcurrent_trip parameters yet (the realistic '
-           'rigs of issue 9)')
+
+
+def needs(name):
+    """Skip unless motor_sim declares ``name`` (the realistic rigs of issue 9)."""
+    return pytest.mark.skipif(name not in SIM_FIELDS, reason=f'motor_sim has no {name} '
+                              'parameter yet (the realistic rigs of issue 9)')
 
 
 @pytest.fixture(scope='module')
@@ -56,7 +58,7 @@ def live():
 
 
 def runner(live, rig, **kw):
-    """A runner of ``live``'s node with the RigRunner options ``kw``."""
+    """Return a runner of ``live``'s node with the RigRunner options ``kw``."""
     r = RigRunner(live.node, live.rec, rig, '/motor_sim', '/pid_controller',
                   Scenario(horizon=0.3), Objective.parse('itae'), wait_timeout=60.0,
                   log=lambda text: None, **kw)
@@ -143,13 +145,13 @@ def test_rest_by_control_on_a_rig_whose_reset_is_not_used(rig, live):
 # The realistic rigs of issue 9.
 
 def start_sim(ns, env, **params):
-    """A lockstep rig whose simulator gets ``params`` (``-p name:=value``)."""
+    """Start a lockstep rig whose simulator gets ``params`` (``-p name:=value``)."""
     (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
     sim = sim + [a for k, v in params.items() for a in ('-p', f'{k}:={json.dumps(v)}')]
     return [NodeProcess(sim, env), NodeProcess(ctrl, env)]
 
 
-@needs_rigs
+@needs('reset_service')
 def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
     procs = start_sim('/s1', ros_env, reset_service=False)
     try:
@@ -164,7 +166,7 @@ def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
         stop_all(procs)
 
 
-@needs_rigs
+@needs('overcurrent_trip')
 def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
     procs = start_sim('/s2', ros_env, overcurrent_trip=300.0)
     out = tmp_path / 'out'
@@ -209,3 +211,16 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
     assert counts['valid'] == len(evs) - counts['aborted'] >= 1, counts
     assert all(e.cost == PENALTY and e.end_tick - e.breach_tick <= 5 for e in evs
                if e.status == 'aborted')
+
+
+def test_safety_settings_are_checked():
+    from dcmotor_ros.core.errors import ConfigError
+    from dcmotor_ros.hil import settings as st
+    s = st.from_mapping({'safe_gains': '1, 2, 0.5, 3', 'abort_current': 50.0})
+    sf = Safety.from_settings(s)
+    assert sf.safe_gains == (1.0, 2.0, 0.5, 3.0) and sf.abort_current == 50.0
+    assert Safety.from_settings(st.from_mapping({})).safe_gains is None
+    with pytest.raises(ConfigError, match='safe_gains: four finite numbers'):
+        st.from_mapping({'safe_gains': '1, 2, 3'})
+    with pytest.raises(ConfigError, match='rest_velocity_tolerance: must be > 0'):
+        st.from_mapping({'rest_velocity_tolerance': 0.0})
