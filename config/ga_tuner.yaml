@@ -57,8 +57,8 @@ ga_tuner:
     abort_velocity: 0.0
     # Gains 'kp, ki, kd, wd' set on an abort and for rest by control; '': the controller's gains when the tuner first sees it
     safe_gains: ''
-    # At rest: |velocity| within this (rest by control, and the two ticks before every step) [rad/s]
-    rest_velocity_tolerance: 1.0
+    # At rest: |velocity| within this (rest by control, and the two ticks before every step); 4 steps of a 10-bit tacho ADC over +-183 rad/s [rad/s]
+    rest_velocity_tolerance: 1.5
     # At rest: |current| within this [A]
     rest_current_tolerance: 10.0
     # Rest by control (a rig without ~/reset): the loop must stay within the rest tolerances this long (simulation time) [s]

@@ -70,8 +70,9 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
                        'aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s)'),
     'safe_gains': ('', '', "Gains 'kp, ki, kd, wd' set on an abort and for rest by control; "
                    "'': the controller's gains when the tuner first sees it"),
-    'rest_velocity_tolerance': (1.0, 'rad/s', 'At rest: |velocity| within this (rest by '
-                                'control, and the two ticks before every step)'),
+    'rest_velocity_tolerance': (1.5, 'rad/s', 'At rest: |velocity| within this (rest by '
+                                'control, and the two ticks before every step); 4 steps of a '
+                                '10-bit tacho ADC over +-183 rad/s'),
     'rest_current_tolerance': (10.0, 'A', 'At rest: |current| within this'),
     'rest_settle_time': (0.05, 's', 'Rest by control (a rig without ~/reset): the loop must '
                          'stay within the rest tolerances this long (simulation time)'),
