@@ -45,7 +45,7 @@ from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
 from .errors import Interrupted
-from .records import Evaluation, Recording
+from .records import STATUSES, Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'top_k', 'resumed_settings']
 
@@ -157,7 +157,7 @@ class TuningJob:
         self.config = ga.make_config(settings.profile, population=settings.population_size,
                                      max_generations=settings.max_generations,
                                      stall_generations=settings.stall_generations)
-        self.counts = {s: 0 for s in ('valid', 'rejected', 'failed', 'retries', 'model')}
+        self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model')}
         self.counts.update(self.meta.get('counts', {}))
         self.bags: list[str] = list(self.meta.get('bags', []))
         self.best_live: tuple[float, Evaluation, Recording] | None = None
@@ -296,8 +296,9 @@ class TuningJob:
     def _line(self, e: dict) -> str:
         kp, ki, kd, wd = e['best_gains']
         c = e['counts']
-        live = f' valid {c["valid"]} rejected {c["rejected"]} failed {c["failed"]} retries ' \
-            f'{c["retries"]}' if self.settings.mode == 'hil' else ''
+        live = f' valid {c["valid"]} rejected {c["rejected"]} failed {c["failed"]} aborted ' \
+            f'{c["aborted"]} tripped {c["tripped"]} retries {c["retries"]}' \
+            if self.settings.mode == 'hil' else ''
         return (f'generation {e["generation"]} ({e["phase"]}): {e["evaluations"]}/'
                 f'{e["expected_evaluations"]} evaluations, best {e["best"]:.6g} at kp={kp:.4g} '
                 f'ki={ki:.4g} kd={kd:.4g} wd={wd:.4g}, {e["evals_per_s"]:.2f} evals/s, ETA '

@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-A synchronous client of another node's parameter services and ``~/reset``.
+A synchronous client of another node's parameter services and its Trigger services.
 
 What ``ros2 param set`` and ``ros2 service call`` do, from Python: the tests and the tuner
 drive the live nodes through it, never through the nodes' internals.  Every call waits on its
@@ -11,6 +11,10 @@ future with a bound, in one of two ways:
 * without (the caller's node is spun by a thread of its own, e.g. a
   :class:`~dcmotor_ros.ros.session.Session`): the call waits on an event that the future's done
   callback sets, and looks at the ``stop`` flag, if any, every :data:`STOP_CHECK` s.
+
+A call that must not block its caller (the safety supervisor's, from a recorder's thread) is
+started with :meth:`NodeClient.set_parameters_atomically_async`; whoever can wait then waits
+for its future with :meth:`NodeClient.result`.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ class CallFailed(DcMotorError, RuntimeError):
 
 class NodeClient:
     """
-    Parameters and reset of one remote node.
+    Parameters and Trigger services (``~/reset``, ...) of one remote node.
 
     Parameters
     ----------
@@ -60,6 +64,12 @@ class NodeClient:
         Seconds to wait for the services and for each answer.
     stop : threading.Event, optional
         Set from outside to abandon a pending call (it raises :class:`Interrupted`).
+    services : sequence of str
+        The remote node's ``std_srvs/Trigger`` services to call (``~/reset``,
+        ``~/clear_fault``), their clients created now.
+    lazy_parameters : bool
+        Create the parameter-service clients at the first parameter call, not now (a client
+        of a node whose parameters are normally never read creates none).
 
     Raises
     ------
@@ -72,13 +82,30 @@ class NodeClient:
     """
 
     def __init__(self, node: Node, target: str, executor: Executor | None = None,
-                 timeout: float = 10.0, stop: threading.Event | None = None) -> None:
+                 timeout: float = 10.0, stop: threading.Event | None = None, *,
+                 services: Sequence[str] = ('reset',), lazy_parameters: bool = False) -> None:
         self.target = target
         self.timeout = timeout
+        self._node = node
         self._executor = executor
         self._stop = stop
-        self._params = AsyncParameterClient(node, target)
-        self._reset = node.create_client(Trigger, f'{target}/reset')
+        self._lock = threading.Lock()
+        self._param_client = None if lazy_parameters else AsyncParameterClient(node, target)
+        self._triggers = {name: node.create_client(Trigger, f'{target}/{name}')
+                          for name in services}
+
+    @property
+    def _params(self) -> AsyncParameterClient:
+        """Return the parameter-service clients, created on first use."""
+        with self._lock:
+            if self._param_client is None:
+                self._param_client = AsyncParameterClient(self._node, self.target)
+            return self._param_client
+
+    @property
+    def has_parameter_clients(self) -> bool:
+        """Whether the parameter-service clients exist (a lazy client's first call made)."""
+        return self._param_client is not None
 
     # -- presence ----------------------------------------------------------------------------
 
@@ -86,14 +113,19 @@ class NodeClient:
         """Return whether the remote parameter services are available now."""
         return self._params.services_are_ready()
 
+    def service_ready(self, name: str, wait: float = 0.0) -> bool:
+        """Return whether the remote Trigger service ``~/name`` is there (within ``wait`` s)."""
+        client = self._triggers[name]
+        return client.service_is_ready() or (wait > 0 and client.wait_for_service(wait))
+
     def reset_ready(self) -> bool:
         """Return whether the remote ``~/reset`` is available now."""
-        return self._reset.service_is_ready()
+        return self.service_ready('reset')
 
     def wait_ready(self) -> None:
-        """Wait until the remote parameter services and ``~/reset`` are available."""
+        """Wait until the remote parameter services and Trigger services are available."""
         if not (self._params.wait_for_services(self.timeout) and
-                self._reset.wait_for_service(self.timeout)):
+                all(c.wait_for_service(self.timeout) for c in self._triggers.values())):
             raise NoAnswer(f'{self.target}: services not available after {self.timeout} s')
 
     # -- waiting -----------------------------------------------------------------------------
@@ -160,11 +192,24 @@ class NodeClient:
                                   what: str = 'set_parameters_atomically',
                                   interruptible: bool = True) -> SetParametersResult:
         """Set parameters all or nothing (``set_parameters_atomically`` service)."""
-        params = [Parameter(k, value=v) for k, v in values.items()]
-        return self.result(self._params.set_parameters_atomically(params), what, timeout,
+        return self.result(self.set_parameters_atomically_async(values), what, timeout,
                            interruptible).result
+
+    def set_parameters_atomically_async(self, values: Mapping[str, Any]) -> Future:
+        """
+        Start a ``set_parameters_atomically`` call and return its future at once.
+
+        Its result's ``result`` is the :class:`SetParametersResult`; wait for it with
+        :meth:`result`.  Safe to call from any thread.
+        """
+        params = [Parameter(k, value=v) for k, v in values.items()]
+        return self._params.set_parameters_atomically(params)
+
+    def trigger(self, name: str, timeout: float | None = None) -> Trigger.Response:
+        """Call the remote Trigger service ``~/name`` (one of ``services``)."""
+        return self.result(self._triggers[name].call_async(Trigger.Request()),
+                           f'{self.target}/{name}', timeout)
 
     def reset(self, timeout: float | None = None) -> Trigger.Response:
         """Call the remote ``~/reset`` (std_srvs/Trigger)."""
-        return self.result(self._reset.call_async(Trigger.Request()), f'{self.target}/reset',
-                           timeout)
+        return self.trigger('reset', timeout)
