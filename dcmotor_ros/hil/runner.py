@@ -171,6 +171,7 @@ class RigRunner:
         self.recorder.supervisor = self.supervisor
         self._abort_future: Any = None
         self.has_reset = True
+        self._rest_said: bool | None = None  # the rest logged last
         self.safe_gains: tuple | None = None
         self.period_ns = 1_000_000
         self.lockstep = True
@@ -284,7 +285,8 @@ class RigRunner:
         if self.safe_gains is None:  # the gains the controller had when first seen
             self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
         has_reset = self.rest == 'auto' and self.sim.service_ready('reset', wait=2.0)
-        if has_reset != self.has_reset or not self.healthy:
+        if has_reset != self._rest_said:  # on first sight and on a change only
+            self._rest_said = has_reset
             self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
                                             f'no {self.simulator}/reset: rest by control'))
         self.has_reset = has_reset
