@@ -8,6 +8,7 @@ of its own: the lockstep rig that test_tuner_hil.py keeps up for its module runs
 machine allows and would take the cores these runs' loops need (a real-time loop above all).
 """
 
+import dataclasses
 import json
 
 import numpy as np
@@ -82,7 +83,10 @@ def test_dcmotor_hil_gains_json_has_the_shape_of_simulate(tmp_path):
     sim = dcmotor('simulate', '--horizon', '0.5', '--json', str(model_json))
     assert sim.returncode == 0, sim.stderr
     a, b = json.loads(live_json.read_text()), json.loads(model_json.read_text())
-    assert list(a) == list(b) and list(a['metrics']) == list(b['metrics'])
+    # The live file also names the rest of the controller (what dcmotor identify simulates).
+    assert [k for k in a if k != 'controller'] == list(b)
+    assert list(a['metrics']) == list(b['metrics'])
+    assert a['controller'] == dataclasses.asdict(ControllerParams())
     assert a['gains'] == b['gains']
     for key in ('t', 'velocity', 'velocity_true', 'current', 'voltage', 'setpoint'):
         np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-9, err_msg=key)
