@@ -27,10 +27,16 @@ ga_tuner:
     setpoint: 36.652
     # Recorded (simulated) time of every evaluation [s]
     horizon: 2.0
-    # 'model': GA on the in-process batch model; 'hil': every individual scored on the live loop; 'hybrid': GA on the model, the final top k re-scored on the live loop, best HIL score wins
+    # 'model': GA on the in-process batch model; 'hil': every individual scored on the live loop; 'hybrid': GA on the model read from the simulator's parameters, the final top k re-scored on the live loop, best HIL score wins; 'calibrated': identification experiments on the live loop, GA on the identified model, the top k verified live, re-identified while the model-vs-live gap exceeds calibration_tolerance (never reads the simulator's parameters)
     mode: 'hil'
-    # Hybrid mode: distinct best individuals re-scored on the live loop
+    # Hybrid and calibrated modes: distinct best individuals of the model verified on the live loop (per calibration round)
     hybrid_top_k: 3
+    # Calibrated mode: largest relative gap |live - model| / model of the best verified gains that ends the calibration
+    calibration_tolerance: 0.02
+    # Calibrated mode: re-identifications (with the verification recordings added) after the first round, at most
+    calibration_rounds: 3
+    # Calibrated mode: the identification experiments, setpoint steps as fractions of setpoint (one recording each, with the safe gains, over horizon)
+    calibration_steps: [1.0, -1.0, 0.25, -0.25, 0.05]
     # Controller node, inside each rig namespace
     controller: '/pid_controller'
     # Simulator node, inside each rig namespace

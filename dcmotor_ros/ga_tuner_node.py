@@ -86,7 +86,8 @@ class GaTuner(Node):
             plant = controller = None
             if s.mode != 'model':
                 self.pool = self._rigs()
-                plant, controller = self._model_of(self.pool.runners[0])
+                plant, controller = self._model_of(self.pool.runners[0],
+                                                   read_plant=s.mode != 'calibrated')
             job = TuningJob(s, self.pool, plant=plant, controller=controller, log=self._log,
                             progress=self._publish_progress, stop=self.stop)
             self.result = job.run()
@@ -147,12 +148,21 @@ class GaTuner(Node):
         self._log(f'rigs ready: {", ".join(r.rig for r in runners)}')
         return RigPool(runners, s.max_retries, self.stop, self._log)
 
-    def _model_of(self, runner):
-        """Read the plant and controller the rig runs, so the model is the same loop."""
+    def _model_of(self, runner, read_plant=True):
+        """
+        Read the plant and controller the rig runs, so the model is the same loop.
+
+        ``read_plant=False`` (calibrated mode: a real rig has no physical parameters to read)
+        reads the controller only; the plant is then the nominal one, to be identified.
+        """
         from dcmotor_ros.core import config as cfg
-        plant, ctrl = runner.read_config()
+        if read_plant:
+            plant, ctrl = runner.read_config()
+        else:
+            plant, ctrl = None, runner.read_controller()
         try:
-            return (cfg.from_mapping(cfg.PlantParams, plant, runner.simulator),
+            return (None if plant is None else
+                    cfg.from_mapping(cfg.PlantParams, plant, runner.simulator),
                     cfg.from_mapping(cfg.ControllerParams, ctrl, runner.controller))
         except ConfigError as exc:
             self.get_logger().warning(f'cannot read the rig\'s parameters ({exc}); the model '
@@ -167,6 +177,7 @@ class GaTuner(Node):
         stage = e.get('stage', 'ga')
         msg.message = {'ga': f'generation {e.get("generation")}',
                        'hybrid': 'hybrid: re-scored on the live loop',
+                       'calibration': f'calibration round {e.get("generation")}',
                        'done': f'done; results in {e.get("output_dir", "")}'}.get(stage, stage)
         gains = e.get('best_gains') or []
         values = {'stage': stage, 'generation': e.get('generation'),

@@ -22,6 +22,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from dcmotor_ros.core.objective import PENALTY
+from dcmotor_ros.core.simulate import Scenario
 
 from .bag import BagWriter
 from .records import Evaluation, Recording
@@ -59,12 +60,13 @@ class RigPool:
         """Rig namespaces."""
         return [r.rig for r in self.runners]
 
-    def evaluate(self, X: np.ndarray, generation: int,
-                 bag: BagWriter | None) -> list[tuple[Evaluation, Recording | None]]:
+    def evaluate(self, X: np.ndarray, generation: int, bag: BagWriter | None,
+                 scenario: Scenario | None = None) -> list[tuple[Evaluation, Recording | None]]:
         """
         Score every row of ``X`` (N, 4) on the rigs, concurrently; results in row order.
 
-        Each evaluation (and its recording) is written to ``bag`` as soon as it is final.
+        Each evaluation (and its recording) is written to ``bag`` as soon as it is final;
+        ``scenario`` replaces the runners' own step (setpoint, horizon) for these evaluations.
 
         Raises
         ------
@@ -104,7 +106,8 @@ class RigPool:
                     time.sleep(0.01)  # another rig's evaluation may still come back
                     continue
                 try:
-                    if not self._attempt(runner, item, X, generation, todo, finish, lock):
+                    if not self._attempt(runner, item, X, generation, todo, finish, lock,
+                                         scenario):
                         return
                 except BaseException as exc:  # noqa: BLE001 - re-raised in the caller
                     with lock:
@@ -147,12 +150,13 @@ class RigPool:
         return results
 
     def _attempt(self, runner: RigRunner, item: tuple, X: np.ndarray, generation: int,
-                 todo: collections.deque, finish: Callable, lock: threading.Lock) -> bool:
+                 todo: collections.deque, finish: Callable, lock: threading.Lock,
+                 scenario: Scenario | None = None) -> bool:
         """Run one attempt of one evaluation on ``runner``; False when interrupted."""
         i, attempt, reasons = item
         gains = X[i]
         try:
-            ev, rec = runner.evaluate(gains, generation, i, attempt)
+            ev, rec = runner.evaluate(gains, generation, i, attempt, scenario=scenario)
         except Interrupted:
             return False
         except RigFault as exc:

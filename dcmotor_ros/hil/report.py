@@ -21,7 +21,7 @@ from dcmotor_ros.core.simulate import Response
 from .bag import bag_topics
 from .records import Recording
 
-__all__ = ['render', 'write_outputs']
+__all__ = ['render', 'write_outputs', 'calibration_section']
 
 _METRICS = (('overshoot', '%'), ('rise_time', 's'), ('settling_time', 's'),
             ('steady_state_error', 'rad/s'), ('iae', 'rad'), ('itae', 'rad s'),
@@ -65,7 +65,9 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     live = {'model': 'the in-process batch model',
             'hil': 'the live ROS loop (every individual recorded and scored)',
             'hybrid': 'the model, then its top {} re-scored on the live ROS loop'.format(
-                s['hybrid_top_k'])}[mode]
+                s['hybrid_top_k']),
+            'calibrated': 'the model identified from live experiments, its top {} verified on '
+                          'the live ROS loop'.format(s['hybrid_top_k'])}[mode]
     c = doc['evaluation_counts']
     rigs = ', '.join(f'`{r}`' for r in doc['rigs']) or 'none'
     L = ['# ga_tuner report', '',
@@ -118,6 +120,8 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
         L += ['', 'The live loop runs the same compiled plant and controller as the model; a '
               'gap comes from what the loop adds (in real time: a tick of command delay and '
               'timing jitter; in lockstep the loop reproduces the model).', '']
+    if doc.get('calibration_rounds'):
+        L += calibration_section(doc)
     if 'overlay' in figures:
         L += [f'![model vs live loop]({figures["overlay"]})', '']
 
@@ -146,6 +150,50 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
         L.append(f'| `{name}` | {topics[name][0]} | {topics[name][1]} |')
     L.append('')
     return '\n'.join(L)
+
+
+def calibration_section(doc: Mapping[str, Any]) -> list[str]:
+    """Return the report's lines on a calibrated run: parameters, fit, rounds, live runs."""
+    live = doc['live_evaluations']
+    unc = doc['identified_uncertainty']
+    L = ['## Calibration: the rig identified from its responses', '',
+         f'{live["total"]} live runs: {live["experiments"]} identification experiments with the '
+         f'safe gains, {live["verifications"]} verifications, {live["retries"]} retries. The '
+         'simulator\'s parameters were never read: the model starts from the nominal drive.',
+         '', '| parameter | nominal | identified | 95 % interval | unit |',
+         '|---|---|---|---|---|']
+    for name, value in doc['identified'].items():
+        u = unc.get(name, {})
+        ci = u.get('ci95') or [None, None]
+        L.append(f'| `{name}` | {_f(doc["nominal_parameters"].get(name))} | {_f(value)} | '
+                 f'{_f(ci[0])} .. {_f(ci[1])} | {u.get("unit", "")} |')
+    for name, why in doc.get('identification_skipped', {}).items():
+        L.append(f'| `{name}` | | not identified: {why} | | |')
+    L += ['', 'Fit % (100 (1 - ||y - yhat|| / ||y - mean(y)||)) of the identified model on the '
+          'recordings of the last identification:', '',
+          '| recording | velocity fit % | current fit % |', '|---|---|---|']
+    for f in doc['fit_percent']:
+        L.append(f'| {f["name"]} | {_f(f["velocity"], 4)} | {_f(f["current"], 4)} |')
+    L += ['', '| round | recordings | GA cost (model) | best verified: model cost | live cost | '
+          'gap % |', '|---|---|---|---|---|---|']
+    for r in doc['calibration_rounds']:
+        L.append(f'| {r["round"]} | {r["recordings"]} | {_f(r["ga_cost"], 6)} | '
+                 f'{_f(r["model_cost"], 6)} | {_f(r["live_cost"], 6)} | '
+                 f'{_f(None if r["gap"] is None else 100 * r["gap"], 3)} |')
+    L += ['', '| round | origin | kp | ki | kd | wd | model cost | live cost | gap % | status |',
+          '|---|---|---|---|---|---|---|---|---|---|']
+    for r in doc['calibration_rounds']:
+        for c in r['candidates']:
+            rel = c['relative_gap']
+            L.append(f'| {r["round"]} | {c["origin"]} | {_gains(c["gains"])} | '
+                     f'{_f(c["model_cost"], 6)} | {_f(c["hil_cost"], 6)} | '
+                     f'{_f(None if rel is None else 100 * rel, 3)} | {c["status"]} |')
+    nm = doc['nominal_model']
+    L += ['', 'What the untold (nominal) model would have given: its GA best '
+          f'({_gains(nm["gains"])}) costs {_f(nm["nominal_model_cost"], 6)} on the nominal model, '
+          f'{_f(nm["identified_model_cost"], 6)} on the identified model and '
+          f'{_f(nm["live_cost"], 6)} live; the picked gains cost {_f(doc["cost"], 6)} live.', '']
+    return L
 
 
 def write_outputs(out: str, doc: dict, model_resp: Response, rec: Recording | None,

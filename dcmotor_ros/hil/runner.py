@@ -268,6 +268,10 @@ class RigRunner:
         ctrl = self._get(self.params, list(cfg.field_specs(cfg.ControllerParams)))
         return plant, ctrl
 
+    def read_controller(self) -> dict:
+        """Return the controller's parameters only (the simulator is not asked)."""
+        return self._get(self.params, list(cfg.field_specs(cfg.ControllerParams)))
+
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
         params = [Parameter(n, Parameter.Type.DOUBLE, float(v)) for n, v in zip(GAIN_NAMES, gains)]
@@ -283,9 +287,10 @@ class RigRunner:
     # -- one evaluation ------------------------------------------------------------------------
 
     def evaluate(self, gains: Sequence[float], generation: int, individual: int,
-                 attempt: int = 1) -> tuple[Evaluation, Recording | None]:
+                 attempt: int = 1, scenario: Scenario | None = None
+                 ) -> tuple[Evaluation, Recording | None]:
         """
-        Score ``gains`` on the live loop.
+        Score ``gains`` on the live loop (``scenario``: this step instead of the runner's).
 
         Returns
         -------
@@ -309,7 +314,7 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        rec = self._record_step(gains)
+        rec = self._record_step(gains, scenario or self.scenario)
         resp = rec.response(gains)
         cost = float(self.objective.score_response(resp)[0])
         from .tuning import metrics_of
@@ -319,10 +324,10 @@ class RigRunner:
                         wall_s=time.monotonic() - t_wall)
         return ev, rec
 
-    def _record_step(self, gains: tuple) -> Recording:
+    def _record_step(self, gains: tuple, scenario: Scenario) -> Recording:
         """Bring the loop to rest, step the setpoint, record the horizon; return it."""
-        samples = self.scenario.samples(self.period_ns * 1e-9)
-        r = float(self.scenario.setpoint)
+        samples = scenario.samples(self.period_ns * 1e-9)
+        r = float(scenario.setpoint)
         rec = self.recorder
         rec.arm()
         try:
@@ -337,7 +342,7 @@ class RigRunner:
             else:  # the controller may skip ticks in real time: count the ticks
                 self._until(lambda: rec.count('motor/joint_states') >= ticks_then + samples + 2,
                             f'{self.simulator}: not ticking')
-            cut = self._complete_cut(gains, samples, mark, first)
+            cut = self._complete_cut(gains, samples, mark, first, r)
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
@@ -457,7 +462,8 @@ class RigRunner:
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
-    def _complete_cut(self, gains: tuple, samples: int, mark: int, first: int) -> dict:
+    def _complete_cut(self, gains: tuple, samples: int, mark: int, first: int,
+                      setpoint: float) -> dict:
         """
         Cut the step's window once it is complete.
 
@@ -469,7 +475,7 @@ class RigRunner:
         while True:
             ticks = self.recorder.ticks_since_arm(self.lockstep)
             try:
-                return self._cut(ticks, gains, samples, mark, first)
+                return self._cut(ticks, gains, samples, mark, first, setpoint)
             except Incomplete as exc:
                 if time.monotonic() > deadline:
                     raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
@@ -477,7 +483,8 @@ class RigRunner:
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 
-    def _cut(self, ticks: Any, gains: tuple, samples: int, mark: int, first: int) -> dict:
+    def _cut(self, ticks: Any, gains: tuple, samples: int, mark: int, first: int,
+             setpoint: float) -> dict:
         """
         Find the step's first tick, check the rest before it, cut the window.
 
@@ -489,7 +496,7 @@ class RigRunner:
         u = ticks.values('motor/voltage_command')
         w = ticks.values('motor/velocity')
         i = ticks.values('motor/current')
-        lead = self._leading_zeros(gains, samples)
+        lead = self._leading_zeros(gains, samples, setpoint)
         n_cmd = len(ticks.raw['motor/voltage_command'])
         if lead >= samples:  # the whole response is 0 V: any window at rest will do
             k0 = len(ticks) - samples - 1
@@ -513,11 +520,11 @@ class RigRunner:
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
 
-    def _leading_zeros(self, gains: tuple, samples: int) -> int:
+    def _leading_zeros(self, gains: tuple, samples: int, setpoint: float) -> int:
         from dcmotor_ros.core.simulate import simulate
         n = min(samples, 5)
         resp = simulate(self.plant, self.controller_params, np.array([gains]),
-                        Scenario(setpoint=self.scenario.setpoint, horizon=(n - 1) *
+                        Scenario(setpoint=setpoint, horizon=(n - 1) *
                                  self.period_ns * 1e-9))
         nz = np.flatnonzero(resp.voltage[0] != 0.0)
         return int(nz[0]) if nz.size else samples

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
@@ -24,7 +24,7 @@ from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 __all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',
            'params_yaml']
 
-MODES = ('model', 'hil', 'hybrid')
+MODES = ('model', 'hil', 'hybrid', 'calibrated')
 STORAGES = ('mcap', 'sqlite3')
 
 #: name -> (default, unit, description).  Types follow the defaults (ROS parameter types).
@@ -47,9 +47,20 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
     'setpoint': (DEFAULT_SETPOINT, 'rad/s', 'Velocity setpoint step of every evaluation'),
     'horizon': (2.0, 's', 'Recorded (simulated) time of every evaluation'),
     'mode': ('hil', '', "'model': GA on the in-process batch model; 'hil': every individual "
-             "scored on the live loop; 'hybrid': GA on the model, the final top k re-scored on "
-             'the live loop, best HIL score wins'),
-    'hybrid_top_k': (3, '', 'Hybrid mode: distinct best individuals re-scored on the live loop'),
+             "scored on the live loop; 'hybrid': GA on the model read from the simulator's "
+             "parameters, the final top k re-scored on the live loop, best HIL score wins; "
+             "'calibrated': identification experiments on the live loop, GA on the identified "
+             'model, the top k verified live, re-identified while the model-vs-live gap exceeds '
+             'calibration_tolerance (never reads the simulator\'s parameters)'),
+    'hybrid_top_k': (3, '', 'Hybrid and calibrated modes: distinct best individuals of the '
+                     'model verified on the live loop (per calibration round)'),
+    'calibration_tolerance': (0.02, '', 'Calibrated mode: largest relative gap |live - model| '
+                              '/ model of the best verified gains that ends the calibration'),
+    'calibration_rounds': (3, '', 'Calibrated mode: re-identifications (with the verification '
+                           'recordings added) after the first round, at most'),
+    'calibration_steps': ([1.0, -1.0, 0.25, -0.25, 0.05], '', 'Calibrated mode: the '
+                          'identification experiments, setpoint steps as fractions of setpoint '
+                          '(one recording each, with the safe gains, over horizon)'),
     'controller': ('/pid_controller', '', 'Controller node, inside each rig namespace'),
     'simulator': ('/motor_sim', '', 'Simulator node, inside each rig namespace'),
     'rigs': (['/'], '', 'Rig namespaces (a motor_sim + pid_controller pair each); '
@@ -81,6 +92,9 @@ class TunerSettings:
     horizon: float = PARAMETERS['horizon'][0]
     mode: str = PARAMETERS['mode'][0]
     hybrid_top_k: int = PARAMETERS['hybrid_top_k'][0]
+    calibration_tolerance: float = PARAMETERS['calibration_tolerance'][0]
+    calibration_rounds: int = PARAMETERS['calibration_rounds'][0]
+    calibration_steps: tuple = tuple(PARAMETERS['calibration_steps'][0])
     controller: str = PARAMETERS['controller'][0]
     simulator: str = PARAMETERS['simulator'][0]
     rigs: tuple = ('/',)
@@ -107,6 +121,7 @@ class TunerSettings:
         d = dataclasses.asdict(self)
         d['bounds'] = {n: [lo, hi] for n, lo, hi in self.bounds}
         d['rigs'] = list(self.rigs)
+        d['calibration_steps'] = list(self.calibration_steps)
         return d
 
 
@@ -154,6 +169,14 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
             _check(isinstance(value, (int, float)) and not isinstance(value, bool) and
                    math.isfinite(value), name, 'a finite number', value)
             value = float(value)
+        elif isinstance(default, list) and isinstance(default[0], float):
+            # A ROS double array arrives as array.array('d'): any sequence of numbers.
+            _check(isinstance(value, Sequence) and not isinstance(value, str) and
+                   len(value) > 0 and
+                   all(isinstance(x, (int, float)) and not isinstance(x, bool) and
+                       math.isfinite(x) for x in value), name,
+                   'a non-empty list of finite numbers', value)
+            value = tuple(float(x) for x in value)
         elif isinstance(default, list):
             _check(isinstance(value, (list, tuple)) and value and
                    all(isinstance(x, str) for x in value), name, 'a non-empty list of strings',
@@ -179,6 +202,12 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
            s.setpoint)
     _check(s.horizon > 0.0, 'horizon', '> 0 s', s.horizon)
     _check(s.hybrid_top_k >= 1, 'hybrid_top_k', 'an integer >= 1', s.hybrid_top_k)
+    _check(0.0 < s.calibration_tolerance < 1.0, 'calibration_tolerance', 'in (0, 1)',
+           s.calibration_tolerance)
+    _check(s.calibration_rounds >= 0, 'calibration_rounds', 'an integer >= 0',
+           s.calibration_rounds)
+    _check(all(x != 0.0 and abs(x) <= 1.0 for x in s.calibration_steps), 'calibration_steps',
+           'non-zero fractions with |x| <= 1', list(s.calibration_steps))
     _check(s.max_retries >= 0, 'max_retries', 'an integer >= 0', s.max_retries)
     _check(s.wait_timeout > 0.0, 'wait_timeout', '> 0 s', s.wait_timeout)
     _check(len(set(s.rigs)) == len(s.rigs), 'rigs', 'distinct namespaces', list(s.rigs))

@@ -13,6 +13,9 @@ One ask/tell loop for every mode; only the scorer of a population differs:
 ``hybrid``
     the model for the GA; then the final top k distinct individuals re-scored live, the best
     live cost wins, and the model-vs-live cost gap of each is reported.
+``calibrated``
+    identification experiments live, the GA on the identified model, the top k verified live,
+    repeated while the model-vs-live gap is large (:mod:`~dcmotor_ros.hil.calibration`).
 
 After every generation the GA state is checkpointed (``<output_dir>/checkpoint.json``, with the
 run's settings, plant and controller) and a progress entry is handed to the caller.  Setting
@@ -161,7 +164,10 @@ class TuningJob:
         if settings.resume:
             settings = self._load_resume(settings)
         self.settings = settings
-        if settings.mode in ('hil', 'hybrid') and live is None:
+        if settings.mode == 'calibrated' and self.resumed is not None:
+            raise CheckpointError(f'{settings.resume}: a calibrated run cannot be resumed (its '
+                                  'identification recordings are not in the checkpoint)')
+        if settings.mode in ('hil', 'hybrid', 'calibrated') and live is None:
             raise ValueError(f'mode {settings.mode!r} needs live rigs')
         self.live = live
         self.objective = Objective.parse(settings.fitness)
@@ -244,15 +250,18 @@ class TuningJob:
                 self.bag.write_evaluation(ev)
         return costs
 
-    def _score_live(self, X: np.ndarray, generation: int) -> tuple[np.ndarray, list]:
-        out = self.live.evaluate(X, generation, self.bag)
+    def _score_live(self, X: np.ndarray, generation: int, scenario: Scenario | None = None,
+                    pick: bool = True) -> tuple[np.ndarray, list]:
+        """Score ``X`` live (with ``scenario`` instead of the run's); ``pick``: may be the best."""
+        kw = {} if scenario is None else {'scenario': scenario}
+        out = self.live.evaluate(X, generation, self.bag, **kw)
         self._check_stop()
         costs = np.array([ev.cost for ev, _ in out], dtype=float)
         for ev, rec in out:
             self.counts[ev.status] += 1
             self.counts['retries'] += ev.attempts - 1
-            if ev.valid and rec is not None and (self.best_live is None or
-                                                 ev.cost < self.best_live[0]):
+            if pick and ev.valid and rec is not None and (self.best_live is None or
+                                                          ev.cost < self.best_live[0]):
                 self.best_live = (ev.cost, ev, rec)
         return costs, out
 
@@ -285,6 +294,8 @@ class TuningJob:
         ga_scorer = 'live' if s.mode == 'hil' else 'model'
         self.bag = self._open_bag()
         try:
+            if s.mode == 'calibrated':
+                return self._calibrated()
             while not run.done:
                 self._check_stop()
                 generation = len(run.history)
@@ -337,12 +348,25 @@ class TuningJob:
                        'counts': dict(self.counts)})
         return rows
 
+    def _calibrated(self) -> dict:
+        from .calibration import Calibration
+        cal = Calibration(self)
+        cal.run()
+        self.problem = cal.problem  # the identified model: model costs and figures
+        self._check_stop()
+        self.bag.close()
+        return self._finish(cal.result, cal.rows(), cal)
+
     # -- outputs ------------------------------------------------------------------------------
 
-    def _finish(self, result: ga.GAResult, hybrid: list[dict]) -> dict:
+    def _finish(self, result: ga.GAResult, hybrid: list[dict], cal: Any = None) -> dict:
         s = self.settings
         valid = [r for r in hybrid if r['hil_cost'] is not None]
-        if s.mode == 'hybrid' and valid:
+        if cal is not None:
+            gains, cost, rec = cal.pick()
+            source = 'hil' if cost is not None else 'model'
+            cost = cost if cost is not None else result.cost
+        elif s.mode == 'hybrid' and valid:
             pick = min(valid, key=lambda r: r['hil_cost'])
             gains = np.array([pick['gains'][n] for n in GAIN_NAMES])
             cost, source, rec = pick['hil_cost'], 'hil', pick['_recording']
@@ -369,9 +393,13 @@ class TuningJob:
                         'scored_on': 'live loop' if s.mode == 'hil' else 'model'},
             'rigs': list(self.live.rigs) if self.live else [],
             'bags': list(self.bags), 'evaluation_counts': dict(self.counts),
-            'hybrid': [{k: v for k, v in r.items() if not k.startswith('_')} for r in hybrid],
+            'hybrid': [{k: v for k, v in r.items() if not k.startswith('_')} for r in hybrid]
+            if cal is None else [],
             'job_wall_time_s': wall, 'applied': None,
         })
+        if cal is not None:
+            record['ga_best']['scored_on'] = 'identified model'
+            record.update(cal.document())
         if s.apply_best and self.live is not None:
             problems = self.live.apply(gains)
             record['applied'] = not problems

@@ -1,0 +1,329 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+The ``calibrated`` mode of the ga_tuner: identify the live rig, tune its model, verify live.
+
+A rig is not the model, and a real rig has no physical parameters to read; this mode never
+reads the simulator's.  It starts from the nominal paper drive
+(:class:`~dcmotor_ros.core.config.PlantParams` defaults) and learns the rig from its responses:
+
+1. **Experiments**: one recorded setpoint step per entry of ``calibration_steps`` (fractions of
+   ``setpoint``: by default +r, -r, +r/4, -r/4 and +r/20, the last one small enough that Coulomb
+   and breakaway friction shape it), with the *safe gains* (the controller's gains when the tuner
+   starts), each over ``horizon``, recorded and written to the bag like an evaluation with
+   generation :data:`EXPERIMENT_GENERATION` (status ``valid``; its cost is the objective of that
+   step, not comparable with the tuning costs).
+2. **Identification** from every recording so far by simulation error
+   (:func:`dcmotor_ros.core.identify.identify`, the nominal drive as the starting point).
+3. **GA on the identified model** (a :class:`~dcmotor_ros.core.objective.TuningProblem` of the
+   identified plant, the run's GA settings and seed).
+4. **Verification**: the best ``hybrid_top_k`` distinct gain sets of that GA not verified before,
+   live, with the run's setpoint (generation :data:`VERIFY_GENERATION`, individual: the row in
+   the round's batch; ``live_evaluations`` names the round).
+5. When the best live cost of the round differs from its model cost by more than
+   ``calibration_tolerance`` (relative), the verification recordings join the identification data
+   and the round repeats from 2, at most ``calibration_rounds`` times.
+
+The picked gains are the best live-scored ones of every verification.  For the report the GA is
+also run once on the nominal model (in process, no live cost) and its best gains are verified
+live in the first round (one more live evaluation, a candidate like the others): how far the
+gains of the untold model would have been from the rig's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from dcmotor_ros.core import config as cfg
+from dcmotor_ros.core import ga
+from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.identify import Identification, StepTest, identify
+from dcmotor_ros.core.objective import TuningProblem
+from dcmotor_ros.core.simulate import Scenario
+
+from .records import Evaluation, Recording
+
+if TYPE_CHECKING:  # the job imports this module: no import at run time
+    from .tuning import TuningJob
+
+__all__ = ['Calibration', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION', 'experiments',
+           'step_test']
+
+#: Generation of the identification experiments in the bag and in ``live_evaluations``.
+EXPERIMENT_GENERATION = -1
+#: Generation of the verifications (the ``hybrid`` mode's re-scoring uses -1: its only live
+#: stage).
+VERIFY_GENERATION = -2
+
+
+def experiments(steps: Sequence[float], setpoint: float, horizon: float) -> list[Scenario]:
+    """
+    Return the identification experiments: one setpoint step per fraction of ``setpoint``.
+
+    Examples
+    --------
+    >>> [s.setpoint for s in experiments((1.0, -0.25), 40.0, 1.0)]
+    [40.0, -10.0]
+
+    """
+    return [Scenario(setpoint=float(f) * setpoint, horizon=horizon) for f in steps]
+
+
+def step_test(rec: Recording, gains: Sequence[float], controller: cfg.ControllerParams,
+              scenario: Scenario, name: str) -> StepTest:
+    """Return a live recording as a :class:`~dcmotor_ros.core.identify.StepTest`."""
+    return StepTest(np.asarray(rec.velocity, float), np.asarray(rec.current, float),
+                    np.asarray(rec.voltage, float), tuple(float(g) for g in gains),
+                    controller, scenario, name)
+
+
+@dataclasses.dataclass
+class Candidate:
+    """One gain set verified live: its model cost (identified model) and live outcome."""
+
+    gains: np.ndarray
+    model_cost: float
+    evaluation: Evaluation
+    recording: Recording | None
+    round: int
+    origin: str  # 'identified' or 'nominal'
+
+    @property
+    def live_cost(self) -> float | None:
+        """Return the live cost, None when the evaluation was not valid."""
+        return float(self.evaluation.cost) if self.evaluation.valid else None
+
+    @property
+    def gap(self) -> float | None:
+        """Return (live - model) / model, None without a live cost."""
+        if self.live_cost is None or not self.model_cost:
+            return None
+        return (self.live_cost - self.model_cost) / self.model_cost
+
+    def to_dict(self) -> dict:
+        """Return a JSON-ready row (the recording left out)."""
+        ev = self.evaluation
+        return {'gains': dict(zip(GAIN_NAMES, (float(v) for v in self.gains))),
+                'model_cost': float(self.model_cost), 'hil_cost': self.live_cost,
+                'gap': None if self.live_cost is None else self.live_cost - self.model_cost,
+                'relative_gap': self.gap, 'status': ev.status, 'reason': ev.reason,
+                'rig': ev.rig, 'round': self.round, 'origin': self.origin}
+
+
+class Calibration:
+    """
+    The calibrated mode's stages, run for a :class:`~dcmotor_ros.hil.tuning.TuningJob`.
+
+    The job provides the settings, the live scorer, the bag, the objective, the scenario, the
+    controller (read from the live controller: its gains are the safe gains), the nominal plant,
+    the GA configuration, the counters, logging, progress and the stop event.
+    """
+
+    def __init__(self, job: 'TuningJob') -> None:
+        self.job = job
+        s = job.settings
+        self.nominal = job.plant
+        self.safe_gains = np.array([getattr(job.controller, n) for n in GAIN_NAMES])
+        self.scenarios = experiments(s.calibration_steps, s.setpoint, s.horizon)
+        self.tests: list[StepTest] = []
+        self.runs: list[dict] = []
+        self.rounds: list[dict] = []
+        self.candidates: list[Candidate] = []
+        self.identification: Identification | None = None
+        self.result: ga.GAResult | None = None
+        self.problem: TuningProblem | None = None
+        self.nominal_result: ga.GAResult | None = None
+
+    # -- live ---------------------------------------------------------------------------------
+
+    def _live(self, X: np.ndarray, generation: int, scenario: Scenario | None,
+              purpose: str, round_: int) -> list[tuple[Evaluation, Recording | None]]:
+        _, out = self.job._score_live(X, generation, scenario=scenario,
+                                      pick=purpose == 'verification')
+        for ev, _ in out:
+            self.runs.append({**ev.to_dict(), 'purpose': purpose, 'round': round_,
+                              'setpoint': float((scenario or self.job.scenario).setpoint)})
+        return out
+
+    def run_experiments(self) -> None:
+        """Record the identification experiments with the safe gains."""
+        job = self.job
+        gains = self.safe_gains
+        job.log(f'calibrated: {len(self.scenarios)} identification experiments with the safe '
+                'gains kp={:.4g} ki={:.4g} kd={:.4g} wd={:.4g}'.format(*gains))
+        for i, sc in enumerate(self.scenarios):
+            job._check_stop()
+            (ev, rec), = self._live(gains[None, :], EXPERIMENT_GENERATION, sc, 'experiment', 0)
+            if ev.valid and rec is not None:
+                self.tests.append(step_test(rec, gains, job.controller, sc,
+                                            f'experiment {i} (step to {sc.setpoint:.4g} rad/s)'))
+            job.log(f'calibrated: experiment {i}: step to {sc.setpoint:.4g} rad/s, {ev.status}'
+                    + (f' ({ev.reason})' if ev.reason else ''))
+
+    # -- model --------------------------------------------------------------------------------
+
+    def _ga(self, plant: cfg.PlantParams, progress: bool) -> tuple[ga.GAResult, TuningProblem]:
+        job = self.job
+        problem = TuningProblem(job.objective, plant, job.scenario, job.controller,
+                                job.settings.bounds_dict)
+        run = ga.GA(problem.lower, problem.upper, job.config,
+                    np.random.default_rng(job.settings.seed))
+        while not run.done:
+            job._check_stop()
+            X = run.ask()
+            costs = problem.evaluate(X)
+            job.counts['model'] += X.shape[0]
+            entry = run.tell(costs)
+            if progress:
+                run.save(job.settings.checkpoint, job._meta())
+                job.progress(job._progress_entry(run, entry))
+        return run.result(), problem
+
+    def _identify(self, round_: int) -> Identification:
+        job = self.job
+        job.log(f'calibrated: round {round_}: identifying the rig from {len(self.tests)} '
+                'recordings')
+        result = identify(self.tests, self.nominal)
+        values = ', '.join(f'{k}={v:.5g}' for k, v in result.identified.items())
+        fits = [f.velocity for f in result.fits]
+        job.log(f'calibrated: round {round_}: {values}; velocity fit {min(fits):.1f} .. '
+                f'{max(fits):.1f} %')
+        return result
+
+    def _fresh(self, X: np.ndarray, k: int) -> np.ndarray:
+        """Return up to ``k`` rows of ``X`` not verified live yet."""
+        seen = [c.gains for c in self.candidates]
+        out = []
+        for x in X:
+            if not any(np.allclose(x, y, rtol=1e-9, atol=1e-12) for y in seen + out):
+                out.append(x)
+            if len(out) == k:
+                break
+        return np.array(out).reshape(-1, len(GAIN_NAMES))
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Experiments, then identify, tune, verify until the gap closes (or rounds run out)."""
+        from .tuning import top_k
+        job = self.job
+        s = job.settings
+        self.run_experiments()
+        if not self.tests:
+            job.log('calibrated: no experiment gave a complete recording')
+        self.nominal_result, _ = self._ga(self.nominal, progress=False)
+        for round_ in range(s.calibration_rounds + 1):
+            job._check_stop()
+            self.identification = self._identify(round_)
+            self.result, self.problem = self._ga(self.identification.params, progress=True)
+            pool = top_k(self.result, len(self.result.population) + 1)
+            X = self._fresh(pool, s.hybrid_top_k)
+            origins = ['identified'] * X.shape[0]
+            if round_ == 0:
+                extra = self._fresh(self.nominal_result.x[None, :], 1)
+                if extra.shape[0] and not any(np.allclose(extra[0], x) for x in X):
+                    X = np.vstack([X, extra])
+                    origins.append('nominal')
+            if X.shape[0] == 0:
+                job.log(f'calibrated: round {round_}: the model\'s best gains are all verified '
+                        'already; done')
+                self.rounds.append(self._round_doc(round_, []))
+                break
+            model_costs = self.problem.evaluate(X)
+            out = self._live(X, VERIFY_GENERATION, None, 'verification', round_)
+            new = [Candidate(X[i], float(model_costs[i]), ev, rec, round_, origins[i])
+                   for i, (ev, rec) in enumerate(out)]
+            self.candidates += new
+            doc = self._round_doc(round_, new)
+            self.rounds.append(doc)
+            job.log(f'calibrated: round {round_}: model {doc["model_cost"]:.6g}, live '
+                    f'{_g(doc["live_cost"])}, gap {_pct(doc["gap"])}')
+            job.progress({'stage': 'calibration', 'generation': round_,
+                          'evaluations': len(self.runs), 'best': doc['live_cost'],
+                          'best_gains': self.pick()[0].tolist(), 'eta_s': 0.0,
+                          'counts': dict(job.counts)})
+            if doc['gap'] is not None and abs(doc['gap']) <= s.calibration_tolerance:
+                break
+            if round_ == s.calibration_rounds:
+                job.log(f'calibrated: the gap is still above {_pct(s.calibration_tolerance)} '
+                        f'after {round_ + 1} rounds; picking the best live gains')
+                break
+            for i, c in enumerate(new):
+                if c.evaluation.valid and c.recording is not None:
+                    self.tests.append(step_test(c.recording, c.gains, job.controller,
+                                                job.scenario, f'verification {round_}.{i}'))
+
+    def _round_doc(self, round_: int, new: list[Candidate]) -> dict:
+        ident = self.identification
+        valid = [c for c in new if c.live_cost is not None and c.origin == 'identified']
+        best = min(valid, key=lambda c: c.live_cost) if valid else None
+        return {'round': round_, 'recordings': len(self.tests),
+                'identified': dict(ident.identified),
+                'fit_percent': _fit_summary(ident),
+                'ga_cost': float(self.result.cost), 'ga_evaluations': self.result.evaluations,
+                'model_cost': None if best is None else best.model_cost,
+                'live_cost': None if best is None else best.live_cost,
+                'gap': None if best is None else best.gap,
+                'candidates': [c.to_dict() for c in new]}
+
+    # -- the outcome ---------------------------------------------------------------------------
+
+    def pick(self) -> tuple[np.ndarray, float | None, Recording | None]:
+        """Return the best live-scored gains, their live cost and recording (the GA's if none)."""
+        valid = [c for c in self.candidates if c.live_cost is not None]
+        if not valid:
+            return np.asarray(self.result.x, float), None, None
+        best = min(valid, key=lambda c: c.live_cost)
+        return np.asarray(best.gains, float), best.live_cost, best.recording
+
+    def rows(self) -> list[dict]:
+        """Verification rows with their recordings (for the model-vs-live figure)."""
+        return [{**c.to_dict(), '_recording': c.recording} for c in self.candidates]
+
+    def document(self) -> dict:
+        """Return what ``results.json`` adds in calibrated mode."""
+        ident = self.identification
+        runs = self.runs
+        attempts = sum(int(r['attempts']) for r in runs)
+        nominal_gains = self.nominal_result.x
+        nominal_live = [c for c in self.candidates if c.origin == 'nominal']
+        est = ident.estimates
+        return {
+            'live_evaluations': {
+                'total': attempts, 'evaluations': len(runs),
+                'experiments': sum(r['purpose'] == 'experiment' for r in runs),
+                'verifications': sum(r['purpose'] == 'verification' for r in runs),
+                'retries': attempts - len(runs), 'runs': runs},
+            'identified': dict(ident.identified),
+            'nominal_parameters': {k: e.nominal for k, e in est.items()},
+            'identified_uncertainty': {k: {'std': e.std, 'ci95': list(e.ci95), 'unit': e.unit}
+                                       for k, e in est.items()},
+            'identification_skipped': dict(ident.skipped),
+            'fit_percent': [{'name': f.name, 'velocity': f.velocity, 'current': f.current,
+                             'fitted': f.fitted} for f in ident.fits],
+            'calibration_rounds': list(self.rounds),
+            'nominal_model': {
+                'gains': dict(zip(GAIN_NAMES, (float(v) for v in nominal_gains))),
+                'nominal_model_cost': float(self.nominal_result.cost),
+                'identified_model_cost': float(self.problem.evaluate(nominal_gains[None])[0]),
+                'live_cost': nominal_live[0].live_cost if nominal_live else None},
+            'safe_gains': dict(zip(GAIN_NAMES, (float(v) for v in self.safe_gains))),
+        }
+
+
+def _fit_summary(ident: Identification) -> dict:
+    v = [f.velocity for f in ident.fits]
+    i = [f.current for f in ident.fits]
+    return {'velocity_min': float(min(v)), 'velocity_mean': float(np.mean(v)),
+            'current_min': float(min(i)), 'current_mean': float(np.mean(i))}
+
+
+def _g(x: Any) -> str:
+    return 'n/a' if x is None else f'{x:.6g}'
+
+
+def _pct(x: Any) -> str:
+    return 'n/a' if x is None else f'{100 * x:.3g} %'
