@@ -61,8 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         f'metrics: {", ".join(metric_names())} (default: itae)')
     parser.add_argument('--mode', choices=st.MODES, default='hil',
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
-                        "model, top k re-scored live; 'model': GA on the model only "
-                        '(default: hil)')
+                        "model read from the simulator, top k re-scored live; 'calibrated': the "
+                        'rig identified from live experiments (its parameters never read), GA '
+                        "on that model, top k verified live, in rounds; 'model': GA on the "
+                        'model only (default: hil)')
     parser.add_argument('--rigs', type=_number(int, 1), default=DEMO['rigs'], metavar='N',
                         help='simulator + controller pairs, evaluated concurrently (default: 2)')
     parser.add_argument('--generations', type=_number(int, 1), default=DEMO['generations'],
@@ -84,7 +86,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                         'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20')
     parser.add_argument('--top-k', type=_number(int, 1), default=d['hybrid_top_k'],
-                        metavar='K', help='hybrid: individuals re-scored live (default: 3)')
+                        metavar='K', help='hybrid, calibrated: individuals of the model verified '
+                        'live (per round) (default: 3)')
+    parser.add_argument('--calibration-tolerance', type=_number(float, 0, True),
+                        default=d['calibration_tolerance'], metavar='REL',
+                        help='calibrated: relative model-vs-live gap that ends the calibration '
+                        '(default: 0.02)')
+    parser.add_argument('--calibration-rounds', type=_number(int, 0),
+                        default=d['calibration_rounds'], metavar='N',
+                        help='calibrated: re-identifications after the first round, at most '
+                        '(default: 3)')
     parser.add_argument('--out', default='hil_results', metavar='DIR',
                         help='results directory (default: hil_results)')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
@@ -234,6 +245,8 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
         'fitness': args.fitness, 'profile': args.profile, 'population_size': args.population,
         'max_generations': args.generations, 'seed': args.seed, 'setpoint': args.setpoint,
         'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
+        'calibration_tolerance': args.calibration_tolerance,
+        'calibration_rounds': args.calibration_rounds,
         'rigs': rigs, 'storage': args.storage, 'output_dir': os.path.abspath(out),
         'apply_best': args.apply_best, 'resume': os.path.abspath(args.resume) if args.resume
         else '', 'wait_timeout': args.wait_timeout,
@@ -337,6 +350,14 @@ def _summary(out: str, wall: float) -> None:
           f'{doc["model_cost"]:.6g}')
     print(f'evaluations  {doc["evaluations"]} GA ({c["valid"]} valid live, {c["rejected"]} '
           f'rejected, {c["failed"]} failed, {c["retries"]} retries), {wall:.0f} s in all')
+    if doc['mode'] == 'calibrated':
+        live = doc['live_evaluations']
+        gaps = ', '.join('n/a' if r['gap'] is None else f'{100 * r["gap"]:.3g} %'
+                         for r in doc['calibration_rounds'])
+        print(f'calibrated   {live["total"]} live runs ({live["experiments"]} experiments, '
+              f'{live["verifications"]} verifications, {live["retries"]} retries); '
+              f'model-vs-live gap per round: {gaps}')
+        print('identified   ' + ', '.join(f'{k}={v:.5g}' for k, v in doc['identified'].items()))
     print(f'results in   {os.path.abspath(out)}/')
     for key in ('report.md', 'response', 'convergence', 'overlay', 'pid_controller.yaml',
                 'results.json'):

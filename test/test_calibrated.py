@@ -1,0 +1,148 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+The ga_tuner's ``calibrated`` mode: its settings, and a run end to end on a rig that is not the
+model (real nodes, real DDS, lockstep).
+
+The rig's simulator is heavier and has viscous friction; its parameter services are remapped to
+a name nobody asks, so a tuner that read the simulator's parameters would wait on services that
+never answer and give up.  The same rig under ``hybrid`` mode (which reads them) shows it.
+"""
+
+import json
+import signal
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from dcmotor_ros.core import config as cfg
+from dcmotor_ros.core import ga
+from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.objective import Objective, TuningProblem
+from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.hil import bag
+from dcmotor_ros.hil import settings as st
+from dcmotor_ros.hil.calibration import EXPERIMENT_GENERATION, VERIFY_GENERATION, experiments
+from dcmotor_ros.hil.processes import rig_commands
+from rosutil import NodeProcess
+
+#: The rig: 1.5 x the paper's inertia and viscous friction (the paper's drive has none).
+RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3}
+HORIZON = 0.5
+GA = {'population_size': 20, 'max_generations': 30, 'seed': 0}
+#: Every parameter service of a node (rclpy's ParameterService).
+PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters',
+                  'list_parameters', 'set_parameters', 'set_parameters_atomically')
+
+
+@pytest.mark.parametrize('values, match', [
+    ({'mode': 'calibrated', 'calibration_tolerance': 0.0}, 'calibration_tolerance: must be in'),
+    ({'calibration_rounds': -1}, 'calibration_rounds: must be an integer >= 0'),
+    ({'calibration_steps': [1.0, 0.0]}, 'calibration_steps: must be non-zero fractions'),
+    ({'calibration_steps': [2.0]}, 'calibration_steps: must be non-zero fractions'),
+    ({'calibration_steps': ['a']}, 'calibration_steps: must be a non-empty list of finite'),
+])
+def test_bad_calibration_settings_name_the_parameter(values, match):
+    with pytest.raises(ConfigError, match=match):
+        st.from_mapping(values)
+
+
+def test_experiments_step_both_ways_and_small():
+    s = st.TunerSettings(mode='calibrated')
+    scenarios = experiments(s.calibration_steps, s.setpoint, s.horizon)
+    assert [sc.setpoint / s.setpoint for sc in scenarios] == [1.0, -1.0, 0.25, -0.25, 0.05]
+    assert {sc.horizon for sc in scenarios} == {s.horizon}
+
+
+def start_rig(ns, env, hide_parameters):
+    """A lockstep rig with RIG's plant; the simulator's parameter services hidden if asked."""
+    (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
+    sim = sim + [a for k, v in RIG.items() for a in ('-p', f'{k}:={v}')]
+    if hide_parameters:
+        sim += [a for name in PARAM_SERVICES
+                for a in ('-r', f'{ns}/motor_sim/{name}:={ns}/hidden/{name}')]
+    return [NodeProcess(sim, env), NodeProcess(ctrl, env)]
+
+
+def stop_all(procs):
+    for p in reversed(procs):
+        try:
+            p.stop(signal.SIGTERM)
+        finally:
+            p.close()
+
+
+def tuner(tmp_path, env, name, **params):
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': params}}))
+    return NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                        '--params-file', str(path)], env)
+
+
+@pytest.fixture(scope='module')
+def hidden_rig(ros_env):
+    procs = start_rig('/c0', ros_env, hide_parameters=True)
+    try:
+        yield procs
+    finally:
+        stop_all(procs)
+
+
+def true_problem():
+    return TuningProblem(Objective.parse('itae'), cfg.replace(cfg.PlantParams(), **RIG),
+                         Scenario(horizon=HORIZON), cfg.ControllerParams(),
+                         st.TunerSettings().bounds_dict)
+
+
+def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_rig, ros_env,
+                                                                       tmp_path):
+    out = tmp_path / 'out'
+    proc = tuner(tmp_path, ros_env, 'calibrated', mode='calibrated', rigs=['/c0'],
+                 horizon=HORIZON, output_dir=str(out), wait_timeout=60.0, **GA)
+    try:
+        assert proc.wait_exit(timeout=300) == 0, proc.output()
+    finally:
+        proc.close()
+    doc = json.loads((out / 'results.json').read_text())
+    assert doc['mode'] == 'calibrated' and doc['cost_source'] == 'hil'
+    # The rig was learnt, not read: the identified inertia is the rig's, not the nominal 1.94.
+    assert doc['identified']['inertia'] == pytest.approx(RIG['inertia'], rel=0.01)
+    assert doc['nominal_parameters']['inertia'] == cfg.PlantParams().inertia
+    assert all(f['velocity'] > 90.0 for f in doc['fit_percent'])
+    # Within the live budget, every live run accounted for (experiments first, in the bag).
+    live = doc['live_evaluations']
+    assert live['total'] <= 40 and live['experiments'] == 5 and live['retries'] == 0
+    assert live['verifications'] == sum(len(r['candidates']) for r in doc['calibration_rounds'])
+    counts = doc['evaluation_counts']
+    assert counts['valid'] == live['evaluations'] and counts['failed'] == 0
+    evs = bag.read_evaluations(doc['bags'][0])
+    assert [e.generation for e in evs[:5]] == [EXPERIMENT_GENERATION] * 5
+    assert {e.generation for e in evs[5:]} == {VERIFY_GENERATION}
+    assert len(evs) == live['evaluations']
+    # The picked gains' true cost (the rig's own noiseless model) is within 2 % of the rig's
+    # optimum (a long GA on the rig's own model).
+    problem = true_problem()
+    best = ga.minimize(problem, ga.make_config('default', population=40, max_generations=60),
+                       np.random.default_rng(1))
+    gains = np.array([doc['gains'][n] for n in ('kp', 'ki', 'kd', 'wd')])
+    true_cost = float(problem.evaluate(gains[None])[0])
+    assert true_cost <= 1.02 * best.cost, (true_cost, best.cost)
+    report = (out / 'report.md').read_text()
+    assert '## Calibration' in report and '| `inertia` | 1.94 |' in report
+
+
+def test_hybrid_mode_reads_the_simulator_and_fails_on_the_hidden_rig(hidden_rig, ros_env,
+                                                                     tmp_path):
+    # The control of the test above: a mode that asks the simulator's parameter services
+    # finds none on this rig and gives up, naming them.
+    proc = tuner(tmp_path, ros_env, 'hybrid', mode='hybrid', rigs=['/c0'], horizon=HORIZON,
+                 output_dir=str(tmp_path / 'out'), wait_timeout=8.0, population_size=4,
+                 max_generations=1)
+    try:
+        assert proc.wait_exit(timeout=120) == 1, proc.output()
+        assert '/c0/motor_sim parameter services' in proc.output() or \
+            'list_parameters: no answer' in proc.output()
+    finally:
+        proc.close()
