@@ -1,0 +1,187 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+Benchmark of the ga_tuner's calibrated mode on rigs it is not told about.
+
+    python bench/bench_calibrated.py [--json] [--rig FILE ...]
+
+Default rigs ``config/rigs/{paper,sticky,laggy}.yaml``; lockstep, 1 s horizon, ITAE.  Per rig:
+
+- the rig's **true optimum**: a long GA (population 50, 100 generations) on the rig's own
+  config (its params file, noise off: the model the rig runs, noiseless);
+- (a) ``calibrated``: the tuner on the live rig, never reading its parameters;
+- (b) ``hil``: the GA on the live rig with (at most) as many live evaluations as (a) used;
+- (c) ``hybrid_nominal``: the GA on the nominal paper model (not the rig's), its top 3
+  re-scored on the live rig;
+
+each with its live evaluations (retries included), wall time (the tuning job's, the rig
+already up), the true cost of the picked gains (scored on the rig's own noiseless model) and
+its gap to the true optimum.  The rig processes are started once per rig (a motor_sim with the
+rig's params file, a pid_controller at its defaults: the paper's gains are the safe gains) and
+the three jobs run in this process through the tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
+
+``--json`` prints ``{"rigs": {NAME: {"true_optimum": C, "methods": {"calibrated" | "hil" |
+"hybrid_nominal": {"live_evaluations", "wall_s", "true_cost", "gap"}}}}}``.  Times are
+printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import signal
+import sys
+import tempfile
+import threading
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+
+from bench_tuner import Session  # noqa: E402
+
+from dcmotor_ros.commands.simulate import load_config  # noqa: E402
+from dcmotor_ros.core import config as cfg  # noqa: E402
+from dcmotor_ros.core import ga  # noqa: E402
+from dcmotor_ros.core.controller import GAIN_NAMES  # noqa: E402
+from dcmotor_ros.core.objective import Objective, TuningProblem  # noqa: E402
+from dcmotor_ros.core.simulate import Scenario  # noqa: E402
+from dcmotor_ros.hil import processes as pr  # noqa: E402
+from dcmotor_ros.hil import settings as st  # noqa: E402
+
+RIGS = [os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
+HORIZON = 1.0
+#: The GA of the calibrated and hybrid jobs (on a model: cheap).
+MODEL_GA = {'population_size': 20, 'max_generations': 30}
+
+
+def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
+    """Return ``plant`` with every sensor noise off (the rig's own noiseless model)."""
+    quiet = {f.name: 0.0 for f in dataclasses.fields(plant) if f.name.endswith('noise_std')}
+    return dataclasses.replace(plant, **quiet)
+
+
+def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams) -> TuningProblem:
+    return TuningProblem(Objective.parse('itae'), noiseless(plant), Scenario(horizon=HORIZON),
+                         ctrl, st.TunerSettings().bounds_dict)
+
+
+def rig_processes(ns: str, rig: str, env: dict, logs: str) -> list:
+    """Start a lockstep rig whose simulator loads the params file ``rig``."""
+    procs = []
+    for name, argv in pr.rig_commands(ns, lockstep=True):
+        if name.startswith('motor_sim'):
+            argv = argv + ['--params-file', rig, '-p', 'mode:=lockstep']
+        procs.append(pr.Proc(name, argv, env, os.path.join(logs, f'{name}.log')))
+    return procs
+
+
+def pool_of(session: Session, ns: str, stop: threading.Event):
+    from dcmotor_ros.hil.pool import RigPool
+    from dcmotor_ros.hil.runner import RigRunner
+    runner = RigRunner(session.node, session.rec, ns, '/motor_sim', '/pid_controller',
+                       Scenario(horizon=HORIZON), Objective.parse('itae'), wait_timeout=120,
+                       stop=stop, log=lambda t: None)
+    runner.wait_ready()
+    return RigPool([runner], max_retries=3, stop=stop, log=lambda t: None)
+
+
+def run_job(pool, out: str, plant: cfg.PlantParams | None, ctrl: cfg.ControllerParams,
+            **values) -> dict:
+    """Run one tuning job on the live pool; return its results document."""
+    from dcmotor_ros.hil.tuning import TuningJob
+    s = st.from_mapping({'horizon': HORIZON, 'output_dir': out, 'rigs': pool.rigs, **values})
+    return TuningJob(s, pool, plant=plant, controller=ctrl).run()
+
+
+def live_count(doc: dict) -> int:
+    """Return the live runs of a job (retries included)."""
+    if doc['mode'] == 'calibrated':
+        return int(doc['live_evaluations']['total'])
+    c = doc['evaluation_counts']
+    return int(c['valid'] + c['rejected'] + c['failed'] + c['retries'])
+
+
+def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> dict:
+    name = os.path.splitext(os.path.basename(rig))[0]
+    plant, ctrl = load_config([rig])
+    problem = true_problem(plant, ctrl)
+    best = ga.minimize(problem, ga.make_config('default', population=50, max_generations=100),
+                       np.random.default_rng(0))
+    ns = f'/bc_{name}'
+    stop = threading.Event()
+    procs = rig_processes(ns, rig, env, logs)
+    pool = None
+    methods = {}
+    try:
+        pool = pool_of(session, ns, stop)
+        docs = {'calibrated': run_job(pool, os.path.join(work, name, 'calibrated'), None, ctrl,
+                                      mode='calibrated', **MODEL_GA)}
+        n = live_count(docs['calibrated'])
+        population = 4 if n < 16 else 8
+        docs['hil'] = run_job(pool, os.path.join(work, name, 'hil'), None, ctrl, mode='hil',
+                              population_size=population,
+                              max_generations=max(1, n // population))
+        docs['hybrid_nominal'] = run_job(pool, os.path.join(work, name, 'hybrid'),
+                                         cfg.PlantParams(), ctrl, mode='hybrid', **MODEL_GA)
+    finally:
+        if pool is not None:
+            pool.close()
+        for p in procs:
+            p.send(signal.SIGTERM)
+        for p in procs:
+            p.stop(signal.SIGTERM)
+    for method, doc in docs.items():
+        gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
+        cost = float(problem.evaluate(gains[None])[0])
+        methods[method] = {'live_evaluations': live_count(doc), 'wall_s': doc['job_wall_time_s'],
+                           'true_cost': cost, 'gap': cost / best.cost - 1.0,
+                           'gains': doc['gains']}
+    return {'true_optimum': float(best.cost),
+            'true_optimum_gains': dict(zip(GAIN_NAMES, best.x.tolist())), 'methods': methods,
+            'identified': docs['calibrated'].get('identified')}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print its table."""
+    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    p.add_argument('--json', action='store_true', help='print one JSON object')
+    p.add_argument('--rig', action='append', metavar='FILE',
+                   help='a motor_sim params file (repeatable; default: paper, sticky, laggy)')
+    args = p.parse_args(argv)
+    env = pr.isolated_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        os.environ[key] = env[key]
+    os.environ.pop('ROS_STATIC_PEERS', None)
+    logs = os.path.join('out', 'bench_calibrated_logs')
+    os.makedirs(logs, exist_ok=True)
+    figures: dict = {'rigs': {}, 'horizon_s': HORIZON, 'cores': os.cpu_count(),
+                     'domain_id': int(env['ROS_DOMAIN_ID'])}
+    session = Session()
+    try:
+        with tempfile.TemporaryDirectory(prefix='bench_calibrated_') as work:
+            for rig in args.rig or RIGS:
+                name = os.path.splitext(os.path.basename(rig))[0]
+                figures['rigs'][name] = bench_rig(session, rig, env, logs, work)
+                if not args.json:
+                    print(f'{name}: done', file=sys.stderr)
+    finally:
+        session.close()
+    if args.json:
+        print(json.dumps(figures, indent=1))
+        return 0
+    print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % |')
+    print('|---|---|---|---|---|---|---|')
+    for name, res in figures['rigs'].items():
+        for method, m in res['methods'].items():
+            print(f'| {name} | {res["true_optimum"]:.6g} | {method} | {m["live_evaluations"]} | '
+                  f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} |')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
