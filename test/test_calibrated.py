@@ -1,8 +1,9 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-The ga_tuner's ``calibrated`` mode: its settings, and a run end to end on a rig that is not the
-model (real nodes, real DDS, lockstep).
+The ga_tuner's ``calibrated`` mode: its settings, and a run end to end.
+
+The run is on a rig that is not the model (real nodes, real DDS, lockstep).
 
 The rig's simulator is heavier and has viscous friction; its parameter services are remapped to
 a name nobody asks, so a tuner that read the simulator's parameters would wait on services that
@@ -57,7 +58,7 @@ def test_experiments_step_both_ways_and_small():
 
 
 def start_rig(ns, env, hide_parameters):
-    """A lockstep rig with RIG's plant; the simulator's parameter services hidden if asked."""
+    """Start a lockstep rig with RIG's plant, the simulator's parameter services hidden."""
     (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
     sim = sim + [a for k, v in RIG.items() for a in ('-p', f'{k}:={v}')]
     if hide_parameters:
