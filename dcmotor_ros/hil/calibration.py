@@ -16,7 +16,8 @@ reads the simulator's.  It starts from the nominal paper drive
 2. **Identification** from every recording so far by simulation error
    (:func:`dcmotor_ros.core.identify.identify`, the nominal drive as the starting point).
 3. **GA on the identified model** (a :class:`~dcmotor_ros.core.objective.TuningProblem` of the
-   identified plant, the run's GA settings and seed).
+   identified plant with the sensor noise estimated from the residuals, :func:`sensor_noise`;
+   the run's GA settings and seed).
 4. **Verification**: the best ``hybrid_top_k`` distinct gain sets of that GA not verified before,
    live, with the run's setpoint (generation :data:`VERIFY_GENERATION`, individual: the row in
    the round's batch; ``live_evaluations`` names the round).
@@ -40,7 +41,7 @@ import numpy as np
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
-from dcmotor_ros.core.identify import Identification, StepTest, identify
+from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
 from dcmotor_ros.core.objective import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 
@@ -50,7 +51,7 @@ if TYPE_CHECKING:  # the job imports this module: no import at run time
     from .tuning import TuningJob
 
 __all__ = ['Calibration', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION', 'experiments',
-           'step_test']
+           'step_test', 'sensor_noise']
 
 #: Generation of the identification experiments in the bag and in ``live_evaluations``.
 EXPERIMENT_GENERATION = -1
@@ -136,6 +137,7 @@ class Calibration:
         self.result: ga.GAResult | None = None
         self.problem: TuningProblem | None = None
         self.nominal_result: ga.GAResult | None = None
+        self.noise: dict[str, float] = {}
 
     # -- live ---------------------------------------------------------------------------------
 
@@ -183,15 +185,43 @@ class Calibration:
         return run.result(), problem
 
     def _identify(self, round_: int) -> Identification:
+        """
+        Identify the rig from every recording so far.
+
+        Round 0 starts from the nominal drive and searches the command delay; a later round
+        starts from the previous estimate with the delay found then (the verification
+        recordings refine the continuous parameters; a delay is what the experiments show
+        best, and the search costs one fit per value).
+        """
         job = self.job
         job.log(f'calibrated: round {round_}: identifying the rig from {len(self.tests)} '
                 'recordings')
-        result = identify(self.tests, self.nominal)
+        prev = self.identification
+        if prev is None:
+            result = identify(self.tests, self.nominal, DEFAULT_FREE)
+        else:
+            delay = prev.identified.get('command_delay')
+            result = identify(self.tests, prev.params, DEFAULT_FREE,
+                              delays=[int(delay)] if delay is not None else range(6))
         values = ', '.join(f'{k}={v:.5g}' for k, v in result.identified.items())
         fits = [f.velocity for f in result.fits]
         job.log(f'calibrated: round {round_}: {values}; velocity fit {min(fits):.1f} .. '
                 f'{max(fits):.1f} %')
         return result
+
+    def _model(self, ident: Identification) -> cfg.PlantParams:
+        """
+        Return the plant the GA tunes: the identified one with the measured sensor noise.
+
+        The objective scores the measured velocity, noise included: a model without the
+        rig's noise would under-predict every live cost (by the ITAE of the noise alone) and
+        the gap would never close.  The noise is estimated from the identification
+        residuals (:func:`sensor_noise`), seeded like any other noise of the model.
+        """
+        self.noise = sensor_noise(ident.params, self.tests)
+        known = cfg.field_specs(cfg.PlantParams)
+        extra = {f'{k}_noise_std': v for k, v in self.noise.items() if f'{k}_noise_std' in known}
+        return cfg.replace(ident.params, **extra) if extra else ident.params
 
     def _fresh(self, X: np.ndarray, k: int) -> np.ndarray:
         """Return up to ``k`` rows of ``X`` not verified live yet."""
@@ -218,7 +248,8 @@ class Calibration:
         for round_ in range(s.calibration_rounds + 1):
             job._check_stop()
             self.identification = self._identify(round_)
-            self.result, self.problem = self._ga(self.identification.params, progress=True)
+            self.result, self.problem = self._ga(self._model(self.identification),
+                                                 progress=True)
             pool = top_k(self.result, len(self.result.population) + 1)
             X = self._fresh(pool, s.hybrid_top_k)
             origins = ['identified'] * X.shape[0]
@@ -298,7 +329,8 @@ class Calibration:
                 'verifications': sum(r['purpose'] == 'verification' for r in runs),
                 'retries': attempts - len(runs), 'runs': runs},
             'identified': dict(ident.identified),
-            'nominal_parameters': {k: e.nominal for k, e in est.items()},
+            'nominal_parameters': {k: getattr(self.nominal, k) for k in est},
+            'identified_noise_std': dict(self.noise),
             'identified_uncertainty': {k: {'std': e.std, 'ci95': list(e.ci95), 'unit': e.unit}
                                        for k, e in est.items()},
             'identification_skipped': dict(ident.skipped),
@@ -312,6 +344,31 @@ class Calibration:
                 'live_cost': nominal_live[0].live_cost if nominal_live else None},
             'safe_gains': dict(zip(GAIN_NAMES, (float(v) for v in self.safe_gains))),
         }
+
+
+def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str, float]:
+    """
+    Estimate the white measurement noise of velocity and current from the model residuals.
+
+    The residual ``y - yhat`` of each recording against ``plant``'s simulation is model error
+    (smooth, tick to tick) plus sensor noise (white); its first difference keeps the noise
+    (variance ``2 sigma^2``) and all but removes the smooth part, and the median absolute
+    deviation ignores the few ticks of a fast transient: ``sigma = 1.4826 MAD(diff(r)) /
+    sqrt(2)``.  Values below 1e-9 of the signal's scale are 0 (a noiseless rig).
+
+    Returns
+    -------
+    dict
+        ``{'velocity': rad/s, 'current': A}``.
+    """
+    sim = predict(plant, tests)
+    out = {}
+    for k, name in enumerate(('velocity', 'current')):
+        d = np.concatenate([np.diff(getattr(t, name) - s[0, k]) for t, s in zip(tests, sim)])
+        scale = max(float(np.max(np.abs(getattr(t, name)))) for t in tests)
+        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
+        out[name] = sigma if sigma > 1e-9 * max(scale, 1.0) else 0.0
+    return out
 
 
 def _fit_summary(ident: Identification) -> dict:
