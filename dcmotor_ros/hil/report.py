@@ -169,6 +169,10 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
                  f'{_f(ci[0])} .. {_f(ci[1])} | {u.get("unit", "")} |')
     for name, why in doc.get('identification_skipped', {}).items():
         L.append(f'| `{name}` | | not identified: {why} | | |')
+    noise = doc.get('identified_noise_std') or {}
+    if noise:
+        L += ['', f'Sensor noise estimated from the residuals (in the GA\'s model): velocity '
+              f'{_f(noise.get("velocity"), 3)} rad/s, current {_f(noise.get("current"), 3)} A.']
     L += ['', 'Fit % (100 (1 - ||y - yhat|| / ||y - mean(y)||)) of the identified model on the '
           'recordings of the last identification:', '',
           '| recording | velocity fit % | current fit % |', '|---|---|---|']
