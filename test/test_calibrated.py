@@ -97,6 +97,8 @@ def true_problem():
                          st.TunerSettings().bounds_dict)
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_rig, ros_env,
                                                                        tmp_path):
     out = tmp_path / 'out'
@@ -134,6 +136,7 @@ def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_ri
     assert '## Calibration' in report and '| `inertia` | 1.94 |' in report
 
 
+@pytest.mark.ros
 def test_hybrid_mode_reads_the_simulator_and_fails_on_the_hidden_rig(hidden_rig, ros_env,
                                                                      tmp_path):
     # The control of the test above: a mode that asks the simulator's parameter services
