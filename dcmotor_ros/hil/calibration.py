@@ -34,6 +34,7 @@ gains of the untold model would have been from the rig's.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
@@ -51,7 +52,7 @@ if TYPE_CHECKING:  # the job imports this module: no import at run time
     from .tuning import TuningJob
 
 __all__ = ['Calibration', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION', 'experiments',
-           'step_test', 'sensor_noise']
+           'step_test', 'sensor_noise', 'adc_resolution']
 
 #: Generation of the identification experiments in the bag and in ``live_evaluations``.
 EXPERIMENT_GENERATION = -1
@@ -138,6 +139,7 @@ class Calibration:
         self.problem: TuningProblem | None = None
         self.nominal_result: ga.GAResult | None = None
         self.noise: dict[str, float] = {}
+        self.adc: tuple[int, float] | None = None
 
     # -- live ---------------------------------------------------------------------------------
 
@@ -213,6 +215,11 @@ class Calibration:
         """
         Return the plant the GA tunes: the identified one with the measured sensor noise.
 
+        And with the sensors' quantization when the recordings show one
+        (:func:`adc_resolution`): a quantized loop can limit-cycle where a smooth model
+        settles, so the GA must see it.  (The fit itself runs without it: least squares needs a
+        residual that moves with the parameters.)
+
         The objective scores the measured velocity, noise included: a model without the
         rig's noise would under-predict every live cost (by the ITAE of the noise alone) and
         the gap would never close.  The noise is estimated from the identification
@@ -221,6 +228,9 @@ class Calibration:
         self.noise = sensor_noise(ident.params, self.tests)
         known = cfg.field_specs(cfg.PlantParams)
         extra = {f'{k}_noise_std': v for k, v in self.noise.items() if f'{k}_noise_std' in known}
+        self.adc = adc_resolution(ident.params, self.tests)
+        if self.adc and {'adc_bits', 'sensor_full_scale'} <= set(known):
+            extra.update(adc_bits=self.adc[0], sensor_full_scale=self.adc[1])
         return cfg.replace(ident.params, **extra) if extra else ident.params
 
     def _fresh(self, X: np.ndarray, k: int) -> np.ndarray:
@@ -331,6 +341,8 @@ class Calibration:
             'identified': dict(ident.identified),
             'nominal_parameters': {k: getattr(self.nominal, k) for k in est},
             'identified_noise_std': dict(self.noise),
+            'identified_adc': None if self.adc is None else {
+                'adc_bits': self.adc[0], 'sensor_full_scale': self.adc[1]},
             'identified_uncertainty': {k: {'std': e.std, 'ci95': list(e.ci95), 'unit': e.unit}
                                        for k, e in est.items()},
             'identification_skipped': dict(ident.skipped),
@@ -369,6 +381,42 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str,
         sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
         out[name] = sigma if sigma > 1e-9 * max(scale, 1.0) else 0.0
     return out
+
+
+#: The sensor range the quantization is assumed over: the paper's sensors' 5 V.
+NOMINAL_FULL_SCALE = 5.0
+
+
+def adc_resolution(plant: cfg.PlantParams, tests: Sequence[StepTest],
+                   full_scale: float = NOMINAL_FULL_SCALE) -> tuple[int, float] | None:
+    """
+    Find the quantization of the sensors from the recorded values, if they show one.
+
+    Both sensors go through one ADC: in sensor volts (velocity times ``tacho_gain``, current
+    times ``current_sensor_gain``) every recorded value is a multiple of one step, the LSB
+    ``2 full_scale / 2^bits``.  With the range assumed at the nominal ``full_scale``, the bits
+    follow; None when the values are not on such a lattice (an ideal sensor) or the bits come
+    out fractional.
+
+    Returns
+    -------
+    (int, float) or None
+        ``(adc_bits, sensor_full_scale)``.
+    """
+    volts = np.concatenate([np.concatenate([t.velocity * plant.tacho_gain,
+                                            t.current * plant.current_sensor_gain])
+                            for t in tests])
+    levels = np.unique(np.round(volts, 12))
+    if levels.size < 3 or levels.size > volts.size // 4:
+        return None
+    lsb = float(np.min(np.diff(levels)))
+    codes = levels / lsb
+    if lsb <= 0 or np.max(np.abs(codes - np.round(codes))) > 1e-6:
+        return None
+    bits = math.log2(2.0 * full_scale / lsb)
+    if abs(bits - round(bits)) > 1e-6 or not 1 <= round(bits) <= 32:
+        return None
+    return int(round(bits)), float(full_scale)
 
 
 def _fit_summary(ident: Identification) -> dict:
