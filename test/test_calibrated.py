@@ -25,10 +25,13 @@ from dcmotor_ros.core.objective import Objective, TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
-from dcmotor_ros.hil.calibration import EXPERIMENT_GENERATION, VERIFY_GENERATION, experiments
+from dcmotor_ros.core.identify import StepTest
+from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATION,
+                                         adc_resolution, experiments, sensor_noise)
 from dcmotor_ros.hil.processes import rig_commands
 from rosutil import NodeProcess
 
+PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
 #: The rig: 1.5 x the paper's inertia and viscous friction (the paper's drive has none).
 RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3}
 HORIZON = 0.5
@@ -55,6 +58,40 @@ def test_experiments_step_both_ways_and_small():
     scenarios = experiments(s.calibration_steps, s.setpoint, s.horizon)
     assert [sc.setpoint / s.setpoint for sc in scenarios] == [1.0, -1.0, 0.25, -0.25, 0.05]
     assert {sc.horizon for sc in scenarios} == {s.horizon}
+
+
+def _recordings(noise=(0.0, 0.0), lsb=None, seed=0):
+    """Closed-loop step tests of the paper's drive, with added white noise and an ADC."""
+    plant, ctrl = cfg.PlantParams(), cfg.ControllerParams()
+    rng = np.random.default_rng(seed)
+    out = []
+    for sc in experiments((1.0, -0.25, 0.05), 36.652, 0.5):
+        t = StepTest.simulated(plant, ctrl, PAPER_GAINS, sc)
+        w = t.velocity + rng.normal(0.0, noise[0], t.velocity.size)
+        i = t.current + rng.normal(0.0, noise[1], t.current.size)
+        if lsb is not None:
+            w = np.round(w * plant.tacho_gain / lsb) * lsb / plant.tacho_gain
+            i = np.round(i * plant.current_sensor_gain / lsb) * lsb / plant.current_sensor_gain
+        out.append(StepTest(w, i, t.voltage, t.gains, ctrl, sc))
+    return plant, out
+
+
+def test_sensor_noise_is_estimated_from_the_residuals():
+    plant, tests = _recordings(noise=(0.2, 2.0))
+    est = sensor_noise(plant, tests)
+    assert est['velocity'] == pytest.approx(0.2, rel=0.05)
+    assert est['current'] == pytest.approx(2.0, rel=0.05)
+    # A model error (the wrong inertia: a smooth residual) barely moves the estimate.
+    wrong = cfg.replace(plant, inertia=1.2 * plant.inertia)
+    assert sensor_noise(wrong, tests)['velocity'] == pytest.approx(0.2, rel=0.1)
+    assert sensor_noise(plant, _recordings()[1]) == {'velocity': 0.0, 'current': 0.0}
+
+
+@pytest.mark.parametrize('bits', [10, 12])
+def test_the_adc_is_found_from_the_recorded_values(bits):
+    plant, tests = _recordings(noise=(0.2, 2.0), lsb=10.0 / 2 ** bits)
+    assert adc_resolution(plant, tests) == (bits, 5.0)
+    assert adc_resolution(plant, _recordings(noise=(0.2, 2.0))[1]) is None
 
 
 def start_rig(ns, env, hide_parameters):
