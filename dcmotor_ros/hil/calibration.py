@@ -372,6 +372,7 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str,
     -------
     dict
         ``{'velocity': rad/s, 'current': A}``.
+
     """
     sim = predict(plant, tests)
     out = {}
@@ -402,6 +403,7 @@ def adc_resolution(plant: cfg.PlantParams, tests: Sequence[StepTest],
     -------
     (int, float) or None
         ``(adc_bits, sensor_full_scale)``.
+
     """
     volts = np.concatenate([np.concatenate([t.velocity * plant.tacho_gain,
                                             t.current * plant.current_sensor_gain])
