@@ -31,7 +31,6 @@ import argparse
 import dataclasses
 import json
 import os
-import signal
 import sys
 import tempfile
 import threading
@@ -52,6 +51,7 @@ from dcmotor_ros.core.objective import Objective, TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402
+from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 
 RIGS = [os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
 HORIZON = 1.0
@@ -68,16 +68,6 @@ def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
 def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams) -> TuningProblem:
     return TuningProblem(Objective.parse('itae'), noiseless(plant), Scenario(horizon=HORIZON),
                          ctrl, st.TunerSettings().bounds_dict)
-
-
-def rig_processes(ns: str, rig: str, env: dict, logs: str) -> list:
-    """Start a lockstep rig whose simulator loads the params file ``rig``."""
-    procs = []
-    for name, argv in pr.rig_commands(ns, lockstep=True):
-        if name.startswith('motor_sim'):
-            argv = argv + ['--params-file', rig, '-p', 'mode:=lockstep']
-        procs.append(pr.Proc(name, argv, env, os.path.join(logs, f'{name}.log')))
-    return procs
 
 
 def pool_of(session: Session, ns: str, stop: threading.Event):
@@ -114,7 +104,8 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> di
                        np.random.default_rng(0))
     ns = f'/bc_{name}'
     stop = threading.Event()
-    procs = rig_processes(ns, rig, env, logs)
+    system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
+    system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
     methods = {}
     try:
@@ -131,10 +122,7 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> di
     finally:
         if pool is not None:
             pool.close()
-        for p in procs:
-            p.send(signal.SIGTERM)
-        for p in procs:
-            p.stop(signal.SIGTERM)
+        system.stop()
     for method, doc in docs.items():
         gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
         cost = float(problem.evaluate(gains[None])[0])

@@ -28,7 +28,7 @@ from dcmotor_ros.hil import settings as st
 from dcmotor_ros.core.identify import StepTest
 from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATION,
                                          adc_resolution, experiments, sensor_noise)
-from dcmotor_ros.hil.processes import rig_commands
+from dcmotor_ros.hil.supervisor import rig_commands
 from rosutil import NodeProcess
 
 PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
