@@ -415,6 +415,11 @@ class _Problem:
 
     def params(self, x: np.ndarray) -> PlantParams:
         changes = {f.name: f.to_value(float(v)) for f, v in zip(self.free, x)}
+        if 'breakaway_friction' in changes:
+            # The rule of the field: breakaway >= Coulomb friction (0 meaning equal): a fit
+            # below it is the same friction as breakaway = Coulomb.
+            coulomb = changes.get('coulomb_friction', getattr(self.base, 'coulomb_friction', 0))
+            changes['breakaway_friction'] = max(changes['breakaway_friction'], coulomb)
         try:
             return dataclasses.replace(self.base, **changes)
         except ValueError as exc:

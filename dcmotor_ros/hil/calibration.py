@@ -200,7 +200,7 @@ class Calibration:
                 'recordings')
         prev = self.identification
         if prev is None:
-            result = identify(self.tests, self.nominal, DEFAULT_FREE)
+            result = identify(self.tests, self.nominal, DEFAULT_FREE, delays=self._delays())
         else:
             delay = prev.identified.get('command_delay')
             result = identify(self.tests, prev.params, DEFAULT_FREE,
@@ -210,6 +210,23 @@ class Calibration:
         job.log(f'calibrated: round {round_}: {values}; velocity fit {min(fits):.1f} .. '
                 f'{max(fits):.1f} %')
         return result
+
+    def _delays(self) -> Sequence[int]:
+        """
+        Return the command delay to fit with: found by a quick fit of the step's onset.
+
+        The full fit runs once per delay tried; instead every delay of 0 .. 5 ticks is tried
+        on the first :data:`ONSET` s of the experiments only, with the parameters that shape
+        the onset (inertia, resistance, motor constant) free and a few iterations, and the
+        full fit runs with the delay that fits best.
+        """
+        if 'command_delay' not in cfg.field_specs(cfg.PlantParams):
+            return range(1)
+        onset = [onset_of(t, ONSET) for t in self.tests]
+        quick = identify(onset, self.nominal, ('inertia', 'armature_resistance',
+                                               'motor_constant', 'command_delay'),
+                         delays=range(6), max_nfev=15)
+        return [int(quick.identified['command_delay'])]
 
     def _model(self, ident: Identification) -> cfg.PlantParams:
         """
@@ -356,6 +373,19 @@ class Calibration:
                 'live_cost': nominal_live[0].live_cost if nominal_live else None},
             'safe_gains': dict(zip(GAIN_NAMES, (float(v) for v in self.safe_gains))),
         }
+
+
+#: Seconds of each experiment the delay search fits (the onset of the step).
+ONSET = 0.15
+
+
+def onset_of(test: StepTest, seconds: float) -> StepTest:
+    """Return the first ``seconds`` of a recording as a recording of its own."""
+    dt = test.controller.dt
+    n = min(test.scenario.samples(dt), int(round(seconds / dt)) + 1)
+    sc = dataclasses.replace(test.scenario, horizon=(n - 1) * dt)
+    return StepTest(test.velocity[:n], test.current[:n], test.voltage[:n], test.gains,
+                    test.controller, sc, test.name)
 
 
 def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str, float]:
