@@ -47,7 +47,8 @@ from dcmotor_ros.commands.simulate import load_config  # noqa: E402
 from dcmotor_ros.core import config as cfg  # noqa: E402
 from dcmotor_ros.core import ga  # noqa: E402
 from dcmotor_ros.core.controller import GAIN_NAMES  # noqa: E402
-from dcmotor_ros.core.objective import Objective, TuningProblem  # noqa: E402
+from dcmotor_ros.core.objective import Objective  # noqa: E402
+from dcmotor_ros.core.problem import TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402

@@ -21,7 +21,8 @@ import yaml
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
-from dcmotor_ros.core.objective import Objective, TuningProblem
+from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.problem import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st

@@ -22,7 +22,7 @@ import pytest
 
 from dcmotor_ros.cli import main
 from dcmotor_ros.core.config import PAPER_GAINS
-from dcmotor_ros.core.objective import PAPER_BOUNDS
+from dcmotor_ros.core.problem import PAPER_BOUNDS
 
 RTOL = 1e-6
 

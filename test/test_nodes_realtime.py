@@ -15,6 +15,7 @@ apart, and be answered.
 
 import dataclasses
 import math
+import time
 
 import pytest
 from rosutil import NodeProcess, Probe, START_TIMEOUT
@@ -158,6 +159,8 @@ def test_ticks_and_stamps(rig):
     stamps = [j.header.stamp.sec * 10**9 + j.header.stamp.nanosec for j in joints]
     # Simulation time advances by exactly one period per tick, with no gap on the topic.
     assert all(b - a == 10**6 for a, b in zip(stamps, stamps[1:]))
+    # ... on the node's clock: ROS time (the system clock's), not a count from 1970.
+    assert abs(stamps[0] - time.time_ns()) < 3600 * 10**9
     assert joints[0].name == ['motor']
     assert len(joints[0].position) == len(joints[0].velocity) == len(joints[0].effort) == 1
     # The simulator's own count: ticks go on, and simulated time is tick / rate_hz.  (How

@@ -12,14 +12,14 @@ import time
 
 import numpy as np
 
-from dcmotor_ros import report
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.outputs import reproduce_report as report
+from dcmotor_ros.commands._args import UsageError, number
 from dcmotor_ros.commands.simulate import load_config
-from dcmotor_ros.commands.tune import DEFAULTS, _number, add_run_arguments, build, run_ga
+from dcmotor_ros.commands.tune import DEFAULTS, add_run_arguments, build, run_ga
 from dcmotor_ros.core import baseline, metrics
-from dcmotor_ros.core.objective import PAPER_BOUNDS, bound_flags
+from dcmotor_ros.core.problem import PAPER_BOUNDS, bound_flags
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
-from dcmotor_ros.results import jsonable, write_json
+from dcmotor_ros.outputs.files import jsonable, write_json
 
 HELP = "Reproduce the paper's study: GA tuning for its five error models, report.md."
 
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', required=True, metavar='DIR',
                         help='write report.md and the figures there')
     add_run_arguments(parser, profile=False)
-    parser.add_argument('--horizon', type=_number(float, 0, True), default=2.0, metavar='S',
+    parser.add_argument('--horizon', type=number(float, 0, True), default=2.0, metavar='S',
                         help='simulated time per evaluation [s] (default: 2)')
     parser.add_argument('--models', default=','.join(metrics.PAPER_MODELS), metavar='LIST',
                         help='comma-separated subset of the paper\'s error models (default: '
@@ -159,7 +159,7 @@ def _summary(runs: dict, runtime: float) -> str:
 
 def _figures(out: str, resp, index: dict, models: list, paper: dict, classical: list,
              runs: dict) -> dict:
-    from dcmotor_ros import plots
+    from dcmotor_ros.outputs import plots
     figures = {}
     t, ref = resp.t, resp.reference[:1]
     for m in models:

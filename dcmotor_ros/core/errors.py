@@ -1,17 +1,21 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Exceptions raised by the numerical core.
+Exceptions of dcmotor_ros: every one derives from :class:`DcMotorError`.
 
 The core never logs and never exits; it raises one of these and lets the caller (a node, the
-`dcmotor` command) turn it into a log line, a rejected parameter set or an exit code.
+`dcmotor` command) turn it into a log line, a rejected parameter set or an exit code.  Each
+error also subclasses the built-in it stands for (as python-control's do), so that
+``except ValueError`` still catches a :class:`ConfigError`.  The errors of the ROS side
+(:mod:`dcmotor_ros.ros.client`, :mod:`dcmotor_ros.hil.errors`) are rooted here too.
 """
 
-__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError', 'IdentificationError']
+__all__ = ['DcMotorError', 'ConfigError', 'CheckpointError', 'IdentificationError',
+           'Interrupted']
 
 
 class DcMotorError(Exception):
-    """Base class of every error the core raises."""
+    """Base class of every error of dcmotor_ros."""
 
 
 class ConfigError(DcMotorError, ValueError):
@@ -24,3 +28,7 @@ class CheckpointError(DcMotorError):
 
 class IdentificationError(DcMotorError, ValueError):
     """Recordings unfit for identification, or a fit that cannot be made; says which and why."""
+
+
+class Interrupted(DcMotorError):
+    """The run was stopped from outside (SIGINT, SIGTERM, shutdown) before it finished."""

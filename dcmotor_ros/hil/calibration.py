@@ -15,7 +15,7 @@ reads the simulator's.  It starts from the nominal paper drive
    step, not comparable with the tuning costs).
 2. **Identification** from every recording so far by simulation error
    (:func:`dcmotor_ros.core.identify.identify`, the nominal drive as the starting point).
-3. **GA on the identified model** (a :class:`~dcmotor_ros.core.objective.TuningProblem` of the
+3. **GA on the identified model** (a :class:`~dcmotor_ros.core.problem.TuningProblem` of the
    identified plant with the sensor noise estimated from the residuals, :func:`sensor_noise`;
    the run's GA settings and seed).
 4. **Verification**: the best ``hybrid_top_k`` distinct gain sets of that GA not verified before,
@@ -43,7 +43,7 @@ from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
-from dcmotor_ros.core.objective import TuningProblem
+from dcmotor_ros.core.problem import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 
 from .records import Evaluation, Recording
