@@ -47,6 +47,7 @@ from dcmotor_ros.commands.simulate import load_config  # noqa: E402
 from dcmotor_ros.core import config as cfg  # noqa: E402
 from dcmotor_ros.core import ga  # noqa: E402
 from dcmotor_ros.core.controller import GAIN_NAMES  # noqa: E402
+from dcmotor_ros.core.errors import DcMotorError  # noqa: E402
 from dcmotor_ros.core.objective import Objective  # noqa: E402
 from dcmotor_ros.core.problem import TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
@@ -155,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix='bench_calibrated_') as work:
             for rig in args.rig or RIGS:
                 name = os.path.splitext(os.path.basename(rig))[0]
-                figures['rigs'][name] = bench_rig(session, rig, env, logs, work)
+                try:
+                    figures['rigs'][name] = bench_rig(session, rig, env, logs, work)
+                except DcMotorError as exc:  # one rig's failure is a figure, not the end
+                    figures['rigs'][name] = {'error': str(exc)}
                 if not args.json:
                     print(f'{name}: done', file=sys.stderr)
     finally:
@@ -166,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % |')
     print('|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
+        if 'error' in res:
+            print(f'| {name} | | failed: {res["error"]} | | | | |')
+            continue
         for method, m in res['methods'].items():
             print(f'| {name} | {res["true_optimum"]:.6g} | {method} | {m["live_evaluations"]} | '
                   f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} |')

@@ -42,6 +42,7 @@ import numpy as np
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
 from dcmotor_ros.core.problem import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
@@ -270,7 +271,9 @@ class Calibration:
         s = job.settings
         self.run_experiments()
         if not self.tests:
-            job.log('calibrated: no experiment gave a complete recording')
+            raise IdentificationError(f'calibrated: none of the {len(self.scenarios)} '
+                                      'identification experiments gave a complete recording '
+                                      '(see their reasons above)')
         self.nominal_result, _ = self._ga(self.nominal, progress=False)
         for round_ in range(s.calibration_rounds + 1):
             job._check_stop()
