@@ -33,8 +33,8 @@ from dcmotor_ros.hil.supervisor import rig_commands
 from rosutil import NodeProcess
 
 PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
-#: The rig: 1.5 x the paper's inertia and viscous friction (the paper's drive has none).
-RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3}
+#: The rig: 1.5 x the paper's inertia, viscous and Coulomb friction (the paper's drive has none).
+RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3, 'coulomb_friction': 10.0}
 HORIZON = 0.5
 GA = {'population_size': 20, 'max_generations': 30, 'seed': 0}
 #: Every parameter service of a node (rclpy's ParameterService).
