@@ -90,8 +90,7 @@ class GaTuner(Node):
             plant = controller = None
             if s.mode != 'model':
                 self.pool = self._rigs()
-                plant, controller = self._model_of(self.pool.runners[0],
-                                                   read_plant=s.mode != 'calibrated')
+                plant, controller = self._model_of(self.pool.runners[0])
             job = TuningJob(s, self.pool, plant=plant, controller=controller, log=self._log,
                             progress=self._publish_progress, stop=self.stop)
             self.result = job.run()
@@ -125,13 +124,15 @@ class GaTuner(Node):
         from dcmotor_ros.core.simulate import Scenario
         from dcmotor_ros.hil.pool import RigPool
         from dcmotor_ros.hil.runner import RigRunner
+        from dcmotor_ros.hil.safety import Safety
         s = self.settings
         self.recorder_node = rclpy.create_node('ga_tuner_recorder', context=self.context,
                                                start_parameter_services=False)
         scenario = Scenario(setpoint=s.setpoint, horizon=s.horizon)
         runners = [RigRunner(self, self.recorder_node, rig, s.simulator, s.controller, scenario,
                              Objective.parse(s.fitness), wait_timeout=s.wait_timeout,
-                             stop=self.stop, log=self._log) for rig in s.rigs]
+                             stop=self.stop, log=self._log, safety=Safety.from_settings(s),
+                             read_plant=s.mode == 'hybrid') for rig in s.rigs]
         errors = []
 
         def ready(r):
@@ -152,21 +153,17 @@ class GaTuner(Node):
         self._log(f'rigs ready: {", ".join(r.rig for r in runners)}')
         return RigPool(runners, s.max_retries, self.stop, self._log)
 
-    def _model_of(self, runner, read_plant=True):
+    def _model_of(self, runner):
         """
-        Read the plant and controller the rig runs, so the model is the same loop.
+        Read the controller the rig runs, and (hybrid mode only) the simulator's plant.
 
-        ``read_plant=False`` (calibrated mode: a real rig has no physical parameters to read)
-        reads the controller only; the plant is then the nominal one, to be identified.
+        In ``hil`` mode the model (results.json's ``model_cost``) is the nominal plant: the
+        runner never reads a rig's physical parameters unless ``hybrid`` needs them.
         """
         from dcmotor_ros.core import config as cfg
-        if read_plant:
-            plant, ctrl = runner.read_config()
-        else:
-            plant, ctrl = None, runner.read_controller()
+        plant, ctrl = runner.read_config()
         try:
-            return (None if plant is None else
-                    cfg.from_mapping(cfg.PlantParams, plant, runner.simulator),
+            return (cfg.from_mapping(cfg.PlantParams, plant, runner.simulator),
                     cfg.from_mapping(cfg.ControllerParams, ctrl, runner.controller))
         except ConfigError as exc:
             self.get_logger().warning(f'cannot read the rig\'s parameters ({exc}); the model '
@@ -181,7 +178,6 @@ class GaTuner(Node):
         stage = e.get('stage', 'ga')
         msg.message = {'ga': f'generation {e.get("generation")}',
                        'hybrid': 'hybrid: re-scored on the live loop',
-                       'calibration': f'calibration round {e.get("generation")}',
                        'done': f'done; results in {e.get("output_dir", "")}'}.get(stage, stage)
         gains = e.get('best_gains') or []
         values = {'stage': stage, 'generation': e.get('generation'),

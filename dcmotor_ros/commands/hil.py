@@ -113,6 +113,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--wait-timeout', type=number(float, 0, True), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
+    parser.add_argument('--abort-current', type=number(float), default=d['abort_current'],
+                        metavar='A', help='safety supervisor: abort an evaluation whose '
+                        "|current| exceeds A (default 0: 3 x the controller's current_limit)")
+    parser.add_argument('--abort-velocity', type=number(float), default=d['abort_velocity'],
+                        metavar='RAD_S', help='abort an evaluation whose |velocity| exceeds '
+                        'RAD_S (default 0: max(3 |setpoint|, |setpoint| + 10))')
     parser.add_argument('--gains', type=number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),
                         help='evaluate this gain set once on the live loop (no GA)')
     parser.add_argument('--json', metavar='FILE',
@@ -214,7 +220,8 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
         'calibration_rounds': args.calibration_rounds,
         'rigs': rigs, 'storage': args.storage, 'output_dir': os.path.abspath(out),
         'apply_best': args.apply_best, 'resume': os.path.abspath(args.resume) if args.resume
-        else '', 'wait_timeout': args.wait_timeout,
+        else '', 'wait_timeout': args.wait_timeout, 'abort_current': args.abort_current,
+        'abort_velocity': args.abort_velocity,
     }
     try:
         bounds = parse_bounds(args.bounds)
@@ -362,6 +369,7 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     from dcmotor_ros.core.objective import Objective
     from dcmotor_ros.core.simulate import Scenario
     from dcmotor_ros.hil.runner import RigRunner
+    from dcmotor_ros.hil.safety import Safety
     from dcmotor_ros.ros.session import Session
     system = _supervisor(args, env)
     stop = threading.Event()
@@ -380,7 +388,9 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
             runner = RigRunner(node, rec_node, '/rig0', '/motor_sim', '/pid_controller',
                                scenario, Objective.parse(args.fitness),
                                wait_timeout=args.wait_timeout, stop=stop,
-                               log=lambda t: print(t, file=sys.stderr))
+                               log=lambda t: print(t, file=sys.stderr),
+                               safety=Safety(abort_current=args.abort_current,
+                                             abort_velocity=args.abort_velocity))
             system.on_death.append(lambda child, code, text: runner.fault(text))
 
             def work() -> None:
@@ -431,9 +441,10 @@ def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, wher
     pool = RigPool([runner], TunerSettings().max_retries, stop,
                    log=lambda t: print(t, file=sys.stderr))
     ev, rec = pool.evaluate([args.gains], -1, None)[0]
-    if rec is None:
-        what = 'rejected' if ev.status == 'rejected' else \
-            f'no fit recording after {ev.attempts} attempts'
+    if rec is None or not ev.valid:
+        what = {'rejected': 'rejected', 'aborted': 'aborted by the safety supervisor',
+                'tripped': 'the rig tripped'}.get(
+                    ev.status, f'no fit recording after {ev.attempts} attempts')
         print(f'dcmotor hil: cost {ev.cost:g} (penalized, {what}: {ev.reason})',
               file=sys.stderr)
         return 1

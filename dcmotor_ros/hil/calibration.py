@@ -47,6 +47,7 @@ from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, id
 from dcmotor_ros.core.problem import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 
+from . import settings as st
 from .records import Evaluation, Recording
 
 if TYPE_CHECKING:  # the job imports this module: no import at run time
@@ -129,7 +130,9 @@ class Calibration:
         self.job = job
         s = job.settings
         self.nominal = job.plant
-        self.safe_gains = np.array([getattr(job.controller, n) for n in GAIN_NAMES])
+        given = st.parse_gains(s.safe_gains)  # the safe_gains setting, else the controller's
+        self.safe_gains = np.array(given if given is not None else
+                                   [getattr(job.controller, n) for n in GAIN_NAMES])
         self.scenarios = experiments(s.calibration_steps, s.setpoint, s.horizon)
         self.tests: list[StepTest] = []
         self.runs: list[dict] = []

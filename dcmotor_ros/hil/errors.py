@@ -23,5 +23,5 @@ class NotAController(DcMotorError, TypeError):
     """The target node does not declare kp, ki, kd and wd: the tuner refuses to write to it."""
 
 
-class Diverged(Exception):
+class Diverged(DcMotorError, ArithmeticError):
     """The loop diverged with the gains under test (a non-finite command): penalize, no retry."""

@@ -65,8 +65,8 @@ class RigPool:
         """
         Score every row of ``X`` (N, 4) on the rigs, concurrently; results in row order.
 
-        Each evaluation (and its recording) is written to ``bag`` as soon as it is final;
-        ``scenario`` replaces the runners' own step (setpoint, horizon) for these evaluations.
+        Each evaluation (and its recording) is written to ``bag`` as soon as it is final.
+        ``scenario`` (setpoint, horizon) replaces the runners' own for these evaluations.
 
         Raises
         ------

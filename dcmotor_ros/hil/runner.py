@@ -13,12 +13,34 @@ does, in this order:
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
    refusal is returned as a *rejected* evaluation with the controller's reason (penalized), and
    so is a loop that diverges with the gains (a non-finite command: at once, not retried);
-3. publish the setpoint step (reliable, transient local, acknowledged before going on);
-4. reset the controller then the simulator (their ``~/reset`` services);
-5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command`` and
-   ``motor/joint_states`` from the first tick after the reset for the horizon, by simulation
-   time (:class:`~dcmotor_ros.hil.recorder.Recorder`);
+3. bring the loop to rest, setpoint 0 (see *Rest* below);
+4. publish the setpoint step (reliable, transient local, acknowledged before going on);
+5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command``,
+   ``motor/joint_states`` and ``controller/setpoint`` from the step's first tick for the
+   horizon, by simulation time (:class:`~dcmotor_ros.hil.recorder.Recorder`), the safety
+   supervisor watching every sample (:mod:`~dcmotor_ros.hil.safety`);
 6. score the recording with the same :class:`~dcmotor_ros.core.objective.Objective` as the model.
+
+The rig is not assumed to be the model: the runner never reads the simulator's parameters
+(``read_plant=False``, the default; ``hybrid`` mode sets it to build its model from them).  The
+period is the controller's ``rate_hz``; lockstep or real time is the ``mode`` value of the
+simulator's status on ``/diagnostics`` (a status, not a physical parameter).  The step's first
+tick is the first one whose command the controller computed with the new setpoint (it
+publishes that setpoint with each command on ``controller/setpoint``), whatever the command.
+
+Rest: with the simulator's ``~/reset`` the loop is put exactly at rest (controller reset,
+simulator reset, the current loop held at 0 V meanwhile).  Without it (``reset_service: false``,
+a real rig) the loop is brought to rest by control: the safe gains (one atomic call), setpoint
+0, until ``|velocity|`` and ``|current|`` stay within the rest tolerances for the settle time
+(at most ``rest_timeout`` s of ticks), then the controller's integrators are reset (its
+``~/reset``) and the gains under test set.  Either way the two ticks before the step must be
+within the tolerances.
+
+Outcomes besides *valid* and *rejected*: *aborted* (a sample beyond an abort limit: the safe
+gains and setpoint 0 are set at once from the recorder's thread, the recording is cut at the
+breach tick, penalized) and *tripped* (the simulator reported level ERROR on ``/diagnostics``
+during the evaluation, e.g. an overcurrent trip: its ``~/clear_fault`` is called, penalized).
+A trip reported only after the evaluation is cleared before the next one.
 
 A recording with gaps or lost samples, a rig that stops ticking or does not answer, or a
 process of the rig that died (``dcmotor hil`` says so on the rig's
@@ -40,7 +62,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64
 
 from dcmotor_ros.core import config as cfg
@@ -49,12 +71,14 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
 from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, offered_qos, Recorder, RecordingError
+from .safety import Breach, Safety, Supervisor, abort_limits
 from .settings import rig_node, rig_topic
 from .supervisor import EXIT_TOPIC
 
@@ -71,7 +95,7 @@ REPAIR_WAIT = HEARTBEAT_PERIOD + 2.0
 STALL = HEARTBEAT_PERIOD + 3.0
 #: Seconds of waiting after which a wait says what it is waiting for (then again as often).
 NOTICE = 5.0
-#: Bound of each parameter or reset call to a rig's node, s.
+#: Bound of each parameter or Trigger call to a rig's node, s.
 CALL_TIMEOUT = 5.0
 
 
@@ -99,13 +123,25 @@ class RigRunner:
         Set to abort whatever is waiting.
     log : callable
         ``log(text)`` for waiting notices.
+    safety : Safety, optional
+        Abort limits, safe gains, rest tolerances (defaults: :class:`Safety`'s).
+    read_plant : bool
+        Read the simulator's physical parameters into :attr:`plant` (``hybrid`` mode's model);
+        False (the default): never call the simulator's parameter services, :attr:`plant`
+        stays the nominal :class:`~dcmotor_ros.core.config.PlantParams`.
+    rest : str
+        ``'auto'``: rest by the simulator's ``~/reset`` when it offers one, else by control;
+        ``'control'``: always by control (a rig whose reset must not be used).
 
     """
 
     def __init__(self, node: Node, recorder_node: Node, rig: str, simulator: str,
                  controller: str, scenario: Scenario, objective: Objective, *,
                  wait_timeout: float = 30.0, stop: threading.Event | None = None,
-                 log: Callable[[str], None] = print) -> None:
+                 log: Callable[[str], None] = print, safety: Safety | None = None,
+                 read_plant: bool = False, rest: str = 'auto') -> None:
+        if rest not in ('auto', 'control'):
+            raise ValueError(f"rest: 'auto' or 'control', got {rest!r}")
         self.node = node
         self.rig = rig
         self.simulator = rig_node(rig, simulator)
@@ -115,11 +151,28 @@ class RigRunner:
         self.wait_timeout = wait_timeout
         self.stop = stop or threading.Event()
         self.log = log
+        self.safety = safety or Safety()
+        self.read_plant = read_plant
+        self.rest = rest
         self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop)
-        self.sim_params = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop)
+        # The simulator's ~/reset and ~/clear_fault; its parameter services only with
+        # read_plant (a lazy client creates none until a parameter call, which never comes).
+        self.sim = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop,
+                              services=('reset', 'clear_fault'), lazy_parameters=not read_plant)
+        self._status_lock = threading.Lock()
+        self._status: dict = {}  # the simulator's latest /diagnostics status
+        self._errors = 0  # ERROR statuses of the simulator received
+        node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
                                                   STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)
+        self.supervisor = Supervisor(self._on_breach)
+        self.recorder.supervisor = self.supervisor
+        self._abort_future: Any = None
+        self.has_reset = True
+        self._rest_said: bool | None = None  # the rest logged last
+        self.safe_gains: tuple | None = None
         self.period_ns = 1_000_000
         self.lockstep = True
         self.plant = cfg.PlantParams()
@@ -130,6 +183,7 @@ class RigRunner:
         self.last_stamp = 0
         self._offset = 0
         self._bag_last = -1
+        self._horizon = scenario.horizon  # of the evaluation in progress (bounds the waits)
         self._fault: str | None = None
         self._exits = node.create_subscription(
             DiagnosticStatus, rig_topic(rig, EXIT_TOPIC),
@@ -158,23 +212,28 @@ class RigRunner:
         names = {(ns.rstrip('/') + '/' + n) for n, ns in
                  self.node.get_node_names_and_namespaces()}
         out = [n for n in (self.simulator, self.controller) if n not in names]
-        for client in (self.sim_params, self.params):
-            if not client.reset_ready() and client.target not in out:
-                out.append(f'{client.target}/reset')
+        if not self.params.reset_ready() and self.controller not in out:
+            out.append(f'{self.controller}/reset')
         if not self.params.parameter_services_ready() and self.controller not in out:
             out.append(f'{self.controller} parameter services')
+        if self.read_plant and not self.sim.parameter_services_ready() and \
+                self.simulator not in out:
+            out.append(f'{self.simulator} parameter services')
         if not out:
             out += self.recorder.ensure_subscriptions()
         if not out and not self.recorder.matched():
             out.append(f'{rig_topic(self.rig, "motor/*")} publishers')
+        if not out and 'level' not in self.status():
+            out.append(f'{self.simulator} status on {diagnostics.TOPIC}')
         return out
 
     def wait_ready(self, stop: threading.Event | None = None) -> None:
         """
         Wait until the rig's nodes, services and topics are there and the loop ticks.
 
-        Also checks that the controller is a pid_controller and reads the plant and controller
-        parameters the rig runs (for the hold of the current loop and the step alignment).
+        Also checks that the controller is a pid_controller, reads its parameters (the period,
+        the hold of the current loop, the derived abort current, the safe gains on first sight)
+        and, with ``read_plant`` only, the simulator's.
 
         Raises
         ------
@@ -215,14 +274,22 @@ class RigRunner:
         self.verify()
         plant, ctrl = self.read_config()
         try:
-            self.plant = cfg.from_mapping(cfg.PlantParams, plant, self.simulator)
+            if self.read_plant:
+                self.plant = cfg.from_mapping(cfg.PlantParams, plant, self.simulator)
             self.controller_params = cfg.from_mapping(cfg.ControllerParams, ctrl,
                                                       self.controller)
         except ConfigError as exc:
             raise NotAController(f'rig {self.rig}: unreadable parameters: {exc}') from None
-        self.period_ns = int(round(1e9 / self.plant.rate_hz))
-        mode = self._get(self.sim_params, ['mode']).get('mode', 'lockstep')
-        self.lockstep = mode == 'lockstep'
+        self.period_ns = int(round(1e9 / self.controller_params.rate_hz))
+        self.lockstep = self.status().get('values', {}).get('mode') == 'lockstep'
+        if self.safe_gains is None:  # the gains the controller had when first seen
+            self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
+        has_reset = self.rest == 'auto' and self.sim.service_ready('reset', wait=2.0)
+        if has_reset != self._rest_said:  # on first sight and on a change only
+            self._rest_said = has_reset
+            self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
+                                            f'no {self.simulator}/reset: rest by control'))
+        self.has_reset = has_reset
         self._current_gains = (self.controller_params.current_kp,
                                self.controller_params.current_ki)
         if self._current_gains == (0.0, 0.0):
@@ -279,14 +346,57 @@ class RigRunner:
                                  'is not a pid_controller; refusing to write gains into it')
 
     def read_config(self) -> tuple[dict, dict]:
-        """Return the rig's plant and controller parameters as declared by its nodes."""
-        plant = self._get(self.sim_params, list(cfg.field_specs(cfg.PlantParams)))
+        """
+        Return the rig's plant and controller parameters as declared by its nodes.
+
+        The plant's only with ``read_plant`` (else ``{}``: a real rig has no physical
+        parameters to read).
+        """
+        plant = self._get(self.sim, list(cfg.field_specs(cfg.PlantParams))) \
+            if self.read_plant else {}
         ctrl = self._get(self.params, list(cfg.field_specs(cfg.ControllerParams)))
         return plant, ctrl
 
-    def read_controller(self) -> dict:
-        """Return the controller's parameters only (the simulator is not asked)."""
-        return self._get(self.params, list(cfg.field_specs(cfg.ControllerParams)))
+    # -- the simulator's status, trips -----------------------------------------------------
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name != self.simulator:
+                continue
+            with self._status_lock:
+                self._status = {'level': status.level, 'message': status.message,
+                                'values': {kv.key: kv.value for kv in status.values}}
+                if status.level == diagnostics.ERROR:
+                    self._errors += 1
+
+    def status(self) -> dict:
+        """Return the simulator's latest status: ``level``, ``message``, ``values`` (or {})."""
+        with self._status_lock:
+            return dict(self._status)
+
+    def _trip_mark(self) -> tuple[int, str | None]:
+        with self._status_lock:
+            return self._errors, self._status.get('values', {}).get('trips')
+
+    def _tripped_since(self, mark: tuple[int, str | None]) -> str:
+        """Return the simulator's ERROR message if it reported one since ``mark``, else ''."""
+        errors, trips = mark
+        with self._status_lock:
+            now = self._status.get('values', {}).get('trips')
+            if (now is not None and now != trips) or (now is None and self._errors > errors):
+                return self._status.get('message') or 'level ERROR'
+        return ''
+
+    def _clear_fault(self, why: str) -> None:
+        """Call the simulator's ``~/clear_fault``; RigFault when it has none or refuses."""
+        if not self.sim.service_ready('clear_fault', wait=2.0):
+            self.healthy = False
+            raise RigFault(f'{self.simulator} tripped ({why}) and offers no ~/clear_fault')
+        self._trigger(self.sim, 'clear_fault')
+        with self._status_lock:  # cleared: a stale ERROR status is no longer the state
+            if self._status.get('level') == diagnostics.ERROR:
+                self._status['level'] = diagnostics.OK
+        self.log(f'rig {self.rig}: {self.simulator} tripped ({why}); fault cleared')
 
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
@@ -294,10 +404,11 @@ class RigRunner:
                          {n: float(v) for n, v in zip(GAIN_NAMES, gains)})
         return bool(res.successful), res.reason
 
-    def _reset(self, client: NodeClient) -> None:
-        res = self._call(client.reset)
+    def _trigger(self, client: NodeClient, name: str) -> None:
+        """Call ``client``'s Trigger service ``~/name``; RigFault when it answers failure."""
+        res = self._call(client.trigger, name)
         if not res.success:
-            raise RigFault(f'{client.target}/reset: {res.message}')
+            raise RigFault(f'{client.target}/{name}: {res.message}')
 
     # -- one evaluation ------------------------------------------------------------------------
 
@@ -305,12 +416,24 @@ class RigRunner:
                  attempt: int = 1, scenario: Scenario | None = None
                  ) -> tuple[Evaluation, Recording | None]:
         """
-        Score ``gains`` on the live loop (``scenario``: this step instead of the runner's).
+        Score ``gains`` on the live loop.
+
+        Parameters
+        ----------
+        gains : sequence of 4 floats
+            kp, ki, kd, wd.
+        generation, individual, attempt : int
+            Where the evaluation belongs (copied into its record).
+        scenario : Scenario, optional
+            Setpoint and horizon of this step (an identification experiment's size and
+            direction); default: the runner's.
 
         Returns
         -------
         evaluation, recording
-            A *valid* evaluation and its recording, or a *rejected* one (penalized) and None.
+            A *valid* evaluation and its recording; an *aborted* one (penalized) and the
+            recording cut at the breach; a *tripped* one (penalized) and its recording or None;
+            a *rejected* one (penalized) and None.
 
         Raises
         ------
@@ -322,6 +445,12 @@ class RigRunner:
         """
         t_wall = time.monotonic()
         gains = tuple(float(v) for v in gains)
+        scenario = scenario or self.scenario
+        self._horizon = scenario.horizon
+        if self.status().get('level') == diagnostics.ERROR:  # a trip seen after the last one
+            self._clear_fault(self.status().get('message') or 'level ERROR')
+        if not self.has_reset:
+            self._rest_by_control()
         ok, reason = self.set_gains(gains)
         if not ok:
             return Evaluation(generation, individual, gains, PENALTY, status='rejected',
@@ -329,8 +458,9 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
+        mark = self._trip_mark()
         try:
-            rec = self._record_step(gains, scenario or self.scenario)
+            rec, breach = self._record_step(gains, scenario)
         except Diverged as exc:
             self.log(f'evaluation {generation}/{individual} on {self.rig}: {exc}')
             return Evaluation(generation, individual, gains, PENALTY, status='rejected',
@@ -338,52 +468,245 @@ class RigRunner:
                               start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
+        except RigFault as exc:
+            why = self._tripped_since(mark)
+            if not why:
+                raise
+            self._clear_fault(why)
+            return Evaluation(generation, individual, gains, PENALTY, status='tripped',
+                              reason=f'{why} ({exc})', rig=self.rig, attempts=attempt,
+                              start_ns=self._bag_stamp(self.last_stamp),
+                              end_ns=self._bag_stamp(self.last_stamp),
+                              wall_s=time.monotonic() - t_wall), None
+        why = self._tripped_since(mark)
+        if why:
+            self._clear_fault(why)
         resp = rec.response(gains)
-        cost = float(self.objective.score_response(resp)[0])
-        ev = Evaluation(generation, individual, gains, cost, rig=self.rig, attempts=attempt,
+        ev = Evaluation(generation, individual, gains, PENALTY, rig=self.rig, attempts=attempt,
                         metrics=metrics_of(resp), start_ns=int(rec.stamps[0]),
                         end_ns=int(rec.stamps[-1]), samples=len(rec),
-                        wall_s=time.monotonic() - t_wall)
+                        initial_velocity=float(rec.velocity[0]))
+        if breach is not None:
+            ev.status, ev.reason = 'aborted', breach['reason']
+            ev.breach_tick, ev.end_tick = breach['tick'], len(rec) - 1
+        elif why:
+            ev.status, ev.reason = 'tripped', why
+        else:
+            ev.cost = float(self.objective.score_response(resp)[0])
+        ev.wall_s = time.monotonic() - t_wall
         return ev, rec
 
-    def _record_step(self, gains: tuple, scenario: Scenario) -> Recording:
-        """Bring the loop to rest, step the setpoint, record the horizon; return it."""
+    def _record_step(self, gains: tuple, scenario: Scenario) -> tuple[Recording, dict | None]:
+        """
+        Bring the loop to rest, step the setpoint, record the horizon; return it.
+
+        Returns
+        -------
+        recording, breach
+            The recording (cut at the breach tick when the supervisor aborted the step) and
+            the breach (``reason``, ``tick`` from the step's first tick, ``intervention``: the
+            ticks from the breach to the first command computed with the supervisor's setpoint
+            0, -1 if not recorded) or None.
+
+        """
         samples = scenario.samples(self.period_ns * 1e-9)
         r = float(scenario.setpoint)
         rec = self.recorder
+        breach = None
         rec.arm()
         try:
             self._publish_setpoint(0.0)
-            self._rest()
+            if self.has_reset:
+                self._rest()
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
+            current_limit = self.controller_params.current_limit
+            self.supervisor.arm(*abort_limits(self.safety.abort_current,
+                                              self.safety.abort_velocity, current_limit, r))
             self._publish_setpoint(r)
-            first, ticks_then = self._wait_first_nonzero(mark)
-            if self.lockstep:
-                self._wait_commands(max(first, mark) + samples + 1)
+            first, ticks_then = self._wait_first_applied(mark, r, samples)
+            fired = self.supervisor.fired
+            if fired.is_set():
+                pass
+            elif self.lockstep:
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/voltage_command') >= first + samples + 1,
+                            f'{self.controller} answering the ticks')
             else:  # the controller may skip ticks in real time: count the ticks
-                self._until(lambda: rec.count('motor/joint_states') >= ticks_then + samples + 2,
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/joint_states') >= ticks_then + samples + 2,
                             f'{self.simulator} ticking through the horizon')
+            self.supervisor.disarm()
+            if fired.is_set():
+                self._finish_abort()
             self._check_finite(rec.commands(mark), 'after the setpoint step')
-            cut = self._complete_cut(gains, samples, mark, first, r)
+            if fired.is_set():
+                cut, breach = self._complete_cut(
+                    lambda ticks: self._cut_aborted(ticks, samples, mark, first,
+                                                    self.supervisor.breach))
+            else:
+                cut = self._complete_cut(lambda ticks: self._cut(ticks, samples, mark, first))
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
+            self.supervisor.disarm()
             rec.disarm()
+        n = len(cut['stamps'])
         stamps = self._bag_stamps(cut['stamps'])
         js = cut['raw']['motor/joint_states']
         state = [_TYPES.deserialize_cdr(b, 'sensor_msgs/msg/JointState') for b in js]
-        out = Recording(rig=self.rig, stamps=stamps, setpoint=np.full(samples, r),
+        out = Recording(rig=self.rig, stamps=stamps, setpoint=np.full(n, r),
                         velocity=cut['velocity'], current=cut['current'],
                         voltage=cut['voltage'],
                         position=np.array([_first(m.position) for m in state]),
                         velocity_true=np.array([_first(m.velocity) for m in state]),
                         effort=np.array([_first(m.effort) for m in state]), raw=cut['raw'])
-        defect = check_recording(out, samples, self.period_ns)
+        defect = check_recording(out, n, self.period_ns)
         if defect:
             raise RigFault(defect)
         self.last_stamp = int(cut['stamps'][-1])
-        return out
+        return out, breach
+
+    # -- the safety supervisor ---------------------------------------------------------------
+
+    def _safe_parameters(self) -> dict[str, float]:
+        return {n: float(v)
+                for n, v in zip(GAIN_NAMES, self.safe_gains or self.controller_params.gains)}
+
+    def _on_breach(self, breach: Breach) -> None:
+        """
+        In the recorder's take thread: safe gains (one atomic call) and setpoint 0, now.
+
+        The call is only started here (the take thread must not block); :meth:`_finish_abort`
+        waits for its answer.
+        """
+        self._abort_future = self.params.set_parameters_atomically_async(self._safe_parameters())
+        self.setpoint_pub.publish(Float64(data=0.0))
+
+    def _finish_abort(self) -> None:
+        """Wait for the supervisor's calls to be answered and acknowledged; RigFault if not."""
+        # Not interruptible: a stopped tuner must not leave the gains under test on.
+        res = self._call(self.params.result, self._abort_future,
+                         'set_parameters_atomically (safe gains)', interruptible=False).result
+        if not res.successful:
+            self.healthy = False
+            raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
+        if not self.setpoint_pub.wait_for_all_acked(_duration(STALL)):
+            self.healthy = False
+            raise RigFault(f'{rig_topic(self.rig, "setpoint")}: setpoint 0 not acknowledged')
+        # Let the commands computed with setpoint 0 come in (the measured intervention).
+        self._wait_commands(self.recorder.count('motor/voltage_command') + 2)
+
+    def _cut_aborted(self, ticks: Any, samples: int, mark: int, first: int,
+                     breach: Breach) -> tuple[dict, dict]:
+        """Cut the step's window at the breach tick; return it and the breach record."""
+        rows = np.flatnonzero(ticks.index[breach.topic] == breach.row)
+        if not rows.size:
+            raise Incomplete(f'{breach.topic}: the breach sample not lined up yet')
+        kb = int(rows[0])
+        n_cmd = len(ticks.raw['motor/voltage_command'])
+        k0 = ticks.tick_of_command(first) if 0 <= first < n_cmd else kb
+        k0 = min(k0, kb)
+        self._check_rest(ticks, k0, mark)
+        try:
+            cut = ticks.window(k0, min(kb - k0 + 1, samples), self.period_ns, self.lockstep)
+        except Incomplete:
+            raise
+        except RecordingError as exc:
+            raise RigFault(str(exc)) from None
+        sp = ticks.values('controller/setpoint', slice(kb + 1, None))
+        zero = np.flatnonzero(sp == 0.0)
+        after = int(zero[0]) + 1 if zero.size else -1
+        reason = breach.reason(kb - k0) + (f' (setpoint 0 in effect {after} ticks later)'
+                                           if after > 0 else '')
+        return cut, {'reason': reason, 'tick': kb - k0, 'intervention': after}
+
+    # -- rest ----------------------------------------------------------------------------------
+
+    def _rest_by_control(self) -> None:
+        """
+        Bring the loop to rest without ``~/reset``: safe gains, setpoint 0, settle, reset.
+
+        Waits until ``|velocity| <= rest_velocity_tolerance`` and ``|current| <=
+        rest_current_tolerance`` on ``rest_settle_time`` s of consecutive ticks, at most
+        ``rest_timeout`` s of ticks; then resets the controller's integrators.
+
+        Raises
+        ------
+        RigFault
+            When the safe gains are refused or the loop does not settle in time.
+
+        """
+        sf = self.safety
+        res = self._call(self.params.set_parameters_atomically, self._safe_parameters(),
+                         what='set_parameters_atomically (safe gains)')
+        if not res.successful:
+            raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
+        rec = self.recorder
+        rec.arm()
+        try:
+            self._publish_setpoint(0.0)
+            dt = self.period_ns * 1e-9
+            need = max(1, int(math.ceil(sf.rest_settle_time / dt)))
+            limit = int(math.ceil(sf.rest_timeout / dt))
+            streams = {'motor/velocity': sf.rest_velocity_tolerance,
+                       'motor/current': sf.rest_current_tolerance}
+            cursor = {name: 0 for name in streams}
+            run = {name: 0 for name in streams}
+            last = {name: math.nan for name in streams}
+
+            def settled() -> bool:
+                for name, tol in streams.items():
+                    v = rec.samples(name, cursor[name])
+                    cursor[name] += v.size
+                    for x in v:
+                        run[name] = run[name] + 1 if abs(x) <= tol else 0
+                    if v.size:
+                        last[name] = float(v[-1])
+                if all(n >= need for n in run.values()):
+                    return True
+                if cursor['motor/velocity'] > limit:
+                    raise RigFault(
+                        f'{self.rig}: not at rest after {sf.rest_timeout:g} s of control with '
+                        f'the safe gains (waiting for |velocity| <= '
+                        f'{sf.rest_velocity_tolerance:g} rad/s and |current| <= '
+                        f'{sf.rest_current_tolerance:g} A for {sf.rest_settle_time:g} s; last '
+                        f'{last["motor/velocity"]:.4g} rad/s, {last["motor/current"]:.4g} A)')
+                return False
+
+            self._until(settled, f'{self.rig} coming to rest with the safe gains',
+                        timeout=self._bound() + sf.rest_timeout)
+            self._trigger(self.params, 'reset')
+        finally:
+            rec.disarm()
+
+    def _check_rest(self, ticks: Any, k0: int, mark: int) -> None:
+        """
+        Check the two ticks before ``k0``: recorded, setpoint 0, within the tolerances.
+
+        After rest by control the current is not checked there: it was held within its
+        tolerance while settling, but the integrators' reset and the gains under test answer
+        the residual velocity error at once (a stiff set draws tens of amperes against 1 rad/s),
+        and that is the state the step starts from.
+        """
+        u = ticks.values('motor/voltage_command')
+        w = ticks.values('motor/velocity')
+        i = ticks.values('motor/current')
+        n_cmd = len(ticks.raw['motor/voltage_command'])
+        k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
+        before = slice(max(k0 - 2, 0), k0)
+        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or np.isnan(i[before]).any():
+            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
+        sp = ticks.values('controller/setpoint', before)
+        sf = self.safety
+        if k0 - k_rest < 2 or np.any(sp != 0.0) or \
+                np.any(np.abs(w[before]) > sf.rest_velocity_tolerance) or \
+                self.has_reset and np.any(np.abs(i[before]) > sf.rest_current_tolerance):
+            raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
+                           f'setpoint {sp.tolist()}, u {u[before].tolist()}, '
+                           f'w {w[before].tolist()}, i {i[before].tolist()})')
+
+    # -- the step ------------------------------------------------------------------------------
 
     def _publish_setpoint(self, value: float) -> None:
         self.setpoint_pub.publish(Float64(data=value))
@@ -403,11 +726,11 @@ class RigRunner:
         rec = self.recorder
         try:
             self._hold(True)
-            self._reset(self.params)
+            self._trigger(self.params, 'reset')
             self._wait_zero_commands()
-            self._reset(self.sim_params)
+            self._trigger(self.sim, 'reset')
             self._wait_commands(rec.count('motor/voltage_command') + 2)
-            self._reset(self.params)
+            self._trigger(self.params, 'reset')
         finally:
             self._hold(False)
 
@@ -449,33 +772,38 @@ class RigRunner:
         self._until(lambda: rec.count('motor/voltage_command') >= count,
                     f'{self.controller} answering the ticks')
 
-    def _wait_first_nonzero(self, start: int) -> tuple[int, int]:
+    def _wait_first_applied(self, start: int, setpoint: float, samples: int) -> tuple[int, int]:
         """
-        Wait for the first non-zero command from position ``start`` on.
+        Wait for the first command from position ``start`` on computed with ``setpoint``.
 
         Returns
         -------
         position, ticks
-            Its position in the command stream (-1 when none came within 50 horizons: the
-            gains answer a step with 0 V) and the ticks recorded when it was seen.
+            Its position in the command stream (-1 when the supervisor fired first) and the
+            ticks recorded when it was seen.
 
         """
         rec = self.recorder
         cursor = [start]
         found: list[int] = []
-        limit = start + 50 * self.scenario.samples(self.period_ns * 1e-9)
 
         def check() -> bool:
-            u = rec.commands(cursor[0])
-            nz = np.flatnonzero(u != 0.0)
-            if nz.size:
-                found.append(cursor[0] + int(nz[0]))
-            cursor[0] += u.size
-            return bool(found) or cursor[0] > limit
+            sp = rec.applied_setpoints(cursor[0])
+            hit = np.flatnonzero(sp == setpoint)
+            if hit.size:
+                found.append(cursor[0] + int(hit[0]))
+                return True
+            nan = np.flatnonzero(np.isnan(sp))  # not taken yet: look again from there
+            cursor[0] += int(nan[0]) if nan.size else sp.size
+            return self.supervisor.fired.is_set()
 
-        self._until(check, f'{self.controller} answering the setpoint step',
-                    stall=STALL + self.scenario.horizon)
+        self._until(check, f'a command of {self.controller} computed with the setpoint step',
+                    stall=STALL + samples * self.period_ns * 1e-9)
         return (found[0] if found else -1), rec.count('motor/joint_states')
+
+    def _bound(self) -> float:
+        """Return the default bound of a wait, s: ``wait_timeout`` + 10 horizons."""
+        return self.wait_timeout + 10.0 * self._horizon
 
     def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL,
                timeout: float | None = None) -> None:
@@ -486,13 +814,13 @@ class RigRunner:
         ------
         RigFault
             When nothing moves for ``stall`` s, after ``timeout`` s in all (default:
-            ``wait_timeout`` + 10 horizons), or when a process of the rig died.
+            :meth:`_bound`), or when a process of the rig died.
         Interrupted
             When ``stop`` is set.
 
         """
         if timeout is None:
-            timeout = self.wait_timeout + 10.0 * self.scenario.horizon
+            timeout = self._bound()
         rec = self.recorder
         t0 = time.monotonic()
         last, since, said = -1, t0, t0
@@ -517,10 +845,9 @@ class RigRunner:
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
-    def _complete_cut(self, gains: tuple, samples: int, mark: int, first: int,
-                      setpoint: float) -> dict:
+    def _complete_cut(self, cut: Callable[[Any], Any]) -> Any:
         """
-        Cut the step's window once it is complete.
+        Cut the step's window once it is complete: ``cut(ticks)``.
 
         Samples the transport dropped reach the recorder when their writer repairs them (see
         :class:`~dcmotor_ros.hil.recorder.Incomplete`): wait up to ``REPAIR_WAIT`` s for them,
@@ -530,7 +857,7 @@ class RigRunner:
         while True:
             ticks = self.recorder.ticks_since_arm(self.lockstep)
             try:
-                return self._cut(ticks, gains, samples, mark, first, setpoint)
+                return cut(ticks)
             except Incomplete as exc:
                 if time.monotonic() > deadline:
                     raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
@@ -539,51 +866,25 @@ class RigRunner:
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 
-    def _cut(self, ticks: Any, gains: tuple, samples: int, mark: int, first: int,
-             setpoint: float) -> dict:
+    def _cut(self, ticks: Any, samples: int, mark: int, first: int) -> dict:
         """
         Find the step's first tick, check the rest before it, cut the window.
 
-        The first command computed with the new setpoint is the first non-zero one after the
-        loop was at rest (position ``first`` in the command stream), less the leading zero
-        commands the model predicts for these gains (usually none: with kp = kd = 0 the first
-        answer is still 0 V); it answers the newest tick sampled before it was published.
+        The step's first tick is the one the first command computed with the new setpoint
+        answers (position ``first`` in the command stream, known from ``controller/setpoint``):
+        the newest tick sampled before that command was published.
         """
-        u = ticks.values('motor/voltage_command')
-        w = ticks.values('motor/velocity')
-        i = ticks.values('motor/current')
-        lead = self._leading_zeros(gains, samples, setpoint)
         n_cmd = len(ticks.raw['motor/voltage_command'])
-        if lead >= samples:  # the whole response is 0 V: any window at rest will do
-            k0 = len(ticks) - samples - 1
-        elif first < 0 or first >= n_cmd:
+        if first < 0 or first >= n_cmd:
             raise RigFault('no response to the setpoint step recorded')
-        else:
-            k0 = ticks.tick_of_command(first) - lead
-        k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
-        before = slice(max(k0 - 2, 0), k0)
-        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or np.isnan(i[before]).any():
-            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
-        if k0 - k_rest < 2 or np.any(u[before] != 0.0) or np.any(w[before] != 0.0) or \
-                np.any(i[before] != 0.0):
-            raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
-                           f'u {u[before].tolist()}, w {w[before].tolist()}, '
-                           f'i {i[before].tolist()})')
+        k0 = ticks.tick_of_command(first)
+        self._check_rest(ticks, k0, mark)
         try:
             return ticks.window(k0, samples, self.period_ns, self.lockstep)
         except Incomplete:
             raise
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
-
-    def _leading_zeros(self, gains: tuple, samples: int, setpoint: float) -> int:
-        from dcmotor_ros.core.simulate import simulate
-        n = min(samples, 5)
-        resp = simulate(self.plant, self.controller_params, np.array([gains]),
-                        Scenario(setpoint=setpoint, horizon=(n - 1) *
-                                 self.period_ns * 1e-9))
-        nz = np.flatnonzero(resp.voltage[0] != 0.0)
-        return int(nz[0]) if nz.size else samples
 
     # -- bag time ------------------------------------------------------------------------------
 

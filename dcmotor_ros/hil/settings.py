@@ -23,7 +23,7 @@ from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
 __all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',
-           'params_yaml']
+           'params_yaml', 'parse_gains']
 
 MODES = ('model', 'hil', 'hybrid', 'calibrated')
 STORAGES = ('mcap', 'sqlite3')
@@ -75,6 +75,21 @@ PARAMETERS: dict[str, tuple[Any, str, str]] = {
     'max_retries': (3, '', 'Retries of an evaluation whose recording has gaps or whose rig '
                     'died, before it is marked failed (penalized)'),
     'wait_timeout': (30.0, 's', 'Give up when a rig\'s nodes are missing for this long'),
+    'abort_current': (0.0, 'A', 'Safety supervisor: a measured |current| above this aborts the '
+                      'evaluation (safe gains and setpoint 0 at once, penalized); <= 0: 3 x '
+                      "the controller's current_limit"),
+    'abort_velocity': (0.0, 'rad/s', 'Safety supervisor: a measured |velocity| above this '
+                       'aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s)'),
+    'safe_gains': ('', '', "Gains 'kp, ki, kd, wd' set on an abort and for rest by control; "
+                   "'': the controller's gains when the tuner first sees it"),
+    'rest_velocity_tolerance': (1.5, 'rad/s', 'At rest: |velocity| within this (rest by '
+                                'control, and the two ticks before every step); 4 steps of a '
+                                '10-bit tacho ADC over +-183 rad/s'),
+    'rest_current_tolerance': (10.0, 'A', 'At rest: |current| within this'),
+    'rest_settle_time': (0.05, 's', 'Rest by control (a rig without ~/reset): the loop must '
+                         'stay within the rest tolerances this long (simulation time)'),
+    'rest_timeout': (10.0, 's', 'Rest by control: give the attempt up (retried) when the loop '
+                     'is not at rest after this much simulation time'),
 }
 
 
@@ -106,6 +121,13 @@ class TunerSettings:
     resume: str = ''
     max_retries: int = PARAMETERS['max_retries'][0]
     wait_timeout: float = PARAMETERS['wait_timeout'][0]
+    abort_current: float = PARAMETERS['abort_current'][0]
+    abort_velocity: float = PARAMETERS['abort_velocity'][0]
+    safe_gains: str = PARAMETERS['safe_gains'][0]
+    rest_velocity_tolerance: float = PARAMETERS['rest_velocity_tolerance'][0]
+    rest_current_tolerance: float = PARAMETERS['rest_current_tolerance'][0]
+    rest_settle_time: float = PARAMETERS['rest_settle_time'][0]
+    rest_timeout: float = PARAMETERS['rest_timeout'][0]
 
     @property
     def bounds_dict(self) -> dict[str, tuple[float, float]]:
@@ -211,6 +233,13 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
            'non-zero fractions with |x| <= 1', list(s.calibration_steps))
     _check(s.max_retries >= 0, 'max_retries', 'an integer >= 0', s.max_retries)
     _check(s.wait_timeout > 0.0, 'wait_timeout', '> 0 s', s.wait_timeout)
+    for name in ('rest_velocity_tolerance', 'rest_current_tolerance', 'rest_timeout'):
+        _check(getattr(s, name) > 0.0, name, '> 0', getattr(s, name))
+    _check(s.rest_settle_time >= 0.0, 'rest_settle_time', '>= 0 s', s.rest_settle_time)
+    try:
+        parse_gains(s.safe_gains)
+    except ValueError as exc:
+        raise ConfigError(f'safe_gains: {exc}') from None
     _check(len(set(s.rigs)) == len(s.rigs), 'rigs', 'distinct namespaces', list(s.rigs))
     for rig in s.rigs:
         _check(rig.startswith('/'), 'rigs', "absolute namespaces such as '/' or '/rig0'",
@@ -218,6 +247,29 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     for name in ('controller', 'simulator'):
         _check(bool(getattr(s, name).strip('/')), name, 'a node name', getattr(s, name))
     return s
+
+
+def parse_gains(text: str) -> tuple[float, float, float, float] | None:
+    """
+    Parse ``'kp, ki, kd, wd'`` (commas or spaces); ``''`` gives None (the controller's gains).
+
+    Raises
+    ------
+    ValueError
+        When the text is not four finite numbers, kp, ki, kd >= 0 and wd > 0.
+
+    """
+    parts = text.replace(',', ' ').split()
+    if not parts:
+        return None
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f'not four numbers: {text!r}') from None
+    if len(values) != 4 or not all(math.isfinite(v) for v in values) or \
+            min(values[:3]) < 0 or values[3] <= 0:
+        raise ValueError(f'four finite numbers kp, ki, kd >= 0 and wd > 0, got {text!r}')
+    return values  # type: ignore[return-value]
 
 
 def rig_node(rig: str, node: str) -> str:
