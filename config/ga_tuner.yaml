@@ -51,3 +51,5 @@ ga_tuner:
     max_retries: 3
     # Give up when a rig's nodes are missing for this long [s]
     wait_timeout: 30.0
+    # true: run one tuning at start-up and exit when it ends; false: stay up idle, run a tuning on each ~/start call
+    autostart: true

@@ -37,3 +37,5 @@ motor_sim:
     velocity_noise_std: 0.0
     # Seed of the tacho noise generator
     noise_seed: 0
+    # hardware_id of the /diagnostics status (the rig); '': the node namespace
+    hardware_id: ''

@@ -36,3 +36,5 @@ pid_controller:
     watchdog_timeout: 0.1
     # Period of the state published on /diagnostics [s]
     diagnostics_period: 1.0
+    # hardware_id of the /diagnostics status (the rig); '': the node namespace
+    hardware_id: ''

@@ -118,10 +118,16 @@ def param_table(*classes: type) -> str:
 
 
 def tuner_table() -> str:
-    """Tabulate :data:`dcmotor_ros.hil.settings.PARAMETERS` (name, type, unit, default, doc)."""
-    rows = [(f'`{name}`', _type_name(default), unit or '-', f'`{format_value(default)}`', doc)
-            for name, (default, unit, doc) in settings.PARAMETERS.items()]
-    return _table(('parameter', 'type', 'unit', 'default', 'description'), rows)
+    """
+    Tabulate :data:`dcmotor_ros.hil.settings.PARAMETERS`.
+
+    Columns: parameter, type, unit, default, rule, when it can be set (``start-up``: read-only;
+    ``idle``: also while no run is in flight), description.
+    """
+    rows = [(f'`{name}`', _type_name(p.default), p.unit or '-', f'`{format_value(p.default)}`',
+             p.rule, 'start-up' if p.read_only else 'idle', p.doc)
+            for name, p in settings.PARAMETERS.items()]
+    return _table(('parameter', 'type', 'unit', 'default', 'rule', 'set', 'description'), rows)
 
 
 def subcommands(parser: argparse.ArgumentParser | None = None) -> dict[str, Any]:

@@ -3,13 +3,27 @@
 """
 The ``ga_tuner`` node: GA tuning of the pid_controller through its parameter services.
 
-A thin shell over :mod:`dcmotor_ros.hil`: it declares the parameters of
-:data:`~dcmotor_ros.hil.settings.PARAMETERS`, waits for the rigs, runs the
-:class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread while the executor serves the
-service clients, publishes ``ga_tuner/progress`` (diagnostic_msgs/DiagnosticStatus) once per
-generation, and exits when the job is done (code 0), interrupted by SIGINT, SIGTERM or SIGHUP
-(the bag is closed, the checkpoint kept; code 130), or failed (missing rig, not a controller, bad
-parameter: one clear line, code 1 or 2).
+A thin shell over :mod:`dcmotor_ros.hil`: it declares its parameters from
+:data:`~dcmotor_ros.hil.settings.SCHEMA` (a :class:`~dcmotor_ros.ros.params.ParameterBinding`,
+as the other nodes do), runs a :class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread
+while the executor serves the service clients, and publishes its state as the status
+``ga_tuner: tuning`` (diagnostic_msgs/DiagnosticStatus) on ``ga_tuner/progress`` once per
+generation and inside a DiagnosticArray on ``/diagnostics`` (then and every second).
+
+With ``autostart`` true (the default) it runs one tuning at start-up and exits when the job is
+done (code 0), interrupted by SIGINT, SIGTERM or SIGHUP (the bag is closed, the checkpoint kept;
+code 130), or failed (missing rig, not a controller, bad parameter: one clear line, code 1 or
+2).  With ``autostart`` false it stays up idle and serves
+
+``~/start`` (std_srvs/Trigger)
+    run a tuning with the parameters now in force; refused with a reason while one runs.
+``~/cancel`` (std_srvs/Trigger)
+    end the run in flight after the evaluations in flight: the bag is closed, the checkpoint
+    of the last complete generation kept and the outputs written for what was done.
+
+Its parameters are writable while it is idle; a set while a run is in flight is refused with a
+reason, and nothing changes.  A signal stops it (a run in flight is interrupted as above; code
+0 when it was idle).
 """
 
 import signal
@@ -18,83 +32,137 @@ import threading
 import time
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from std_srvs.srv import Trigger
 
-from dcmotor_ros.core.config import ROS_KEYS
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
-from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
+from dcmotor_ros.hil.errors import Cancelled, Interrupted, NotAController, RigMissing
+from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
-from dcmotor_ros.ros.qos import PROGRESS_QOS
+from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
+from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
 
 #: Seconds the job has to stop (restore the rigs, close the bag) when the node shuts down.
 SHUTDOWN_TIMEOUT = 30.0
 #: Seconds between two notices while the node waits for its job.
 NOTICE = 5.0
+#: Period of the tuner's /diagnostics status, s (and at every generation and state change).
+DIAGNOSTICS_PERIOD = 1.0
+#: The diagnostic task of the node (status ``ga_tuner: tuning``).
+TASK = 'tuning'
 
 
-class GaTuner(Node):
+class GaTuner(ScreenedParameters, Node):
     """GA tuning job as a node: parameters in, progress and result files out."""
 
     def __init__(self, stop: threading.Event | None = None) -> None:
         super().__init__('ga_tuner')
-        given = getattr(self, '_parameter_overrides', {})  # start-up values (see ros.params)
-        for name in given:
-            if name not in st.PARAMETERS and name not in ROS_KEYS and \
-                    not name.startswith('qos_overrides.'):
-                raise ConfigError(f'{name}: unknown ga_tuner parameter (known: '
-                                  f'{", ".join(st.PARAMETERS)})')
-        values = {}
-        for name, (default, unit, doc) in st.PARAMETERS.items():
-            desc = ParameterDescriptor(description=doc + (f' [{unit}]' if unit else ''),
-                                       read_only=True)
-            try:
-                values[name] = self.declare_parameter(name, default, desc).value
-            except InvalidParameterTypeException as exc:
-                raise ConfigError(f'{name}: must be of the type of its default '
-                                  f'{default!r} ({exc})') from None
-        self.settings = st.from_mapping(values)
+        self._params = ParameterBinding(self, [st.SCHEMA])
+        self.add_on_set_parameters_callback(self._refuse_while_running)
         self.progress_pub = self.create_publisher(DiagnosticStatus, 'ga_tuner/progress',
                                                   PROGRESS_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
+                                               DIAGNOSTICS_QOS)
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/cancel', self._on_cancel)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_state)
         self.stop = stop or threading.Event()
+        self.cancel = threading.Event()
         self.done = threading.Event()
-        self.exit_code = 1
+        self.exit_code = 0
         self.result = None
+        self.runs = 0
         self.pool = None
         self.recorder_node = None
-        self.worker = threading.Thread(target=self._work, name='ga_tuner_job', daemon=True)
+        self.worker: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._state = {'level': diagnostics.OK, 'message': 'idle', 'values': {'stage': 'idle'}}
 
-    def start(self) -> None:
-        """Start the job thread."""
-        self.worker.start()
+    @property
+    def settings(self) -> st.TunerSettings:
+        """Return the settings now in force (the parameters)."""
+        return self._params[st.SCHEMA]
+
+    @property
+    def running(self) -> bool:
+        """Return whether a tuning run is in flight."""
+        return self.worker is not None and self.worker.is_alive()
+
+    def start(self) -> str | None:
+        """Start a run with the parameters now in force; return why not, or None."""
+        with self._lock:
+            if self.running:
+                return (f'a tuning is in flight (run {self.runs}); call ~/cancel or wait for '
+                        'its end')
+            if self.stop.is_set():
+                return 'the node is shutting down'
+            self.runs += 1
+            self.cancel.clear()
+            self.done.clear()
+            self.worker = threading.Thread(target=self._work, args=(self.settings,),
+                                           name='ga_tuner_job', daemon=True)
+            self._set_state(diagnostics.OK, f'run {self.runs}: starting',
+                            {'stage': 'starting', 'run': self.runs})
+            self.worker.start()
+        return None
+
+    # -- the services and the parameter guard ---------------------------------------------------
+
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        reason = self.start()
+        response.success = reason is None
+        response.message = reason or (f'run {self.runs} started: mode {self.settings.mode}, '
+                                      f'results in {self.settings.output_dir}')
+        return response
+
+    def _on_cancel(self, request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
+        if not self.running:
+            response.success, response.message = False, 'no tuning in flight'
+        else:
+            self.cancel.set()
+            self._set_state(diagnostics.OK, f'run {self.runs}: cancelling after the '
+                            'evaluations in flight', {'stage': 'cancelling', 'run': self.runs})
+            response.success = True
+            response.message = (f'run {self.runs}: cancelling; it ends after the evaluations '
+                                'in flight, with the outputs of what was done')
+        return response
+
+    def _refuse_while_running(self, params: list) -> SetParametersResult:
+        if self.running:
+            return SetParametersResult(
+                successful=False, reason=f'rejected: a tuning is in flight (run {self.runs}); '
+                'parameters are writable while the ga_tuner is idle (nothing changed)')
+        return SetParametersResult(successful=True)
 
     # -- the job --------------------------------------------------------------------------------
 
     def _log(self, text: str) -> None:
         self.get_logger().info(text)
 
-    def _work(self) -> None:
+    def _work(self, s: st.TunerSettings) -> None:
         from dcmotor_ros.hil.tuning import TuningJob, resumed_settings
-        s = self.settings
+        self.result = None
+        code, level, message = 1, diagnostics.ERROR, 'failed'
         try:
             if s.resume:  # the rigs must run the checkpoint's setpoint and horizon
                 s = resumed_settings(s)[0]
-                self.settings = s
             plant = controller = None
             if s.mode != 'model':
-                self.pool = self._rigs()
+                self.pool = self._rigs(s)
                 plant, controller = self._model_of(self.pool.runners[0])
             job = TuningJob(s, self.pool, plant=plant, controller=controller, log=self._log,
-                            progress=self._publish_progress, stop=self.stop)
+                            progress=self._publish_progress, stop=self.stop, cancel=self.cancel)
             self.result = job.run()
-            self._publish_progress({'stage': 'done', 'generation': self.result['generations'],
+            stage = 'cancelled' if self.result['stop_reason'] == 'cancelled' else 'done'
+            self._publish_progress({'stage': stage, 'generation': self.result['generations'],
                                     'evaluations': self.result['evaluations'],
                                     'best': self.result['cost'],
                                     'best_gains': list(self.result['gains'].values()),
@@ -102,29 +170,39 @@ class GaTuner(Node):
                                     'output_dir': s.output_dir})
             # Let the subscribers (``dcmotor hil``'s progress bar) have it before we exit.
             self.progress_pub.wait_for_all_acked(Duration(seconds=2))
-            self.exit_code = 0
+            code, level = 0, diagnostics.OK
+            message = f'{stage}; results in {s.output_dir}'
+        except Cancelled as exc:
+            self.get_logger().warning(str(exc))
+            code, level, message = 0, diagnostics.WARN, str(exc)
         except Interrupted:
-            self.get_logger().warning(
-                f'interrupted: the bag is closed and {s.checkpoint} holds the last complete '
-                f'generation; continue with resume:={s.checkpoint}')
-            self.exit_code = 130
+            message = (f'interrupted: the bag is closed and {s.checkpoint} holds the last '
+                       f'complete generation; continue with resume:={s.checkpoint}')
+            self.get_logger().warning(message)
+            code, level = 130, diagnostics.WARN
         except (RigMissing, NotAController) as exc:
             self.get_logger().error(str(exc))
-            self.exit_code = 1
+            code, message = 1, str(exc)
         except (ConfigError, CheckpointError, ValueError) as exc:
             self.get_logger().error(str(exc))
-            self.exit_code = 2
+            code, message = 2, str(exc)
         finally:
             if self.pool is not None:
                 self.pool.close()
+                self.pool = None
+            if self.recorder_node is not None:
+                self.recorder_node.destroy_node()
+                self.recorder_node = None
+            self.exit_code = code
+            self._set_state(level, f'run {self.runs}: {message}; idle',
+                            {'stage': 'idle', 'run': self.runs, 'exit_code': code})
             self.done.set()
 
-    def _rigs(self):
+    def _rigs(self, s: st.TunerSettings):
         from dcmotor_ros.core.objective import Objective
         from dcmotor_ros.core.simulate import Scenario
         from dcmotor_ros.hil.pool import RigPool
         from dcmotor_ros.hil.runner import RigRunner
-        s = self.settings
         self.recorder_node = rclpy.create_node('ga_tuner_recorder', context=self.context,
                                                start_parameter_services=False)
         scenario = Scenario(setpoint=s.setpoint, horizon=s.horizon)
@@ -149,7 +227,7 @@ class GaTuner(Node):
                 r.close()
             raise errors[0]
         self._log(f'rigs ready: {", ".join(r.rig for r in runners)}')
-        return RigPool(runners, s.max_retries, self.stop, self._log)
+        return RigPool(runners, s.max_retries, self.stop, self._log, cancel=self.cancel)
 
     def _model_of(self, runner):
         """Read the plant and controller the rig runs, so the model is the same loop."""
@@ -166,14 +244,15 @@ class GaTuner(Node):
     # -- progress -------------------------------------------------------------------------------
 
     def _publish_progress(self, e: dict) -> None:
-        msg = DiagnosticStatus(level=DiagnosticStatus.OK, name='ga_tuner/progress',
-                               hardware_id=','.join(self.settings.rigs))
+        """Say one progress entry of the job on ``ga_tuner/progress`` and ``/diagnostics``."""
         stage = e.get('stage', 'ga')
-        msg.message = {'ga': f'generation {e.get("generation")}',
-                       'hybrid': 'hybrid: re-scored on the live loop',
-                       'done': f'done; results in {e.get("output_dir", "")}'}.get(stage, stage)
+        message = {'ga': f'generation {e.get("generation")}',
+                   'hybrid': 'hybrid: re-scored on the live loop',
+                   'done': f'done; results in {e.get("output_dir", "")}',
+                   'cancelled': f'cancelled; results of what was done in '
+                                f'{e.get("output_dir", "")}'}.get(stage, stage)
         gains = e.get('best_gains') or []
-        values = {'stage': stage, 'generation': e.get('generation'),
+        values = {'stage': stage, 'run': self.runs, 'generation': e.get('generation'),
                   'evaluations': e.get('evaluations'),
                   'expected_evaluations': e.get('expected_evaluations', e.get('evaluations')),
                   'best_cost': e.get('best'),
@@ -184,30 +263,45 @@ class GaTuner(Node):
             values[key] = v
         if 'output_dir' in e:
             values['output_dir'] = e['output_dir']
-        msg.values = [KeyValue(key=k, value=(f'{v:.6g}' if isinstance(v, float) else str(v)))
-                      for k, v in values.items()]
+        status = self._set_state(diagnostics.OK, message, values)
         try:
-            self.progress_pub.publish(msg)
+            self.progress_pub.publish(status)
         except Exception:  # noqa: BLE001 - the context may be shutting down
             pass
+
+    def _set_state(self, level: bytes, message: str, values: dict) -> DiagnosticStatus:
+        """Keep the node's state and say it on ``/diagnostics``; return the status."""
+        self._state = {'level': level, 'message': message, 'values': values}
+        return self._publish_state()
+
+    def _publish_state(self) -> DiagnosticStatus:
+        state = self._state
+        status = diagnostics.status(diagnostics.status_name(self.get_name(), TASK),
+                                    state['level'], state['message'], state['values'],
+                                    ','.join(self.settings.rigs))
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        try:
+            self._pub_diag.publish(msg)
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            pass
+        return status
 
     def shutdown(self) -> None:
         """Stop the job (if running) and wait for it to close the bag (saying so, bounded)."""
         self.stop.set()
         t0 = time.monotonic()
-        while self.worker.is_alive() and time.monotonic() - t0 < SHUTDOWN_TIMEOUT:
+        while self.running and time.monotonic() - t0 < SHUTDOWN_TIMEOUT:
             self.worker.join(timeout=NOTICE)
             if self.worker.is_alive():
                 self.get_logger().warning(
                     f'waiting for the job to restore the rigs and close the bag '
                     f'({time.monotonic() - t0:.0f} s of {SHUTDOWN_TIMEOUT:g} s)')
-        if self.recorder_node is not None:
-            self.recorder_node.destroy_node()
 
 
 def main(args=None):
     """
-    Run the ga_tuner until its job ends; return the job's exit code.
+    Run the ga_tuner until its job ends (``autostart``) or a signal; return the exit code.
 
     SIGINT, SIGTERM and SIGHUP stop the job gracefully (the context stays up so the rigs'
     current loops are restored and the bag is closed); a second signal ends the process at
@@ -228,24 +322,34 @@ def main(args=None):
         signal.signal(sig, on_signal)
     node = None
     code = 1
+    autostart = True
     try:
         try:
             node = GaTuner(stop)
         except ConfigError as exc:
             print(f'ga_tuner: error: {exc}', file=sys.stderr)
             return 2
-        node.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not node.done.is_set():
+        autostart = node.settings.autostart
+        if autostart:
+            node.start()
+            finished = node.done
+        else:
+            node.get_logger().info('idle: call ~/start to run a tuning, ~/cancel to end it')
+            finished = stop
+        while not finished.is_set():
             executor.spin_once(timeout_sec=0.1)
-        code = node.exit_code
+        # Idle, a signal ends the node cleanly (0); a run it interrupts says so (130).
+        autostart = autostart or node.running
+        code = node.exit_code if autostart else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
     finally:
         if node is not None:
             node.shutdown()
-            code = node.exit_code if node.done.is_set() else code
+            if autostart and node.done.is_set():
+                code = node.exit_code
             node.destroy_node()
         rclpy.try_shutdown()
     return code

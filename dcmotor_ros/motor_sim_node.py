@@ -252,8 +252,10 @@ class MotorSim(ScreenedParameters, Node):
                   'invalid_load_torques': self._invalid['motor/load_torque'],
                   'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped}
         self._pub_diag.publish(diagnostics.status_array(
-            self.get_fully_qualified_name(), level, message, values,
-            self.get_clock().now().to_msg()))
+            diagnostics.status_name(self.get_name(), 'drive'), level, message, values,
+            self.get_clock().now().to_msg(),
+            diagnostics.hardware_id(self._params[SimNodeParams].hardware_id,
+                                    self.get_namespace())))
 
 
 def main(args=None) -> int:

@@ -182,8 +182,10 @@ class PidController(ScreenedParameters, Node):
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))
         values.update({f'invalid_{k.replace("motor/", "")}': v for k, v in self._invalid.items()})
         self._pub_diag.publish(diagnostics.status_array(
-            self.get_fully_qualified_name(), level, message, values,
-            self.get_clock().now().to_msg()))
+            diagnostics.status_name(self.get_name(), 'loop'), level, message, values,
+            self.get_clock().now().to_msg(),
+            diagnostics.hardware_id(self._params[ControllerNodeParams].hardware_id,
+                                    self.get_namespace())))
 
 
 def main(args=None) -> int:

@@ -169,12 +169,15 @@ def test_tuner_parameter_rows_match_the_schema():
     rows = table_rows(region((DOCS / 'ga_tuner.md').read_text(encoding='utf-8'),
                              'ga_tuner parameters'))
     assert [code(r['parameter']) for r in rows] == list(settings.PARAMETERS)
-    for row, (name, (default, unit, doc)) in zip(rows, settings.PARAMETERS.items()):
+    for row, (name, param) in zip(rows, settings.PARAMETERS.items()):
+        default = param.default
         kind = type(default[0]) if isinstance(default, list) else type(default)
         assert row['type'] == ROS_TYPES[kind] + ('[]' if isinstance(default, list) else '')
-        assert row['unit'] == (unit or '-'), name
+        assert row['unit'] == (param.unit or '-'), name
         assert same_value(read_default(row['default']), default), name
-        assert row['description'] == doc, name
+        assert row['rule'] == param.rule and param.rule, name
+        assert row['set'] == ('start-up' if param.read_only else 'idle'), name
+        assert row['description'] == param.doc, name
 
 
 def test_the_generator_renders_every_kind_of_field():

@@ -109,10 +109,10 @@ def _settle(rig):
              'the velocity settling within 2 % of the setpoint', 60.0)
 
 
-def _status(probe, name):
-    """Return the latest diagnostics status of node ``name`` as a dict (or None)."""
+def _status(probe, name, hardware_id='/'):
+    """Return the latest diagnostics status ``name`` of rig ``hardware_id`` as a dict."""
     for status in reversed(probe.diag):
-        if status.name == name:
+        if status.name == name and status.hardware_id == hardware_id:
             values = {kv.key: kv.value for kv in status.values}
             return values | {'_message': status.message, '_level': status.level}
     return None
@@ -163,9 +163,10 @@ def test_ticks_and_stamps(rig):
     # The simulator's own count: ticks go on, and simulated time is tick / rate_hz.  (How
     # many per wall second is bench/bench_hil.py's figure.)
     n = len(rig.diag)
-    rig.wait(lambda: sum(s.name == '/motor_sim' for s in rig.diag[n:]) >= 2,
+    sim = ('motor_sim: drive', '/')  # status name, hardware_id (the namespace by default)
+    rig.wait(lambda: sum((s.name, s.hardware_id) == sim for s in rig.diag[n:]) >= 2,
              'two simulator diagnostics')
-    first, last = [s for s in rig.diag[n:] if s.name == '/motor_sim'][:2]
+    first, last = [s for s in rig.diag[n:] if (s.name, s.hardware_id) == sim][:2]
     assert int(_value(last, 'tick')) > int(_value(first, 'tick')) > 0
     for status in (first, last):
         assert float(_value(status, 'sim_time')) == pytest.approx(
@@ -180,7 +181,7 @@ def test_closed_loop_step_settles(rig):
             rig.recording(Float64, 'motor/voltage_command', recorder_qos(latched=False)) as cmd:
         rig.wait(lambda: len(cmd) >= 200, '200 commands')
         assert len(cmd) <= len(current) + 5
-    rig.wait(lambda: (_status(rig, '/pid_controller') or {}).get('_message') == 'running',
+    rig.wait(lambda: (_status(rig, 'pid_controller: loop') or {}).get('_message') == 'running',
              'the controller reporting running on /diagnostics')
 
 
@@ -199,7 +200,7 @@ def test_atomic_gain_change_keeps_integrator(rig):
     steps = [abs(b - a) for a, b in zip(window, window[1:])]
     # Settled: e ~ 0 and the integral term is kept, so the command does not jump.
     assert max(steps) < 0.05, max(steps)
-    rig.wait(lambda: (_status(rig, '/pid_controller') or {}).get('kp') == '8.0',
+    rig.wait(lambda: (_status(rig, 'pid_controller: loop') or {}).get('kp') == '8.0',
              'the new kp on /diagnostics')
 
 
@@ -279,15 +280,15 @@ def test_nan_inputs_ignored_and_counted(rig):
     rig.wait(lambda: load.get_subscription_count() > 0 and command.get_subscription_count() > 0,
              'the simulator subscribing')
     # The counters are the process's (a reset does not clear them): count from their values now.
-    rig.wait(lambda: _status(rig, '/motor_sim') is not None, 'a simulator status')
-    start = _status(rig, '/motor_sim')
+    rig.wait(lambda: _status(rig, 'motor_sim: drive') is not None, 'a simulator status')
+    start = _status(rig, 'motor_sim: drive')
     loads, commands = int(start['invalid_load_torques']), int(start['invalid_voltage_commands'])
     load.publish(Float64(data=float('nan')))
 
     def counted():
         # The simulator keeps the latest command only (depth 1): the controller's next command
         # may overwrite ours before it is read, so send it until it has been counted.
-        s = _status(rig, '/motor_sim')
+        s = _status(rig, 'motor_sim: drive')
         if int(s['invalid_voltage_commands']) == commands:
             command.publish(Float64(data=float('inf')))
             return False
@@ -296,9 +297,9 @@ def test_nan_inputs_ignored_and_counted(rig):
     try:
         rig.wait(counted, 'the simulator counting the invalid inputs')
     except AssertionError as exc:
-        raise AssertionError(f'{exc}: {_status(rig, "/motor_sim")}') from None
+        raise AssertionError(f'{exc}: {_status(rig, "motor_sim: drive")}') from None
     assert all(math.isfinite(w) for w in rig.velocity[-50:])
-    assert math.isfinite(float(_status(rig, '/motor_sim')['load_torque']))
+    assert math.isfinite(float(_status(rig, 'motor_sim: drive')['load_torque']))
 
 
 def test_resets(rig):

@@ -29,7 +29,7 @@ def nodes(ros_env):
     sim = NodeProcess('motor_sim', ros_env, ['-r', '__ns:=/wd_sim', '-p', 'watchdog_timeout:=0.5'])
     ctrl = NodeProcess('pid_controller', ros_env,
                        ['-r', '__ns:=/wd_ctrl', '-p', 'diagnostics_period:=0.1',
-                        '-p', 'watchdog_timeout:=1.0'])
+                        '-p', 'watchdog_timeout:=1.0', '-p', 'hardware_id:=bench_a'])
     probe = Probe('probe_watchdog')
     try:
         probe.sim, probe.ctrl = sim, ctrl
@@ -42,9 +42,9 @@ def nodes(ros_env):
             p.close()
 
 
-def _latest(probe, name):
+def _latest(probe, name, hardware_id):
     for status in reversed(probe.diag):
-        if status.name == name:
+        if status.name == name and status.hardware_id == hardware_id:
             return {kv.key: kv.value for kv in status.values}
     return {}
 
@@ -55,7 +55,9 @@ def test_simulator_watchdog(nodes):
     command = nodes.node.create_publisher(Float64, '/wd_sim/motor/voltage_command', COMMAND_QOS)
     # No controller: 0 V, said once in the log and on /diagnostics.
     sim.wait_output(DISABLED)
-    nodes.wait(lambda: _latest(nodes, '/wd_sim/motor_sim').get('drive_enabled') == 'False',
+    # hardware_id: the namespace by default (the controller's is given: bench_a).
+    nodes.wait(lambda: _latest(nodes, 'motor_sim: drive', '/wd_sim').get('drive_enabled') ==
+               'False',
                'drive_enabled False on /diagnostics', START_TIMEOUT, alive=sim)
     nodes.wait(lambda: command.get_subscription_count() > 0, 'the simulator subscribing')
     assert sim.count(DISABLED) == 1
@@ -95,12 +97,12 @@ def test_controller_watchdog(nodes):
     # Measurements stop: 0 V once, integrators held.
     ctrl.wait_output(STARVED)
     nodes.wait(lambda: len(commands) == 21 and commands[-1] == 0.0, 'the 0 V command')
-    nodes.wait(lambda: _latest(nodes, '/wd_ctrl/pid_controller').get('starved') == 'True',
+    nodes.wait(lambda: _latest(nodes, 'pid_controller: loop', 'bench_a').get('starved') == 'True',
                'starved on /diagnostics')
-    held = _latest(nodes, '/wd_ctrl/pid_controller')['velocity_integral']
+    held = _latest(nodes, 'pid_controller: loop', 'bench_a')['velocity_integral']
     n_diag = len(nodes.diag)
     nodes.wait(lambda: len(nodes.diag) >= n_diag + 3, 'three more diagnostics')
-    assert _latest(nodes, '/wd_ctrl/pid_controller')['velocity_integral'] == held
+    assert _latest(nodes, 'pid_controller: loop', 'bench_a')['velocity_integral'] == held
     assert ctrl.count(STARVED) == 1 and len(commands) == 21
     # Measurements resume: control resumes by itself from the held integrators.
     tick()

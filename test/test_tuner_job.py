@@ -14,7 +14,7 @@ from pngs import assert_png, RESPONSE, WIDE
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
-from dcmotor_ros.hil.errors import Interrupted
+from dcmotor_ros.hil.errors import Cancelled, Interrupted
 from dcmotor_ros.hil.tuning import TuningJob, top_k
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -99,6 +99,38 @@ def test_interrupted_model_run_resumes_to_the_same_result(tmp_path):
     assert resumed['evaluations'] == full['evaluations']
     assert resumed['bags'] == [str(tmp_path / 'b' / 'out' / 'bag'),
                                str(tmp_path / 'b' / 'out' / 'bag_2')]
+
+
+def test_cancelled_model_run_outputs_what_was_done(tmp_path):
+    full = TuningJob(_settings(tmp_path / 'a')).run()
+    cancel = threading.Event()
+    entries = []
+
+    def after_two(entry):
+        entries.append(entry)
+        if entry['generation'] >= 1:
+            cancel.set()
+
+    s = _settings(tmp_path / 'b')
+    doc = TuningJob(s, progress=after_two, cancel=cancel).run()
+    out = tmp_path / 'b' / 'out'
+    assert doc['stop_reason'] == 'cancelled' and doc['evaluations'] == 16 < full['evaluations']
+    assert doc['cost'] == entries[-1]['best'] >= full['cost']
+    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'checkpoint.json'):
+        assert (out / name).is_file(), name
+    assert len(bag.read_evaluations(out / 'bag')) == 16
+    # The checkpoint is the last complete generation's: resuming finishes the full run.
+    resumed = TuningJob(dataclasses.replace(s, resume=s.checkpoint)).run()
+    assert resumed['gains'] == full['gains'] and resumed['cost'] == full['cost']
+
+
+def test_a_run_cancelled_before_its_first_generation_has_no_result(tmp_path):
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(Cancelled, match='before the first generation'):
+        TuningJob(_settings(tmp_path), cancel=cancel).run()
+    assert bag.read_evaluations(tmp_path / 'out' / 'bag') == []  # closed and readable
+    assert not (tmp_path / 'out' / 'results.json').exists()
 
 
 def test_resume_of_another_run_is_refused(tmp_path):

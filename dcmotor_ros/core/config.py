@@ -202,6 +202,8 @@ class SimNodeParams:
     velocity_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
                                    'published tacho velocity', 'rad/s', ge=0.0)
     noise_seed: int = _p(0, 'Seed of the tacho noise generator')
+    hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
+                          'node namespace')
 
 
 def _current_pi_defaults(bandwidth: float = 200.0) -> tuple[float, float]:
@@ -278,6 +280,8 @@ class ControllerNodeParams:
                                  's', ge=0.0)
     diagnostics_period: float = _p(1.0, 'Period of the state published on /diagnostics', 's',
                                    gt=0.0)
+    hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
+                          'node namespace')
 
 
 def from_mapping(cls: type, values: Mapping[str, Any], source: str = '') -> Any:

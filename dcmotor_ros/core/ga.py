@@ -215,6 +215,7 @@ _STOP_TEXT = {
     'time_limit': 'reached the wall-time limit',
     'converged': 'the polish converged (every step below its tolerance)',
     'callback': 'stopped by the caller',
+    'cancelled': 'cancelled: the result of the generations done',
 }
 
 

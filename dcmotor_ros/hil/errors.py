@@ -4,7 +4,11 @@
 
 from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
-__all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController', 'Diverged']
+__all__ = ['Interrupted', 'Cancelled', 'RigFault', 'RigMissing', 'NotAController', 'Diverged']
+
+
+class Cancelled(DcMotorError, RuntimeError):
+    """A run was cancelled (``~/cancel``): the evaluations in flight finished, no new one began."""
 
 
 class RigFault(DcMotorError, RuntimeError):

@@ -25,6 +25,7 @@ from dcmotor_ros.ros.client import STOP_CHECK
 
 from .bag import BagWriter
 from .records import Evaluation, Recording
+from .errors import Cancelled
 from .runner import Interrupted, RigFault, RigMissing, RigRunner
 
 __all__ = ['RigPool']
@@ -44,12 +45,16 @@ class RigPool:
         Set to abort (the evaluation in flight is dropped, nothing half-written).
     log : callable
         ``log(text)`` for retries and rigs coming and going.
+    cancel : threading.Event, optional
+        Set to end the population after the evaluations in flight (no new one starts).
 
     """
 
     def __init__(self, runners: Sequence[RigRunner], max_retries: int,
-                 stop: threading.Event, log: Callable[[str], None] = print) -> None:
+                 stop: threading.Event, log: Callable[[str], None] = print,
+                 cancel: threading.Event | None = None) -> None:
         self.runners = list(runners)
+        self.cancel = cancel or threading.Event()
         self.max_retries = max_retries
         self.stop = stop
         self.log = log
@@ -70,6 +75,8 @@ class RigPool:
         ------
         Interrupted
             When ``stop`` is set.
+        Cancelled
+            When ``cancel`` was set before every row was scored (those done are in the bag).
         RigMissing
             When every rig is gone for longer than its wait timeout.
 
@@ -99,7 +106,7 @@ class RigPool:
                     # serves to notice ``stop``.
                     while not todo and in_flight[0] and not self.stop.is_set():
                         lock.wait(STOP_CHECK)
-                    if self.stop.is_set() or not todo:
+                    if self.stop.is_set() or self.cancel.is_set() or not todo:
                         return
                     item = todo.popleft()
                     in_flight[0] += 1
@@ -142,6 +149,9 @@ class RigPool:
             raise errors[0]
         if self.stop.is_set():
             raise Interrupted('stopped')
+        if self.cancel.is_set() and any(r is None for r in results):
+            raise Cancelled(f'cancelled after {sum(r is not None for r in results)} of '
+                            f'{len(results)} evaluations of generation {generation}')
         if any(r is None for r in results):
             gone = [rig for rig, ok in alive.items() if not ok]
             raise RigMissing(f'no rig left to evaluate on ({", ".join(gone)} gone)', gone)

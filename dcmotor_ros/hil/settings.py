@@ -3,17 +3,20 @@
 """
 The ``ga_tuner`` node's parameters: names, defaults, units, rules, in one table.
 
-The node declares its ROS parameters from :data:`PARAMETERS` (with a ParameterDescriptor each),
-``config/ga_tuner.yaml`` and the README's table are written from it, and
-:func:`from_mapping` turns a mapping of them into a validated, frozen :class:`TunerSettings`.
+The node declares its ROS parameters from :data:`PARAMETERS` through :data:`SCHEMA` and
+:class:`~dcmotor_ros.ros.params.ParameterBinding` (a ParameterDescriptor each, with the unit,
+the rule and the read-only flag), ``config/ga_tuner.yaml`` and the table of docs/ga_tuner.md
+are written from it, and :func:`from_mapping` turns a mapping of them into a validated, frozen
+:class:`TunerSettings`.
 """
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 import os
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
@@ -22,48 +25,86 @@ from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
-__all__ = ['PARAMETERS', 'MODES', 'TunerSettings', 'from_mapping', 'rig_node', 'rig_topic',
-           'params_yaml']
+__all__ = ['Param', 'PARAMETERS', 'SCHEMA', 'TunerSchema', 'MODES', 'TunerSettings',
+           'from_mapping', 'rig_node', 'rig_topic', 'params_yaml']
 
 MODES = ('model', 'hil', 'hybrid')
 STORAGES = ('mcap', 'sqlite3')
 
-#: name -> (default, unit, description).  Types follow the defaults (ROS parameter types).
-PARAMETERS: dict[str, tuple[Any, str, str]] = {
-    'fitness': ('itae', '', 'Objective: a metric (' + ', '.join(metric_names()) + ') or a '
-                'weighted sum such as itae+10*overshoot, on the tacho-measured velocity'),
-    'profile': ('default', '', "GA profile: 'default' (tournament, SBX, polynomial mutation, "
-                "polish) or 'matlab' (MATLAB ga as the paper ran it)"),
-    'population_size': (20, '', 'Individuals per generation'),
-    'max_generations': (10, '', 'Maximum generations (default profile: the budget is '
-                        'population_size x max_generations evaluations)'),
-    'stall_generations': (50, '', 'Stall window: when the best cost changed by <= 1e-6 '
-                          '(relative, averaged) over this many generations, the matlab profile '
-                          'stops and the default profile starts its polish'),
-    'seed': (0, '', 'Seed of the GA random generator'),
-    'bounds.kp': ([*PAPER_BOUNDS['kp']], 'V/V', 'Range [low, high] of kp'),
-    'bounds.ki': ([*PAPER_BOUNDS['ki']], '1/s', 'Range [low, high] of ki'),
-    'bounds.kd': ([*PAPER_BOUNDS['kd']], 's', 'Range [low, high] of kd'),
-    'bounds.wd': ([*PAPER_BOUNDS['wd']], 'rad/s', 'Range [low, high] of wd (> 0)'),
-    'setpoint': (DEFAULT_SETPOINT, 'rad/s', 'Velocity setpoint step of every evaluation'),
-    'horizon': (2.0, 's', 'Recorded (simulated) time of every evaluation'),
-    'mode': ('hil', '', "'model': GA on the in-process batch model; 'hil': every individual "
-             "scored on the live loop; 'hybrid': GA on the model, the final top k re-scored on "
-             'the live loop, best HIL score wins'),
-    'hybrid_top_k': (3, '', 'Hybrid mode: distinct best individuals re-scored on the live loop'),
-    'controller': ('/pid_controller', '', 'Controller node, inside each rig namespace'),
-    'simulator': ('/motor_sim', '', 'Simulator node, inside each rig namespace'),
-    'rigs': (['/'], '', 'Rig namespaces (a motor_sim + pid_controller pair each); '
-             'individuals are evaluated concurrently, one per rig'),
-    'bag_path': ('', '', "rosbag2 directory to create (default: '<output_dir>/bag')"),
-    'storage': ('mcap', '', "Bag storage: 'mcap' (Jazzy's default) or 'sqlite3'"),
-    'output_dir': ('ga_tuner_results', '', 'Directory of results.json, pid_controller.yaml, '
-                   'report.md, PNGs, the checkpoint and the bag'),
-    'apply_best': (False, '', 'At the end, set the best gains on every rig\'s controller'),
-    'resume': ('', '', 'Checkpoint to continue (its settings are used)'),
-    'max_retries': (3, '', 'Retries of an evaluation whose recording has gaps or whose rig '
-                    'died, before it is marked failed (penalized)'),
-    'wait_timeout': (30.0, 's', 'Give up when a rig\'s nodes are missing for this long'),
+
+class Param(NamedTuple):
+    """One ga_tuner parameter: its default (the type follows it), unit, meaning and rule."""
+
+    default: Any
+    unit: str
+    doc: str
+    #: The rule in words (docs table, ParameterDescriptor.additional_constraints).
+    rule: str = ''
+    #: Only given at start-up (``--ros-args``); the others are writable while the node idles.
+    read_only: bool = False
+
+
+def _bounds(gene: str, unit: str) -> Param:
+    low = '0 < low' if gene == 'wd' else '0 <= low'
+    return Param([*PAPER_BOUNDS[gene]], unit, f'Range [low, high] of {gene}' +
+                 (' (> 0)' if gene == 'wd' else ''), f'[low, high], {low} < high')
+
+
+_INT = 'integer >= {}'.format
+
+#: name -> :class:`Param`: the schema the node declares its parameters from.
+PARAMETERS: dict[str, Param] = {
+    'fitness': Param('itae', '', 'Objective: a metric (' + ', '.join(metric_names()) + ') or a '
+                     'weighted sum such as itae+10*overshoot, on the tacho-measured velocity',
+                     'a metric or a weighted sum of metrics'),
+    'profile': Param('default', '', "GA profile: 'default' (tournament, SBX, polynomial "
+                     "mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)",
+                     'one of ' + ', '.join(ga.PROFILES)),
+    'population_size': Param(20, '', 'Individuals per generation', _INT(4)),
+    'max_generations': Param(10, '', 'Maximum generations (default profile: the budget is '
+                             'population_size x max_generations evaluations)', _INT(1)),
+    'stall_generations': Param(50, '', 'Stall window: when the best cost changed by <= 1e-6 '
+                               '(relative, averaged) over this many generations, the matlab '
+                               'profile stops and the default profile starts its polish',
+                               _INT(1)),
+    'seed': Param(0, '', 'Seed of the GA random generator', _INT(0)),
+    'bounds.kp': _bounds('kp', 'V/V'),
+    'bounds.ki': _bounds('ki', '1/s'),
+    'bounds.kd': _bounds('kd', 's'),
+    'bounds.wd': _bounds('wd', 'rad/s'),
+    'setpoint': Param(DEFAULT_SETPOINT, 'rad/s', 'Velocity setpoint step of every evaluation',
+                      'finite, non-zero'),
+    'horizon': Param(2.0, 's', 'Recorded (simulated) time of every evaluation', 'finite > 0'),
+    'mode': Param('hil', '', "'model': GA on the in-process batch model; 'hil': every "
+                  "individual scored on the live loop; 'hybrid': GA on the model, the final top "
+                  'k re-scored on the live loop, best HIL score wins',
+                  'one of ' + ', '.join(MODES)),
+    'hybrid_top_k': Param(3, '', 'Hybrid mode: distinct best individuals re-scored on the live '
+                          'loop', _INT(1)),
+    'controller': Param('/pid_controller', '', 'Controller node, inside each rig namespace',
+                        'a node name'),
+    'simulator': Param('/motor_sim', '', 'Simulator node, inside each rig namespace',
+                       'a node name'),
+    'rigs': Param(['/'], '', 'Rig namespaces (a motor_sim + pid_controller pair each); '
+                  'individuals are evaluated concurrently, one per rig',
+                  'distinct absolute namespaces'),
+    'bag_path': Param('', '', "rosbag2 directory to create (default: '<output_dir>/bag')",
+                      'any string'),
+    'storage': Param('mcap', '', "Bag storage: 'mcap' (Jazzy's default) or 'sqlite3'",
+                     'one of ' + ', '.join(STORAGES)),
+    'output_dir': Param('ga_tuner_results', '', 'Directory of results.json, '
+                        'pid_controller.yaml, report.md, PNGs, the checkpoint and the bag',
+                        'any string'),
+    'apply_best': Param(False, '', 'At the end, set the best gains on every rig\'s controller',
+                        'true or false'),
+    'resume': Param('', '', 'Checkpoint to continue (its settings are used)', 'any string'),
+    'max_retries': Param(3, '', 'Retries of an evaluation whose recording has gaps or whose '
+                         'rig died, before it is marked failed (penalized)', _INT(0)),
+    'wait_timeout': Param(30.0, 's', 'Give up when a rig\'s nodes are missing for this long',
+                          'finite > 0'),
+    'autostart': Param(True, '', 'true: run one tuning at start-up and exit when it ends; '
+                       'false: stay up idle, run a tuning on each ~/start call',
+                       'true or false', read_only=True),
 }
 
 
@@ -92,6 +133,7 @@ class TunerSettings:
     resume: str = ''
     max_retries: int = PARAMETERS['max_retries'][0]
     wait_timeout: float = PARAMETERS['wait_timeout'][0]
+    autostart: bool = True
 
     @property
     def bounds_dict(self) -> dict[str, tuple[float, float]]:
@@ -191,6 +233,60 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     return s
 
 
+def _param_value(name: str, value: Any) -> Any:
+    """
+    Return a parameter value as plain Python of its parameter's type.
+
+    rclpy gives arrays as ``array.array``; an integer stands for a float (``[0, 20]``).
+    """
+    default = PARAMETERS[name].default if name in PARAMETERS else None
+    if isinstance(value, (array.array, tuple)):
+        value = list(value)
+    whole = (lambda v: isinstance(v, int) and not isinstance(v, bool))
+    if isinstance(default, float) and whole(value):
+        return float(value)
+    if isinstance(default, list) and isinstance(default[0], float) and isinstance(value, list):
+        return [float(v) if whole(v) else v for v in value]
+    return value
+
+
+class TunerSchema:
+    """
+    The ga_tuner's parameters as a schema of :class:`~dcmotor_ros.ros.params.ParameterBinding`.
+
+    The same interface as the core's parameter dataclasses have through
+    :mod:`dcmotor_ros.core.config` (``field_specs``, ``check_value``, ``from_mapping``,
+    ``replace``): what a node needs to declare, describe, check and apply its parameters.
+    """
+
+    name = 'ga_tuner'
+
+    def specs(self) -> dict[str, dict[str, Any]]:
+        """Return ``name -> {'default', 'type', 'doc', 'unit', 'rule', 'read_only'}``."""
+        return {name: {'default': p.default, 'type': type(p.default), 'doc': p.doc,
+                       'unit': p.unit, 'rule': p.rule, 'read_only': p.read_only}
+                for name, p in PARAMETERS.items()}
+
+    def check(self, name: str, value: Any) -> Any:
+        """Check one value alone (the others at their defaults); return it as plain Python."""
+        value = _param_value(name, value)
+        from_mapping({name: value})
+        return value
+
+    def build(self, values: Mapping[str, Any], where: str = '') -> TunerSettings:
+        """Return the settings of parameter values (``where`` is unused: messages name keys)."""
+        return from_mapping({k: _param_value(k, v) for k, v in values.items()})
+
+    def replace(self, settings: TunerSettings, changes: Mapping[str, Any]) -> TunerSettings:
+        """Return ``settings`` with parameter values ``changes``, checked together."""
+        changed = {k: _param_value(k, v) for k, v in changes.items()}
+        return from_mapping({**settings.to_dict(), **changed})
+
+
+#: The schema the ga_tuner node binds its parameters with.
+SCHEMA = TunerSchema()
+
+
 def rig_node(rig: str, node: str) -> str:
     """Return the fully qualified name of ``node`` inside rig namespace ``rig``."""
     return rig.rstrip('/') + '/' + node.strip('/')
@@ -205,7 +301,7 @@ def params_yaml() -> str:
     """Render ``config/ga_tuner.yaml`` (every parameter with its default and description)."""
     lines = ['# ga_tuner parameters. Load with `ros2 run dcmotor_ros ga_tuner --ros-args '
              '--params-file config/ga_tuner.yaml`.', 'ga_tuner:', '  ros__parameters:']
-    for name, (default, unit, doc) in PARAMETERS.items():
+    for name, (default, unit, doc, *_) in PARAMETERS.items():
         unit = f' [{unit}]' if unit else ''
         indent = '    '
         if name.startswith('bounds.'):

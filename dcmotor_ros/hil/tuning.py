@@ -19,7 +19,10 @@ run's settings, plant and controller) and a progress entry is handed to the call
 the ``stop`` event (the node does on SIGINT/SIGTERM) aborts the generation in flight: the bag is
 closed with everything recorded so far, the checkpoint of the last complete generation stays,
 and ``resume`` continues from it to the result of an uninterrupted run (same seed, same
-evaluations).  Nothing here imports rclpy: the live scorer is passed in.
+evaluations).  Setting the ``cancel`` event (the node's ``~/cancel``) ends the run after the
+evaluations in flight instead: the GA stops (``stop_reason`` ``'cancelled'``), the checkpoint
+of the last complete generation stays, and the outputs are written for what was done.
+Nothing here imports rclpy: the live scorer is passed in.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
 
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
-from .errors import Interrupted
+from .errors import Cancelled, Interrupted
 from .records import Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'top_k', 'resumed_settings']
@@ -128,6 +131,9 @@ class TuningJob:
         ``progress(entry)`` once per generation (see :meth:`_progress_entry`).
     stop : threading.Event, optional
         Set to abort the run (raises :class:`Interrupted` from :meth:`run`).
+    cancel : threading.Event, optional
+        Set to end the run after the evaluations in flight, with the outputs of what was done
+        (the live scorer must watch the same event, see :class:`~.pool.RigPool`).
 
     """
 
@@ -136,8 +142,10 @@ class TuningJob:
                  controller: cfg.ControllerParams | None = None,
                  log: Callable[[str], None] | None = None,
                  progress: Callable[[dict], None] | None = None,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None,
+                 cancel: threading.Event | None = None) -> None:
         self.log = log or (lambda text: None)
+        self.cancel = cancel or threading.Event()
         self.progress = progress or (lambda entry: None)
         self.stop = stop or threading.Event()
         self.plant = plant or cfg.PlantParams()
@@ -262,6 +270,8 @@ class TuningJob:
         Interrupted
             When ``stop`` was set; the bag is closed and the checkpoint of the last complete
             generation kept.
+        Cancelled
+            When ``cancel`` was set before the first generation was scored (nothing to output).
 
         """
         s = self.settings
@@ -273,19 +283,34 @@ class TuningJob:
         try:
             while not run.done:
                 self._check_stop()
+                if self.cancel.is_set():
+                    run.stop('cancelled')
+                    break
                 generation = len(run.history)
                 X = run.ask()
-                if ga_scorer == 'live':
-                    costs, _ = self._score_live(X, generation)
-                else:
-                    costs = self._score_model(X, generation)
+                try:
+                    if ga_scorer == 'live':
+                        costs, _ = self._score_live(X, generation)
+                    else:
+                        costs = self._score_model(X, generation)
+                except Cancelled as exc:
+                    self.log(str(exc))
+                    run.stop('cancelled')
+                    break
                 entry = run.tell(costs)
                 run.save(s.checkpoint, self._meta())
                 info = self._progress_entry(run, entry)
                 self.log(self._line(info))
                 self.progress(info)
             result = run.result()
-            hybrid = self._hybrid(result) if s.mode == 'hybrid' else []
+            if not result.history:
+                raise Cancelled('cancelled before the first generation was scored: no result')
+            hybrid = []
+            if s.mode == 'hybrid' and result.stop_reason != 'cancelled':
+                try:
+                    hybrid = self._hybrid(result)
+                except Cancelled as exc:
+                    self.log(f'{exc}; the result is the model\'s')
             self._check_stop()
             self.bag.close()
             doc = self._finish(result, hybrid)

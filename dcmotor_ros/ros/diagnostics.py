@@ -1,11 +1,14 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-``diagnostic_msgs`` status of a node, built from plain values.
+``diagnostic_msgs`` status of a node, built from plain values, named as diagnostic_updater does.
 
-Both nodes publish a :class:`~diagnostic_msgs.msg.DiagnosticArray` on the absolute, standard
-``/diagnostics`` topic (what ``rqt_robot_monitor`` and the diagnostic aggregator read); the
-status ``name`` is the node's fully qualified name, so several rigs share the topic.
+Every node publishes a :class:`~diagnostic_msgs.msg.DiagnosticArray` on the absolute, standard
+``/diagnostics`` topic (what ``rqt_robot_monitor`` and the diagnostic aggregator read).  A
+status is named ``<node>: <task>`` (diagnostic_updater's convention: ``motor_sim: drive``,
+``pid_controller: loop``, ``ga_tuner: tuning``) and its ``hardware_id`` says which rig it is
+about: the node's ``hardware_id`` parameter, by default its namespace (``/rig0``), so several
+rigs share the topic and a monitor tells them apart.
 """
 
 from __future__ import annotations
@@ -14,10 +17,10 @@ from typing import Any, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ['TOPIC', 'HARDWARE_ID', 'status_array', 'OK', 'WARN', 'ERROR']
+__all__ = ['TOPIC', 'status', 'status_array', 'status_name', 'hardware_id', 'OK', 'WARN',
+           'ERROR']
 
 TOPIC = '/diagnostics'
-HARDWARE_ID = 'dcmotor_ros'
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
@@ -25,27 +28,46 @@ def _text(value: Any) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-def status_array(name: str, level: bytes, message: str, values: Mapping[str, Any],
-                 stamp: Any) -> DiagnosticArray:
+def status_name(node: str, task: str) -> str:
+    """Return the status name of ``task`` of node ``node`` (its name, not namespace)."""
+    return f'{node}: {task}'
+
+
+def hardware_id(given: str, namespace: str) -> str:
+    """Return the ``hardware_id`` parameter ``given``, or the node's namespace when empty."""
+    return given or namespace
+
+
+def status(name: str, level: bytes, message: str, values: Mapping[str, Any],
+           hardware: str) -> DiagnosticStatus:
     """
-    One-status DiagnosticArray.
+    One DiagnosticStatus.
 
     Parameters
     ----------
     name : str
-        Status name (the node's fully qualified name).
+        Status name (:func:`status_name`).
     level : bytes
         ``OK``, ``WARN`` or ``ERROR``.
     message : str
         One line for humans.
     values : mapping
         Key -> value; floats are written with ``repr`` so they read back exactly.
-    stamp : builtin_interfaces.msg.Time
-        Header stamp.
+    hardware : str
+        The ``hardware_id`` (:func:`hardware_id`).
 
     """
-    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=HARDWARE_ID,
-                              values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
-    msg = DiagnosticArray(status=[status])
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware,
+                            values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+
+
+def status_array(name: str, level: bytes, message: str, values: Mapping[str, Any],
+                 stamp: Any, hardware: str) -> DiagnosticArray:
+    """
+    One-status DiagnosticArray stamped ``stamp`` (builtin_interfaces/Time).
+
+    The other arguments are those of :func:`status`.
+    """
+    msg = DiagnosticArray(status=[status(name, level, message, values, hardware)])
     msg.header.stamp = stamp
     return msg

@@ -11,6 +11,10 @@ with ``SetParametersResult(successful=False, reason=...)`` naming the parameter 
 (the old values stay in force), and hands the node the new frozen dataclasses once per set:
 the changes of one ``set_parameters_atomically`` arrive together, never half.
 
+A node whose parameters are not one of the core's dataclasses (the ga_tuner, whose table is
+:data:`dcmotor_ros.hil.settings.PARAMETERS`) binds a *schema* instead: an object with the same
+four operations (:class:`Schema`); a dataclass is bound through :class:`FieldSchema`.
+
 Start-up values (``--ros-args --params-file`` or ``-p``) go through the same rules; an unknown
 key or a bad value raises :class:`~dcmotor_ros.core.errors.ConfigError` with one line naming
 the node and the key, which the node's ``main`` prints before it exits with code 2.
@@ -18,8 +22,9 @@ the node and the key, which the node's ``main`` prints before it exits with code
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, Protocol
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -28,25 +33,73 @@ from rclpy.parameter import Parameter
 from dcmotor_ros.core.config import ROS_KEYS, check_value, field_specs, from_mapping, replace, rule
 from dcmotor_ros.core.errors import ConfigError
 
-__all__ = ['ParameterBinding', 'ScreenedParameters', 'describe']
+__all__ = ['ParameterBinding', 'ScreenedParameters', 'Schema', 'FieldSchema', 'describe']
 
 _TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING,
           bool: Parameter.Type.BOOL}
+_ARRAYS = {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+           str: Parameter.Type.STRING_ARRAY, bool: Parameter.Type.BOOL_ARRAY}
+
+
+class Schema(Protocol):
+    """What :class:`ParameterBinding` needs of a node's parameters."""
+
+    def specs(self) -> Mapping[str, Mapping[str, Any]]:
+        """Return ``name -> spec`` (``default``, ``type``, ``doc``, ``unit`` and the rule)."""
+
+    def check(self, name: str, value: Any) -> Any:
+        """Return one value converted to its type; raise ConfigError naming the rule."""
+
+    def build(self, values: Mapping[str, Any], where: str) -> Any:
+        """Return the frozen object of a complete mapping of values."""
+
+    def replace(self, current: Any, changes: Mapping[str, Any]) -> Any:
+        """Return ``current`` with ``changes``, checked together."""
+
+
+class FieldSchema:
+    """A parameter dataclass of :mod:`dcmotor_ros.core.config` as a :class:`Schema`."""
+
+    def __init__(self, cls: type) -> None:
+        self.cls = cls
+
+    def specs(self) -> dict[str, dict[str, Any]]:
+        """Return the dataclass fields as specs (see core.config)."""
+        return field_specs(self.cls)
+
+    def check(self, name: str, value: Any) -> Any:
+        """Check one value (:func:`~dcmotor_ros.core.config.check_value`)."""
+        return check_value(self.cls, name, value)
+
+    def build(self, values: Mapping[str, Any], where: str) -> Any:
+        """Return the dataclass of ``values``."""
+        return from_mapping(self.cls, values, where)
+
+    def replace(self, current: Any, changes: Mapping[str, Any]) -> Any:
+        """Return ``current`` with ``changes``."""
+        return replace(current, **changes)
+
+
+def _ros_type(spec: Mapping[str, Any]) -> Parameter.Type:
+    if spec['type'] is list:
+        return _ARRAYS[type(spec['default'][0])]
+    return _TYPES[spec['type']]
 
 
 def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> ParameterDescriptor:
     """
-    Build the ParameterDescriptor of one dataclass field.
+    Build the ParameterDescriptor of one parameter from its spec.
 
     The description carries the unit in brackets; a lower bound (``gt``/``ge``, with ``le`` as
-    the upper one, else +inf) becomes a FloatingPointRange; strict bounds and choices are
-    stated in ``additional_constraints`` and enforced by :class:`ParameterBinding`.
+    the upper one, else +inf) becomes a FloatingPointRange; strict bounds and choices (or a
+    schema's ``rule`` in words) are stated in ``additional_constraints`` and enforced by
+    :class:`ParameterBinding`.
     """
     unit = f' [{spec["unit"]}]' if spec['unit'] else ''
-    desc = ParameterDescriptor(name=name, type=_TYPES[spec['type']].value,
+    desc = ParameterDescriptor(name=name, type=_ros_type(spec).value,
                                description=spec['doc'] + unit, read_only=read_only,
-                               additional_constraints=rule(spec))
-    if spec['type'] is float and (spec['gt'] is not None or spec['ge'] is not None):
+                               additional_constraints=spec.get('rule') or rule(spec))
+    if spec['type'] is float and (spec.get('gt') is not None or spec.get('ge') is not None):
         low = spec['gt'] if spec['gt'] is not None else spec['ge']
         high = spec['le'] if spec['le'] is not None else math.inf
         desc.floating_point_range = [FloatingPointRange(from_value=float(low),
@@ -69,13 +122,15 @@ class ParameterBinding:
     ----------
     node : rclpy.node.Node
         The node whose parameters these are.
-    classes : sequence of dataclass types
-        Parameter classes of :mod:`dcmotor_ros.core.config`; their field names must not clash.
+    classes : sequence of dataclass types or schemas
+        Parameter classes of :mod:`dcmotor_ros.core.config`, or :class:`Schema` objects; their
+        names must not clash.
     on_change : callable, optional
         ``on_change(changed)`` after every successful set, with ``changed`` a dict
         ``class -> new instance`` of the classes whose values changed (all of one set at once).
     read_only : iterable of str
-        Fields that can only be given at start-up.
+        Fields that can only be given at start-up (besides those whose spec says
+        ``read_only``).
 
     Raises
     ------
@@ -97,7 +152,10 @@ class ParameterBinding:
         self._node = node
         self._classes = tuple(classes)
         self._on_change = on_change
-        self._owner = {name: cls for cls in self._classes for name in field_specs(cls)}
+        self._schemas = {cls: FieldSchema(cls) if dataclasses.is_dataclass(cls) else cls
+                         for cls in self._classes}
+        self._specs = {cls: dict(sch.specs()) for cls, sch in self._schemas.items()}
+        self._owner = {name: cls for cls in self._classes for name in self._specs[cls]}
         self._pending: dict[type, Any] = {}
         where = node.get_fully_qualified_name()
         given = _overrides(node)
@@ -109,17 +167,21 @@ class ParameterBinding:
         ro = set(read_only)
         values: dict[type, dict[str, Any]] = {cls: {} for cls in self._classes}
         for name, cls in self._owner.items():
-            spec = field_specs(cls)[name]
+            spec = self._specs[cls][name]
             value = spec['default']
             if name in given:
                 try:
-                    value = check_value(cls, name, given[name].value)
+                    value = self._schemas[cls].check(name, given[name].value)
                 except ConfigError as exc:
                     raise ConfigError(f'{where}: {exc}') from None
-            node.declare_parameter(name, value, describe(name, spec, name in ro),
+            node.declare_parameter(name, value, describe(name, spec, name in ro or
+                                                         bool(spec.get('read_only'))),
                                    ignore_override=True)
             values[cls][name] = value
-        self._values = {cls: from_mapping(cls, v, where) for cls, v in values.items()}
+        try:
+            self._values = {cls: self._schemas[cls].build(v, where) for cls, v in values.items()}
+        except ConfigError as exc:
+            raise ConfigError(f'{where}: {exc}') from None
         node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
@@ -129,13 +191,16 @@ class ParameterBinding:
         return self._values[cls]
 
     def _coerce(self, params: list[Parameter]) -> list[Parameter]:
-        """Accept an integer for a float parameter (``ros2 param set node kp 10``)."""
+        """Accept integers for floats (``ros2 param set node kp 10``, ``[0, 20]`` for bounds)."""
         out = []
         for p in params:
             cls = self._owner.get(p.name)
-            if cls is not None and p.type_ == Parameter.Type.INTEGER and \
-                    field_specs(cls)[p.name]['type'] is float:
+            kind = _ros_type(self._specs[cls][p.name]) if cls is not None else None
+            if kind == Parameter.Type.DOUBLE and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif kind == Parameter.Type.DOUBLE_ARRAY and \
+                    p.type_ == Parameter.Type.INTEGER_ARRAY:
+                p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
             out.append(p)
         return out
 
@@ -154,7 +219,7 @@ class ParameterBinding:
                 if p.type_ == Parameter.Type.NOT_SET:
                     return f'rejected: {p.name}: cannot be undeclared (nothing changed)'
                 try:
-                    check_value(cls, p.name, p.value)
+                    self._schemas[cls].check(p.name, p.value)
                 except ConfigError as exc:
                     return f'rejected: {exc} (nothing changed)'
             elif not self._node.has_parameter(p.name):
@@ -169,8 +234,9 @@ class ParameterBinding:
             cls = self._owner.get(p.name)
             if cls is None:
                 continue
-            changes.setdefault(cls, {})[p.name] = check_value(cls, p.name, p.value)
-        return {cls: replace(self._values[cls], **c) for cls, c in changes.items()}
+            changes.setdefault(cls, {})[p.name] = self._schemas[cls].check(p.name, p.value)
+        return {cls: self._schemas[cls].replace(self._values[cls], c)
+                for cls, c in changes.items()}
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
         try:
