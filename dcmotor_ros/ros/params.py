@@ -64,7 +64,7 @@ class FieldSchema:
         self.cls = cls
 
     def specs(self) -> dict[str, dict[str, Any]]:
-        """Return the dataclass fields as specs (see core.config)."""
+        """Return the dataclass fields described, see core.config.field_specs."""
         return field_specs(self.cls)
 
     def check(self, name: str, value: Any) -> Any:
