@@ -49,6 +49,8 @@ from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
 
+__all__ = ['GaTuner', 'main', 'TASK']
+
 #: Seconds the job has to stop (restore the rigs, close the bag) when the node shuts down.
 SHUTDOWN_TIMEOUT = 30.0
 #: Seconds between two notices while the node waits for its job.

@@ -1,51 +1,91 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Launch the HIL loop: motor_sim and pid_controller with the package's config files.
+Launch the HIL system: N rigs (motor_sim + pid_controller) and, optionally, the ga_tuner.
 
-``ros2 launch dcmotor_ros hil.launch.py [namespace:=rig1] [lockstep:=true]``; without a full ROS
-install, ``dcmotor bringup [--lockstep] [--ns NS]`` does the same.  The nodes are described as
-:func:`dcmotor_ros.hil.supervisor.rig_commands` builds their command lines (the builder of
+``ros2 launch dcmotor_ros hil.launch.py [rigs:=N] [namespace:=NS] [lockstep:=true]
+[tuner:=true] [tuner_params:=FILE]``; without a full ROS install, ``dcmotor bringup`` (one rig)
+and ``dcmotor hil`` (rigs and tuner) do the same.
+
+The rigs' namespaces: with ``rigs:=1`` (the default) ``namespace`` itself (default: the root
+namespace); with ``rigs:=N`` ``/<namespace>0`` ... ``/<namespace>N-1`` (default prefix
+``rig``: ``/rig0``, ``/rig1``, as ``dcmotor hil`` names them).  Each rig's nodes are described
+as :func:`dcmotor_ros.hil.supervisor.rig_commands` builds their command lines (the builder of
 ``dcmotor bringup`` and ``dcmotor hil``): the rig's namespace, its ``/clock`` remapped into it,
-the simulator's ``mode`` and the controller's ``use_sim_time`` set from ``lockstep``.  Keep the
-two in step.
+the simulator's ``mode`` and the controller's ``use_sim_time`` set from ``lockstep``.  With
+``tuner:=true`` the ga_tuner starts with ``tuner_params`` (default: the package's
+``config/ga_tuner.yaml``) and ``rigs`` set to the rigs launched.  ``test/test_launch.py``
+checks every node, remap and parameter named here against the executables and the builder.
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition, UnlessCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch_ros.actions import Node
+
+PACKAGE = 'dcmotor_ros'
+
+
+def _true(text):
+    return text.strip().lower() in ('true', '1', 'yes')
+
+
+def rig_namespaces(count, namespace):
+    """Return the namespaces of ``count`` rigs (see the module docstring)."""
+    name = namespace.strip('/')
+    if count == 1:
+        return ['/' + name]
+    return [f'/{name or "rig"}{i}' for i in range(count)]
+
+
+def _nodes(context):
+    """Describe the nodes, once the launch arguments are known."""
+    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
+    arg = context.launch_configurations
+    count = int(arg['rigs'])
+    if count < 1:
+        raise ValueError(f'rigs: must be an integer >= 1, got {count}')
+    lockstep = _true(arg['lockstep'])
+    namespaces = rig_namespaces(count, arg['namespace'])
+    nodes = []
+    for ns in namespaces:
+        clock = [('/clock', f'{ns}/clock')] if ns != '/' else []
+        nodes += [
+            Node(package=PACKAGE, executable='motor_sim', name='motor_sim', namespace=ns,
+                 output='screen',
+                 parameters=[os.path.join(config, 'motor_sim.yaml'),
+                             {'mode': 'lockstep' if lockstep else 'realtime'}],
+                 remappings=clock),
+            Node(package=PACKAGE, executable='pid_controller', name='pid_controller',
+                 namespace=ns, output='screen',
+                 parameters=[os.path.join(config, 'pid_controller.yaml'),
+                             {'use_sim_time': lockstep}],
+                 remappings=clock),
+        ]
+    if _true(arg['tuner']):
+        params = arg['tuner_params'] or os.path.join(config, 'ga_tuner.yaml')
+        nodes.append(Node(package=PACKAGE, executable='ga_tuner', name='ga_tuner',
+                          output='screen', parameters=[params, {'rigs': namespaces}]))
+    return nodes
 
 
 def generate_launch_description():
-    """Describe the two nodes of one rig."""
-    config = os.path.join(get_package_share_directory('dcmotor_ros'), 'config')
-    namespace = LaunchConfiguration('namespace')
-    lockstep = LaunchConfiguration('lockstep')
-    clock = PythonExpression(["'/' + '", namespace, "'.strip('/') + '/clock' if '", namespace,
-                              "'.strip('/') else '/clock'"])
-    nodes = []
-    for condition, mode, sim_time in ((IfCondition(lockstep), 'lockstep', True),
-                                      (UnlessCondition(lockstep), 'realtime', False)):
-        nodes += [
-            Node(package='dcmotor_ros', executable='motor_sim', name='motor_sim',
-                 namespace=namespace, condition=condition, output='screen',
-                 parameters=[os.path.join(config, 'motor_sim.yaml'), {'mode': mode}],
-                 remappings=[('/clock', clock)]),
-            Node(package='dcmotor_ros', executable='pid_controller', name='pid_controller',
-                 namespace=namespace, condition=condition, output='screen',
-                 parameters=[os.path.join(config, 'pid_controller.yaml'),
-                             {'use_sim_time': sim_time}],
-                 remappings=[('/clock', clock)]),
-        ]
+    """Describe the rigs and the tuner."""
     return LaunchDescription([
+        DeclareLaunchArgument('rigs', default_value='1',
+                              description='number of rigs (motor_sim + pid_controller pairs)'),
         DeclareLaunchArgument('namespace', default_value='',
-                              description='namespace of the rig, e.g. rig1'),
+                              description='namespace of the one rig, or the prefix of the '
+                              'rigs (rig: /rig0, /rig1, ...)'),
         DeclareLaunchArgument('lockstep', default_value='false',
-                              description='simulator in lockstep, controller on simulated time'),
-        *nodes,
+                              description='simulators in lockstep, controllers on simulated '
+                              'time'),
+        DeclareLaunchArgument('tuner', default_value='false',
+                              description='start the ga_tuner on the rigs'),
+        DeclareLaunchArgument('tuner_params', default_value='',
+                              description='parameter file of the ga_tuner (default: the '
+                              "package's config/ga_tuner.yaml)"),
+        OpaqueFunction(function=_nodes),
     ])

@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rosutil import REPO
 
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.hil.supervisor import rig_commands
 
 pytestmark = pytest.mark.ros
 
@@ -53,9 +54,8 @@ class _Recorded:
 
 def _launch_stand_ins() -> dict[str, types.ModuleType]:
     """Modules named as launch's, with one recording class per name the launch file imports."""
-    names = {'launch': ['LaunchDescription'], 'launch.actions': ['DeclareLaunchArgument'],
-             'launch.conditions': ['IfCondition', 'UnlessCondition'],
-             'launch.substitutions': ['LaunchConfiguration', 'PythonExpression'],
+    names = {'launch': ['LaunchDescription'],
+             'launch.actions': ['DeclareLaunchArgument', 'OpaqueFunction'],
              'launch_ros': [], 'launch_ros.actions': ['Node']}
     modules = {}
     for module, classes in names.items():
@@ -139,40 +139,75 @@ def _built(cls: type, files: list[str], values: dict) -> dict:
         rclpy.try_shutdown()
 
 
+#: Launch arguments each check runs the file with: one rig and three, both clocks, with and
+#: without the tuner, a namespace of the one rig and a prefix of several.
+CASES = [
+    {'rigs': '1', 'lockstep': 'true', 'tuner': 'false', 'namespace': ''},
+    {'rigs': '1', 'lockstep': 'false', 'tuner': 'true', 'namespace': 'bench'},
+    {'rigs': '3', 'lockstep': 'true', 'tuner': 'true', 'namespace': ''},
+    {'rigs': '2', 'lockstep': 'false', 'tuner': 'false', 'namespace': 'cell'},
+]
+
+
+def _expected_namespaces(case: dict) -> list[str]:
+    """Return the rigs' namespaces the docs promise: ``dcmotor hil``'s ``/rig<i>`` by default."""
+    count, name = int(case['rigs']), case['namespace']
+    return ['/' + name] if count == 1 else [f'/{name or "rig"}{i}' for i in range(count)]
+
+
+def _from_argv(argv: list[str]) -> dict:
+    """Read namespace, remaps and ``-p`` values back from a rig_commands command line."""
+    ros = argv[argv.index('--ros-args') + 1:]
+    out = {'namespace': None, 'remappings': [], 'values': {}}
+    for flag, value in zip(ros[::2], ros[1::2]):
+        key, _, val = value.partition(':=')
+        if flag == '-r' and key == '__ns':
+            out['namespace'] = val
+        elif flag == '-r':
+            out['remappings'].append((key, val))
+        elif flag == '-p':
+            out['values'][key] = yaml.safe_load(val)
+    return out
+
+
+class _Context:
+    """A launch context stand-in: the launch configurations an OpaqueFunction reads."""
+
+    def __init__(self, configurations: dict) -> None:
+        self.launch_configurations = dict(configurations)
+
+
 def check_launch_file(path: str, monkeypatch) -> None:
     """Fail naming the first thing the launch file at ``path`` names that does not exist."""
     description = _describe(path, monkeypatch)
     entities = description.args[0]
     arguments = {e.args[0]: e.kwargs.get('default_value') for e in entities
                  if type(e).__name__ == 'DeclareLaunchArgument'}
-    nodes = [e for e in entities if type(e).__name__ == 'Node']
-    assert nodes, 'no Node in the launch description'
+    functions = [e for e in entities if type(e).__name__ == 'OpaqueFunction']
+    assert len(functions) == 1, 'one OpaqueFunction describes the nodes'
     scripts = _console_scripts()
+    builds: dict = {}
     seen_topics: dict[str, set] = {}
     remaps: list[tuple[str, str]] = []
-    for lockstep in ('true', 'false'):
-        running = []
+    for case in CASES:
+        assert set(case) <= set(arguments), f'undeclared arguments {set(case) - set(arguments)}'
+        nodes = functions[0].kwargs['function'](_Context({**arguments, **case}))
+        rigs = _expected_namespaces(case)
+        lockstep = case['lockstep'] == 'true'
         for node in nodes:
             kw = node.kwargs
-            condition = kw.get('condition')
-            if condition is not None:
-                config = condition.args[0]
-                assert config.args[0] in arguments, f'undeclared argument {config.args[0]!r}'
-                assert config.args[0] == 'lockstep', config.args[0]
-                wanted = type(condition).__name__ == 'IfCondition'
-                if wanted != (lockstep == 'true'):
-                    continue
-            running.append(kw['executable'])
             assert kw['package'] == _package_name(), f'package {kw["package"]!r}'
             assert kw['executable'] in scripts, \
                 f'executable {kw["executable"]!r} is none of setup.py\'s {sorted(scripts)}'
-            cls = _node_class(scripts[kw['executable']])
             files = [p for p in kw.get('parameters', []) if isinstance(p, str)]
             values = {k: v for p in kw.get('parameters', []) if isinstance(p, dict)
                       for k, v in p.items()}
             for p in files:
                 assert os.path.isfile(p), f'no parameter file {p}'
-            built = _built(cls, files, values)
+            key = (kw['executable'], tuple(files), repr(sorted(values.items())))
+            if key not in builds:
+                builds[key] = _built(_node_class(scripts[kw['executable']]), files, values)
+            built = builds[key]
             assert kw['name'] == built['name'], \
                 f'node name {kw["name"]!r}: the executable\'s node is {built["name"]!r}'
             for p in files:
@@ -183,11 +218,32 @@ def check_launch_file(path: str, monkeypatch) -> None:
             for name, value in values.items():
                 assert built['parameters'].get(name) == value, \
                     f'{built["name"]}: {name} = {built["parameters"].get(name)!r}, not {value!r}'
+            # A remap's source: a topic the node uses in one of the modes (checked below).
             seen_topics.setdefault(built['name'], set()).update(built['topics'])
             remaps += [(built['name'], src if src.startswith('/') else f'{NAMESPACE}/{src}')
                        for src, _ in kw.get('remappings', [])]
-        assert sorted(running) == ['motor_sim', 'pid_controller'], \
-            f'lockstep:={lockstep} runs {running}'
+            if kw['executable'] == 'ga_tuner':
+                assert values.get('rigs') == rigs, f'ga_tuner rigs {values.get("rigs")}, ' \
+                    f'not the rigs launched {rigs}'
+                continue
+            # The rig's nodes as the builder of dcmotor bringup and dcmotor hil has them.
+            ns = kw.get('namespace')
+            assert ns in rigs, f'{case}: namespace {ns!r} is none of {rigs}'
+            argv = dict(rig_commands(ns, lockstep))[kw['executable']]
+            mirror = _from_argv(argv)
+            assert ns == mirror['namespace'], (ns, mirror['namespace'])
+            assert list(kw.get('remappings', [])) == mirror['remappings'], \
+                f'{built["name"]} in {ns}: remappings {kw.get("remappings")}, rig_commands ' \
+                f'has {mirror["remappings"]}'
+            assert values == mirror['values'], \
+                f'{built["name"]} in {ns}: values {values}, rig_commands has {mirror["values"]}'
+        running = sorted(n.kwargs['executable'] for n in nodes)
+        want = sorted(['motor_sim', 'pid_controller'] * len(rigs) +
+                      (['ga_tuner'] if case['tuner'] == 'true' else []))
+        assert running == want, f'{case}: runs {running}, not {want}'
+        namespaces = sorted(n.kwargs.get('namespace') for n in nodes
+                            if n.kwargs['executable'] == 'motor_sim')
+        assert namespaces == sorted(rigs), f'{case}: rigs in {namespaces}, not {rigs}'
     for name, source in remaps:
         assert source in seen_topics[name], \
             f'{name}: remap of {source!r}, a topic it never uses ({sorted(seen_topics[name])})'
@@ -200,18 +256,27 @@ def test_launch_file_names_what_exists(monkeypatch):
 
 
 @pytest.mark.parametrize('old, new, match', [
-    ("{'mode': mode}", "{'mode': mode, 'inertial': 1.0}", 'inertial: unknown parameter'),
-    ("{'mode': mode}", "{'mode': 'turbo'}", 'mode.*one of'),
-    ("{'use_sim_time': sim_time}", "{'use_sim_time': sim_time, 'gain': 2.0}",
+    ("{'mode': 'lockstep' if lockstep else 'realtime'}",
+     "{'mode': 'lockstep' if lockstep else 'realtime', 'inertial': 1.0}",
+     'inertial: unknown parameter'),
+    ("{'mode': 'lockstep' if lockstep else 'realtime'}", "{'mode': 'turbo'}", 'mode.*one of'),
+    ("{'use_sim_time': lockstep}", "{'use_sim_time': lockstep, 'gain': 2.0}",
      'gain: unknown parameter'),
+    ("{'use_sim_time': lockstep}", "{'use_sim_time': True}", 'rig_commands has'),
     ("executable='pid_controller'", "executable='pid'", "executable 'pid' is none"),
     ("name='motor_sim'", "name='simulator'", "node name 'simulator'"),
-    ("package='dcmotor_ros', executable='motor_sim'", "package='dcmotor', executable='motor_sim'",
-     "package 'dcmotor'"),
+    ("PACKAGE = 'dcmotor_ros'", "PACKAGE = 'dcmotor'", "unknown package 'dcmotor'"),
     ("'motor_sim.yaml'", "'pid_controller.yaml'", 'sections'),
-    ("remappings=[('/clock', clock)]),\n            Node",
-     "remappings=[('/clk', clock)]),\n            Node", "remap of '/clk'"),
-    ('IfCondition(lockstep)', 'UnlessCondition(lockstep)', 'runs'),
+    ("[('/clock', f'{ns}/clock')]", "[('/clk', f'{ns}/clock')]",
+     "remap of '/clk'|rig_commands has"),
+    ("[('/clock', f'{ns}/clock')]", "[('/clock', '/clock')]", 'rig_commands has'),
+    ("{'rigs': namespaces}", "{'rigs': namespaces[:1]}", 'not the rigs launched'),
+    ("{'rigs': namespaces}", "{'rigs': namespaces, 'populaton_size': 4}",
+     'populaton_size: unknown parameter'),
+    ("'ga_tuner.yaml'", "'motor_sim.yaml'", 'unknown parameter|sections'),
+    ("executable='ga_tuner'", "executable='tuner'", "executable 'tuner' is none"),
+    ('{name or "rig"}{i}', '{name or "rig"}{i + 1}', "namespace '/rig3' is none of"),
+    ("if _true(arg['tuner']):", 'if True:', 'runs'),
 ])
 def test_a_wrong_launch_file_fails(tmp_path, monkeypatch, old, new, match):
     with open(LAUNCH, encoding='utf-8') as fh:
