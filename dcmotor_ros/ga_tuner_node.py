@@ -265,6 +265,8 @@ class GaTuner(ScreenedParameters, Node):
             values[key] = v
         if 'output_dir' in e:
             values['output_dir'] = e['output_dir']
+        # Six digits, as the log line and ``dcmotor hil``'s progress line show them.
+        values = {k: f'{v:.6g}' if isinstance(v, float) else v for k, v in values.items()}
         status = self._set_state(diagnostics.OK, message, values)
         try:
             self.progress_pub.publish(status)

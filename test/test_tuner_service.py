@@ -5,11 +5,13 @@ The ga_tuner as a ROS service: ``autostart: false``, ``~/start``, ``~/cancel``, 
 
 One node process, driven through its services and parameter services only, runs two tunings
 one after the other in model mode (fast, no rig needed): the first to its end, the second,
-reconfigured while idle, cancelled after its first generations.  Waits are on conditions with
-timeouts, never on bare sleeps.
+reconfigured while idle, cancelled after its first generations.  One small live check: a HIL
+run on a lockstep rig cancelled in its second generation ends after the evaluations in flight
+with the outputs of the first.  Waits are on conditions with timeouts, never on bare sleeps.
 """
 
 import json
+import signal
 import sys
 
 import pytest
@@ -18,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from dcmotor_ros.hil import bag
+from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.ros.client import NodeClient
 from dcmotor_ros.ros.qos import recorder_qos
 from rosutil import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
@@ -70,12 +73,16 @@ class Tuner:
         self.proc.close()
 
 
-@pytest.fixture
-def tuner(ros_env, tmp_path):
+def _tuner(ros_env, tmp_path, **params):
     path = tmp_path / 'ga_tuner.yaml'
     path.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
-        **IDLE, 'output_dir': str(tmp_path / 'first')}}}))
-    t = Tuner(ros_env, path)
+        **IDLE, 'output_dir': str(tmp_path / 'first'), **params}}}))
+    return Tuner(ros_env, path)
+
+
+@pytest.fixture
+def tuner(ros_env, tmp_path):
+    t = _tuner(ros_env, tmp_path)
     try:
         yield t
     finally:
@@ -145,3 +152,28 @@ def test_parameters_are_declared_from_the_schema(tuner):
     assert not result.successful and 'population_size: must be an integer >= 4' in result.reason
     assert tuner.params.set_parameters_atomically({'bounds.kp': [0, 30]}).successful
     assert tuner.params.get_parameters(['bounds.kp']) == {'bounds.kp': [0.0, 30.0]}
+
+
+def test_a_live_run_cancelled_mid_generation(ros_env, tmp_path):
+    rig = [NodeProcess(cmd, ros_env) for _, cmd in rig_commands('/sv0', lockstep=True)]
+    t = None
+    try:
+        t = _tuner(ros_env, tmp_path, mode='hil', rigs=['/sv0'], wait_timeout=60.0,
+                   max_generations=50)
+        assert t.call('start').success
+        t.probe.wait(lambda: t.latest().get('stage') == 'ga', 'the first generation', 180.0,
+                     alive=t.proc)
+        assert t.call('cancel').success
+        end = t.wait_idle_after(1)
+        assert end['exit_code'] == '0', end
+        doc = json.loads((tmp_path / 'first' / 'results.json').read_text())
+        # The first generation is the result; the second's evaluations done are in the bag.
+        assert doc['stop_reason'] == 'cancelled' and doc['evaluations'] == 4
+        assert doc['cost_source'] == 'hil'
+        assert 4 <= len(bag.read_evaluations(tmp_path / 'first' / 'bag')) < 8
+    finally:
+        if t is not None:
+            t.close()
+        for p in reversed(rig):
+            p.stop(signal.SIGTERM)
+            p.close()

@@ -274,8 +274,11 @@ class TunerSchema:
         return value
 
     def build(self, values: Mapping[str, Any], where: str = '') -> TunerSettings:
-        """Return the settings of parameter values (``where`` is unused: messages name keys)."""
-        return from_mapping({k: _param_value(k, v) for k, v in values.items()})
+        """Return the settings of parameter values; a ConfigError is prefixed ``where``."""
+        try:
+            return from_mapping({k: _param_value(k, v) for k, v in values.items()})
+        except ConfigError as exc:
+            raise ConfigError(f'{where}: {exc}' if where else str(exc)) from None
 
     def replace(self, settings: TunerSettings, changes: Mapping[str, Any]) -> TunerSettings:
         """Return ``settings`` with parameter values ``changes``, checked together."""

@@ -51,7 +51,7 @@ class Schema(Protocol):
         """Return one value converted to its type; raise ConfigError naming the rule."""
 
     def build(self, values: Mapping[str, Any], where: str) -> Any:
-        """Return the frozen object of a complete mapping of values."""
+        """Return the frozen object of a complete mapping; a ConfigError names ``where``."""
 
     def replace(self, current: Any, changes: Mapping[str, Any]) -> Any:
         """Return ``current`` with ``changes``, checked together."""
@@ -178,10 +178,7 @@ class ParameterBinding:
                                                          bool(spec.get('read_only'))),
                                    ignore_override=True)
             values[cls][name] = value
-        try:
-            self._values = {cls: self._schemas[cls].build(v, where) for cls, v in values.items()}
-        except ConfigError as exc:
-            raise ConfigError(f'{where}: {exc}') from None
+        self._values = {cls: self._schemas[cls].build(v, where) for cls, v in values.items()}
         node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
