@@ -153,6 +153,7 @@ class GaTuner(ScreenedParameters, Node):
         from dcmotor_ros.hil.tuning import TuningJob, resumed_settings
         self.result = None
         code, level, message = 1, diagnostics.ERROR, 'failed'
+        before = self._entities()
         try:
             if s.resume:  # the rigs must run the checkpoint's setpoint and horizon
                 s = resumed_settings(s)[0]
@@ -195,10 +196,21 @@ class GaTuner(ScreenedParameters, Node):
             if self.recorder_node is not None:
                 self.recorder_node.destroy_node()
                 self.recorder_node = None
+            self._destroy_entities_since(before)
             self.exit_code = code
             self._set_state(level, f'run {self.runs}: {message}; idle',
                             {'stage': 'idle', 'run': self.runs, 'exit_code': code})
             self.done.set()
+
+    def _entities(self) -> dict[str, set]:
+        return {'client': set(self.clients), 'publisher': set(self.publishers),
+                'subscription': set(self.subscriptions)}
+
+    def _destroy_entities_since(self, before: dict[str, set]) -> None:
+        """Destroy the clients, publishers and subscriptions a run's rig runners created."""
+        for kind, now in self._entities().items():
+            for entity in now - before[kind]:
+                getattr(self, f'destroy_{kind}')(entity)
 
     def _rigs(self, s: st.TunerSettings):
         from dcmotor_ros.core.objective import Objective

@@ -171,6 +171,10 @@ def test_a_live_run_cancelled_mid_generation(ros_env, tmp_path):
         assert doc['stop_reason'] == 'cancelled' and doc['evaluations'] == 4
         assert doc['cost_source'] == 'hil'
         assert 4 <= len(bag.read_evaluations(tmp_path / 'first' / 'bag')) < 8
+        # The run's clients of the rig are gone with it (a long-lived tuner does not pile
+        # them up): no one publishes the rig's setpoint any more.
+        t.probe.wait(lambda: t.probe.node.count_publishers('/sv0/setpoint') == 0,
+                     'the run\'s setpoint publisher destroyed', alive=t.proc)
     finally:
         if t is not None:
             t.close()
