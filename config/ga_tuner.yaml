@@ -71,3 +71,5 @@ ga_tuner:
     rest_settle_time: 0.05
     # Rest by control: give the attempt up (retried) when the loop is not at rest after this much simulation time [s]
     rest_timeout: 10.0
+    # true: run one tuning at start-up and exit when it ends; false: stay up idle, run a tuning on each ~/start call
+    autostart: true

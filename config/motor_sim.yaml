@@ -67,3 +67,5 @@ motor_sim:
     watchdog_timeout: 0.1
     # Offer ~/reset (state back to rest); false: no ~/reset, as a real rig cannot be put back at rest by a service
     reset_service: true
+    # hardware_id of the /diagnostics status (the rig); '': the node namespace
+    hardware_id: ''

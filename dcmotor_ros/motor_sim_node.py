@@ -329,8 +329,10 @@ class MotorSim(ScreenedParameters, Node):
                   'temperature': float(self._plant.temperature(self._x)[0]),
                   'full_scale_ticks': self._full_scale_ticks}
         self._pub_diag.publish(diagnostics.status_array(
-            self.get_fully_qualified_name(), level, message, values,
-            self.get_clock().now().to_msg()))
+            diagnostics.status_name(self.get_name(), 'drive'), level, message, values,
+            self.get_clock().now().to_msg(),
+            diagnostics.hardware_id(self._params[SimNodeParams].hardware_id,
+                                    self.get_namespace())))
 
 
 def main(args=None) -> int:

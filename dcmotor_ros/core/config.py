@@ -267,6 +267,8 @@ class SimNodeParams:
                                  's', ge=0.0)
     reset_service: bool = _p(True, 'Offer ~/reset (state back to rest); false: no ~/reset, as '
                              'a real rig cannot be put back at rest by a service')
+    hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
+                          'node namespace')
 
 
 def _current_pi_defaults(bandwidth: float = 200.0) -> tuple[float, float]:
@@ -343,6 +345,8 @@ class ControllerNodeParams:
                                  's', ge=0.0)
     diagnostics_period: float = _p(1.0, 'Period of the state published on /diagnostics', 's',
                                    gt=0.0)
+    hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
+                          'node namespace')
 
 
 def from_mapping(cls: type, values: Mapping[str, Any], source: str = '') -> Any:
