@@ -24,6 +24,16 @@ Watchdog (real time): no command for ``watchdog_timeout`` -> 0 V applied (drive 
 commands resume; said once in the log and on ``/diagnostics``.  In lockstep time stands still
 while a command is awaited, so no command is ever late; a wait longer than ``watchdog_timeout``
 of wall time is reported once.
+
+Commands per tick (``/diagnostics``): the commands read since the previous tick are counted at
+each tick; ``commands_per_tick_max`` is the largest count since the last status and
+``excess_commands`` adds up every command beyond the first of its tick: one controller answers
+each tick once, so an excess is a command of another publisher or one that came faster than one
+per tick (also a real-time catch-up, whose ticks run back to back).  rclpy does not say which
+publisher sent a sample, so the publishers are told apart by the graph: every publisher of
+``motor/voltage_command`` that is not the node ``pid_controller`` of the simulator's namespace is
+foreign (``foreign_command_publishers``); excess commands while one is matched make the status
+WARN.  Every command read is still applied, as the latest.
 """
 
 import math
@@ -87,6 +97,11 @@ class MotorSim(ScreenedParameters, Node):
         self._waiting_since = None
         self._wait_reported = False
         self._overruns = 0
+        self._commands = 0  # commands read since the previous tick
+        self._commands_total = self._excess = self._excess_reported = 0
+        self._commands_max = 0  # most commands in one tick since the last status
+        self._ticks_without_command = 0
+        self._watchdog_trips = 0
 
         self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS)
         self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS)
@@ -147,6 +162,7 @@ class MotorSim(ScreenedParameters, Node):
             return
         self._u[0] = msg.data
         self._last_command = time.monotonic()
+        self._commands += 1
         if self._stale:  # computed from the motion before the reset: not applied
             self._stale, self._u[0] = False, 0.0
             self._stale_dropped += 1
@@ -212,11 +228,21 @@ class MotorSim(ScreenedParameters, Node):
         """Advance the plant over one period with the command and load held: x_k -> x_k+1."""
         plant_step(self._plant, self._x, self._u, self._load, self._variant)
         self._k += 1
+        self._count_commands()
+
+    def _count_commands(self) -> None:
+        """Close the command count of the tick just advanced over."""
+        n, self._commands = self._commands, 0
+        self._commands_total += n
+        self._commands_max = max(self._commands_max, n)
+        self._excess += max(n - 1, 0)
+        self._ticks_without_command += n == 0
 
     # -- watchdog and diagnostics ---------------------------------------------------------
 
     def _set_drive(self, enabled: bool, why: str) -> None:
         self._drive_enabled = enabled
+        self._watchdog_trips += not enabled
         if enabled:
             self.get_logger().info(why)
         else:
@@ -237,10 +263,15 @@ class MotorSim(ScreenedParameters, Node):
         sim = self._params[SimNodeParams]
         waiting = self._lockstep and self._waiting_since is not None and \
             time.monotonic() - self._waiting_since > max(sim.watchdog_timeout, 0.05)
+        foreign = self._foreign_command_publishers()
+        flooded = foreign and self._excess > self._excess_reported
         if not self._drive_enabled:
             level, message = diagnostics.WARN, 'no voltage command: drive disabled (0 V)'
         elif waiting:
             level, message = diagnostics.WARN, f'lockstep: waiting for command of tick {self._k}'
+        elif flooded:
+            level, message = diagnostics.WARN, ('commands faster than one per tick; foreign '
+                                                'publishers: ' + ', '.join(foreign))
         else:
             level, message = diagnostics.OK, f'{sim.mode}: running'
         values = {'mode': sim.mode, 'tick': self._k, 'sim_time': self._k * self._period_ns / 1e9,
@@ -250,10 +281,24 @@ class MotorSim(ScreenedParameters, Node):
                   'velocity': float(self._x[0, _VEL]),
                   'invalid_voltage_commands': self._invalid['motor/voltage_command'],
                   'invalid_load_torques': self._invalid['motor/load_torque'],
-                  'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped}
+                  'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped,
+                  'commands_received': self._commands_total,
+                  'commands_per_tick_max': self._commands_max, 'excess_commands': self._excess,
+                  'ticks_without_command': self._ticks_without_command,
+                  'watchdog_trips': self._watchdog_trips,
+                  'foreign_command_publishers': ' '.join(foreign)}
+        self._commands_max, self._excess_reported = 0, self._excess
         self._pub_diag.publish(diagnostics.status_array(
             self.get_fully_qualified_name(), level, message, values,
             self.get_clock().now().to_msg()))
+
+    def _foreign_command_publishers(self) -> list[str]:
+        """Full names of the publishers of the command topic other than the rig's controller."""
+        own = self.get_namespace().rstrip('/') + '/pid_controller'
+        infos = self.get_publishers_info_by_topic(
+            self.resolve_topic_name('motor/voltage_command'))
+        names = (f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+        return sorted(name for name in names if name != own)
 
 
 def main(args=None) -> int:

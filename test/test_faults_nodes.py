@@ -1,0 +1,156 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+Fault injection into the live nodes: a flood of foreign commands (issue 11).
+
+Real processes, real DDS: a real-time ``motor_sim`` + ``pid_controller`` rig in its own
+namespace, settled on the setpoint, then three foreign publishers of ``motor/voltage_command``
+(each a small rclpy process, the flooder below) sending as fast as they can.  The simulator must
+count them and, once they are gone, the loop must be back to normal within 1 s.
+"""
+
+import re
+import sys
+import time
+
+import pytest
+from rosutil import NodeProcess, Probe, START_TIMEOUT
+
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float64
+
+from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
+from dcmotor_ros.ros import diagnostics
+from dcmotor_ros.ros.qos import COMMAND_QOS, recorder_qos
+
+pytestmark = pytest.mark.ros
+
+NS = '/flood'
+SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
+FLOODERS = 3
+FLOOD_SECONDS = 3.0
+#: The loop is back to normal this long after the flood ends (issue 11) ...
+RECOVERY = 1.0
+#: ... and stays so over a window longer than Fast DDS's 3 s heartbeat period, which paced the
+#: bursts of commands of the broken rig.
+WINDOW = 4.0
+
+# A foreign publisher with the writer QoS the command topic used to have (reliable, volatile,
+# keep last 5000): it prints when it starts and when it has sent its last command.
+FLOODER = '''
+import sys, time
+import rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+topic, seconds, name = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+rclpy.init()
+node = rclpy.create_node(name)
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+pub = node.create_publisher(Float64, topic, qos)
+deadline = time.monotonic() + 60.0
+while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    time.sleep(0.01)
+print('flooding', flush=True)
+msg, n, end = Float64(data=-5.0), 0, time.monotonic() + seconds
+while time.monotonic() < end:
+    pub.publish(msg)
+    n += 1
+print(f'sent {n}', flush=True)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+@pytest.fixture(scope='module')
+def rig(ros_env):
+    # Watchdogs that a loaded machine's scheduling pauses do not trip (as in
+    # test_nodes_realtime); the broken rig tripped the simulator's for seconds on end.
+    sim = NodeProcess('motor_sim', ros_env, ['-r', f'__ns:={NS}', '-p', 'watchdog_timeout:=1.0'])
+    ctrl = NodeProcess('pid_controller', ros_env, ['-r', f'__ns:={NS}',
+                                                   '-p', 'watchdog_timeout:=1.0'])
+    probe = Probe('probe_faults')
+    try:
+        probe.env, probe.sim, probe.ctrl = ros_env, sim, ctrl
+        probe.velocity = probe.record(Float64, f'{NS}/motor/velocity',
+                                      recorder_qos(depth=1, latched=False))
+        # (receipt time, status) of every /diagnostics status of this rig's nodes
+        probe.diag = probe.record(DiagnosticArray, '/diagnostics', recorder_qos(latched=False),
+                                  field=lambda m: (time.monotonic(), m.status[0]))
+        probe.setpoint = probe.node.create_publisher(Float64, f'{NS}/setpoint', COMMAND_QOS)
+        probe.wait(lambda: len(probe.velocity) > 0 and
+                   probe.setpoint.get_subscription_count() > 0,
+                   'the rig running and the controller subscribing', START_TIMEOUT, alive=sim)
+        probe.client(CTRL)  # barrier: the controller's services (and so the node) are up
+        yield probe
+    finally:
+        probe.close()
+        for p in (sim, ctrl):
+            p.close()
+
+
+def _statuses(probe, name):
+    """Return the statuses of node ``name`` so far, each as a dict of its values."""
+    return [{kv.key: kv.value for kv in s.values} | {'_level': s.level, '_message': s.message}
+            for _, s in probe.diag if s.name == name]
+
+
+def _settle(probe):
+    def settled():
+        tail = probe.velocity[-50:]
+        return len(tail) == 50 and all(abs(w - DEFAULT_SETPOINT) < 0.02 * DEFAULT_SETPOINT
+                                       for w in tail)
+
+    probe.setpoint.publish(Float64(data=DEFAULT_SETPOINT))
+    n = len(probe.velocity)
+    probe.wait(lambda: len(probe.velocity) > n + 50 and settled(),
+               'the velocity settling within 2 % of the setpoint', 60.0, alive=probe.sim)
+
+
+def test_command_flood_counted_and_recovered(rig):
+    _settle(rig)
+    before = _statuses(rig, SIM)[-1]
+    floods = [NodeProcess([sys.executable, '-c', FLOODER, f'{NS}/motor/voltage_command',
+                           str(FLOOD_SECONDS), f'flooder_{i}'], rig.env)
+              for i in range(FLOODERS)]
+    try:
+        for f in floods:
+            rig.wait(lambda: 'flooding' in f.output() or f.proc.poll() is not None,
+                     'a flooder matching the simulator', START_TIMEOUT)
+        # The flood ends when the flooders have gone (their publishers with them).
+        rig.wait(lambda: all(f.proc.poll() is not None for f in floods),
+                 'the flooders to finish', START_TIMEOUT + FLOOD_SECONDS)
+        end = time.monotonic()
+        for f in floods:
+            assert f.proc.returncode == 0 and re.search(r'sent [1-9]', f.output()), f.output()
+    finally:
+        for f in floods:
+            f.close()
+
+    # The simulator's clock is steady_time (CLOCK_MONOTONIC, the same clock as ours): wait for
+    # its statuses covering the recovery window.
+    rig.wait(lambda: float(_statuses(rig, SIM)[-1]['steady_time']) > end + RECOVERY + WINDOW,
+             'the simulator status after the recovery window', START_TIMEOUT, alive=rig.sim)
+    statuses = _statuses(rig, SIM)
+    during = [s for s in statuses if float(before['steady_time']) < float(s['steady_time']) <= end]
+    after = [s for s in statuses if float(s['steady_time']) >= end + RECOVERY]
+    assert during and len(after) >= 3
+
+    # During the flood: the foreign commands were counted and their publishers named.
+    assert int(after[0]['excess_commands']) > int(before['excess_commands'])
+    assert max(int(s['commands_per_tick_max']) for s in during) > 1
+    flooded = [s for s in during if 'flooder_' in s['foreign_command_publishers']]
+    assert flooded and any(s['_level'] == diagnostics.WARN and 'foreign' in s['_message']
+                           for s in flooded)
+
+    # From 1 s after the flood on: the drive enabled, the watchdog not tripping, no foreign
+    # publisher left, the controller's commands read and applied.
+    seen = [(s['steady_time'], s['drive_enabled'], s['watchdog_trips'], s['_message'])
+            for s in after]
+    assert all(s['drive_enabled'] == 'True' for s in after), seen
+    assert len({s['watchdog_trips'] for s in after}) == 1, seen
+    assert all(s['foreign_command_publishers'] == '' and s['_level'] == diagnostics.OK
+               for s in after), seen
+    assert int(after[-1]['commands_received']) > int(after[0]['commands_received'])
+    # ... and the loop back on the setpoint.
+    _settle(rig)
