@@ -55,8 +55,8 @@ from dcmotor_ros.core.config import PlantParams, SimNodeParams
 from dcmotor_ros.core.plant import DiscretePlant, N_STATES, plant_output, plant_step
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
-from dcmotor_ros.ros.qos import (CLOCK_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
-                                 MEASUREMENT_QOS)
+from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS,
+                                 SIM_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
 __all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD']
@@ -111,10 +111,11 @@ class MotorSim(ScreenedParameters, Node):
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
+        # Room for what arrives while a lost command is repaired (dcmotor_ros.ros.qos: floods).
         self.create_subscription(Float64, 'motor/voltage_command', self._on_command,
-                                 COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
-                                 COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._msg_velocity, self._msg_current = Float64(), Float64()

@@ -12,6 +12,7 @@ count them and, once they are gone, the loop must be back to normal within 1 s.
 import re
 import sys
 import time
+from xml.etree import ElementTree
 
 import pytest
 from rosutil import NodeProcess, Probe, START_TIMEOUT
@@ -21,9 +22,7 @@ from std_msgs.msg import Float64
 
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 from dcmotor_ros.ros import diagnostics
-from dcmotor_ros.ros.qos import COMMAND_QOS, recorder_qos
-
-pytestmark = pytest.mark.ros
+from dcmotor_ros.ros.qos import COMMAND_QOS, HEARTBEAT_PERIOD_MS, PROFILES_FILE, recorder_qos
 
 NS = '/flood'
 SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
@@ -107,8 +106,11 @@ def _settle(probe):
                'the velocity settling within 2 % of the setpoint', 60.0, alive=probe.sim)
 
 
+@pytest.mark.ros
 def test_command_flood_counted_and_recovered(rig):
     _settle(rig)
+    n = len(_statuses(rig, SIM))
+    rig.wait(lambda: len(_statuses(rig, SIM)) > n, 'a simulator status', alive=rig.sim)
     before = _statuses(rig, SIM)[-1]
     floods = [NodeProcess([sys.executable, '-c', FLOODER, f'{NS}/motor/voltage_command',
                            str(FLOOD_SECONDS), f'flooder_{i}'], rig.env)
@@ -154,3 +156,12 @@ def test_command_flood_counted_and_recovered(rig):
     assert int(after[-1]['commands_received']) > int(after[0]['commands_received'])
     # ... and the loop back on the setpoint.
     _settle(rig)
+
+
+def test_heartbeat_profile_matches_the_constant():
+    # One fact, two forms: the XML profile Fast DDS reads and the constant the docs quote.
+    root = ElementTree.parse(PROFILES_FILE).getroot()
+    period = root.find('.//{*}data_writer[@is_default_profile="true"]/{*}times/'
+                       '{*}heartbeatPeriod')
+    ms = int(period.find('{*}sec').text) * 1000 + int(period.find('{*}nanosec').text) / 1e6
+    assert ms == HEARTBEAT_PERIOD_MS

@@ -3,11 +3,10 @@
 """
 QoS profiles of the HIL topics, shared by both nodes and by any tool that listens.
 
-Every control-path topic is ``RELIABLE``: a lockstep tick must never be lost.  Measurement
-writers keep ``WRITER_DEPTH`` samples so a reader that falls behind (a recorder on a loaded
-machine) gets its gaps repaired; command writers keep one (``COMMAND_DEPTH``, see below); the
-nodes' own readers keep one sample (``KEEP_LAST`` 1), the latest, which is the only useful one
-in real time and the only one in flight in lockstep.
+Every control-path topic is ``RELIABLE``: a lockstep tick must never be lost.  Writers keep
+``WRITER_DEPTH`` samples so a reader that falls behind (a recorder on a loaded machine) gets
+its gaps repaired; the nodes' own readers keep one sample (``KEEP_LAST`` 1), the latest, which
+is the only useful one in real time and the only one in flight in lockstep.
 
 - Measurements (``motor/velocity``, ``motor/current``, ``motor/joint_states``) and ``/clock``
   are ``TRANSIENT_LOCAL``: an endpoint that matches late still receives the pending sample, so a
@@ -16,28 +15,42 @@ in real time and the only one in flight in lockstep.
 - Commands (``motor/voltage_command``, ``motor/load_torque``, ``setpoint``) are ``VOLATILE``:
   a stale command is never replayed into a new tick, and any reliable publisher matches.
 
-Why a command writer keeps one sample.  A reliable reader delivers each writer's samples in
-order: once one is lost (a receive queue overflowed, e.g. under a flood of foreign commands),
-the later ones wait until the writer repairs the hole.  A volatile Fast DDS writer that is not
-full announces what it holds only with its periodic heartbeat (every 3 s by default) and then
-re-sends the whole unacknowledged backlog at once, which overflows the queue again: with 5000
-samples kept, ``motor_sim`` saw the controller's commands in bursts every few seconds, for as long
-as watched, after a 5 s flood had ended (issue 11).  A writer that keeps one sample is always
-full, so every sample carries its heartbeat, and a lost sample is superseded by the next one
-instead of repaired: the reader takes the latest command at once.  In lockstep one command is in
-flight at a time, so nothing is lost by keeping one; a real-time recorder of the commands sees a
-hole when a sample is lost in transport, which makes its window unfit (the runner retries).
+Floods (issue 11).  A reliable reader delivers each writer's samples in order, so after a lost
+sample the later ones wait for the repair, and a Fast DDS reader whose history is full rejects
+what it cannot store: the writer must send it again.  With a one-sample reader, a flood of
+foreign commands made the simulator reject and lose the controller's commands; the controller's
+writer, which keeps ``WRITER_DEPTH`` samples, re-sent its backlog only when its periodic
+heartbeat (3 s by default) or a full history (5000 samples, 5 s) asked the reader what it
+missed, and each re-sent backlog overflowed the reader again: commands came through in bursts
+every few seconds, for as long as watched, after a 5 s flood.  Two changes break that circle:
+
+- the simulator's command readers keep ``SIM_COMMAND_DEPTH`` samples (``SIM_COMMAND_SUB_QOS``),
+  room for what arrives while a hole is repaired, so nothing is rejected; the node applies them
+  in order and the last one read before a tick is the one in force;
+- the node processes' writers send a heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS
+  profile ``fastdds_profiles.xml`` of this package, loaded by
+  :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless ``FASTRTPS_DEFAULT_PROFILES_FILE``
+  names another): a hole is repaired within a few ticks, in a small batch.
+
+Writers keep their depth, so recorders still get every command repaired.
 """
+
+import os
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ['WRITER_DEPTH', 'COMMAND_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS',
-           'COMMAND_QOS', 'COMMAND_SUB_QOS', 'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'recorder_qos']
+__all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
+           'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS', 'CLOCK_QOS',
+           'DIAGNOSTICS_QOS', 'HEARTBEAT_PERIOD_MS', 'PROFILES_FILE', 'recorder_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
-#: Samples a command writer keeps: the latest only (see the module docstring).
-COMMAND_DEPTH = 1
+#: Samples the simulator's command readers keep (see the module docstring).
+SIM_COMMAND_DEPTH = 100
+#: Heartbeat period of the node processes' reliable writers, ms (in ``PROFILES_FILE``).
+HEARTBEAT_PERIOD_MS = 50
+#: The Fast DDS XML profile that sets it.
+PROFILES_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
 
 
 def _profile(depth: int, latched: bool) -> QoSProfile:
@@ -49,8 +62,9 @@ def _profile(depth: int, latched: bool) -> QoSProfile:
 
 MEASUREMENT_QOS = _profile(WRITER_DEPTH, latched=True)
 MEASUREMENT_SUB_QOS = _profile(1, latched=True)
-COMMAND_QOS = _profile(COMMAND_DEPTH, latched=False)
+COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
+SIM_COMMAND_SUB_QOS = _profile(SIM_COMMAND_DEPTH, latched=False)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
 

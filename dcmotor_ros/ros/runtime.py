@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.ros.qos import PROFILES_FILE
 
 __all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin', 'configure_middleware',
            'init', 'run']
@@ -43,9 +44,13 @@ def configure_middleware() -> None:
     Set middleware defaults before ``rclpy.init`` (the environment still wins).
 
     Fast DDS publishes synchronously (the sample leaves in ``publish()``, not from a middleware
-    thread), which roughly halves the latency of the 1 kHz loop on a small machine.
+    thread), which roughly halves the latency of the 1 kHz loop on a small machine; its default
+    profiles come from this package's ``fastdds_profiles.xml`` (reliable writers heartbeat every
+    ``HEARTBEAT_PERIOD_MS``, so a lost sample is repaired within a few ticks: see
+    :mod:`dcmotor_ros.ros.qos`).
     """
     os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
+    os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', PROFILES_FILE)
 
 
 _STOP = threading.Event()
