@@ -10,11 +10,15 @@ EventsExecutor, ``single``: the SingleThreadedExecutor), nodes as separate proce
   tick-period jitter p50/p99/max, controller latency (publish of a measurement to publish of its
   command) p50/p99, CPU % of each node;
 - lockstep: simulated ticks per second, and the raw two-process rclpy ping-pong (Float64 echo,
-  same QoS and executor) as the physical limit; their ratio.
+  same QoS and executor) as the physical limit; their ratio;
+- with ``--cli-tries N``: ``dcmotor hil --gains <paper ITAE gains> --realtime --horizon 0.5``
+  run N times, the ITAE of each live recording against the model's, as |live - model| / model
+  (a quiet machine measured 0.02-0.49 %; a window cut one tick off moves it by 0.8 %).
 
-``python bench/bench_hil.py [--json] [--seconds S]``; ``--json`` prints ``rate_hz``,
-``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``, ``pingpong_per_s``,
-``lockstep_ratio`` of the better executor (and everything under ``executors``).
+``python bench/bench_hil.py [--json] [--seconds S] [--cli-tries N [--cli-only]]``;
+``--json`` prints ``rate_hz``, ``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``,
+``pingpong_per_s``, ``lockstep_ratio`` of the better executor (and everything under
+``executors``), and ``cli_realtime_itae_gaps`` with ``--cli-tries``.
 Goals: >= 995 Hz, p99 jitter <= 1 ms, lockstep >= 50 % of ping-pong (>= 3x real time).
 """
 
@@ -32,8 +36,6 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -41,6 +43,7 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
+from dcmotor_ros.ros.session import Session  # noqa: E402
 
 EXECUTORS = ('events', 'single')
 PERIOD_NS = 1_000_000
@@ -86,12 +89,9 @@ class _Probe:
     """Records (source timestamp, value) of topics; spins only inside :meth:`spin_for`."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = Node('bench_probe', context=self.context)
         # The probe takes message info (source timestamps): SingleThreadedExecutor.
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.session = Session('single')
+        self.node = self.session.add_node('bench_probe')
 
     def record(self, msg_type, topic: str, qos) -> list:
         out: list = []
@@ -104,18 +104,16 @@ class _Probe:
         while not predicate():
             if time.monotonic() > deadline:
                 return False
-            self.executor.spin_once(timeout_sec=0.05)
+            self.session.spin_once(0.05)
         return True
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.05)
+            self.session.spin_once(0.05)
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 def _nodes(executor: str, lockstep: bool) -> list:
@@ -146,22 +144,28 @@ def bench_realtime(executor: str, seconds: float) -> dict:
         _setpoint(probe)
         if not probe.spin_until(lambda: len(cmd) > 500, 60.0):
             raise RuntimeError('no commands from the controller')
-        n_vel, n_cmd = len(vel), len(cmd)
         cpu0 = [_cpu_seconds(p.pid) for p in procs]
-        t0 = time.monotonic()
+        # The window is a span of publication time (source timestamps: this machine's clock),
+        # not a count of messages received: on a loaded machine the probe drains one topic's
+        # backlog faster than the other's, and counts would pair different times.
+        start, t0 = time.time_ns(), time.monotonic()
         probe.spin_for(seconds)
         wall = time.monotonic() - t0
+        end = time.time_ns()
         cpu = [100.0 * (_cpu_seconds(p.pid) - c) / wall for p, c in zip(procs, cpu0)]
-        probe.spin_for(0.5)  # drain what was published inside the window
-        v = np.array([t for t, _ in vel[n_vel:]], dtype=np.int64)
-        c = np.array([t for t, _ in cmd[n_cmd:]], dtype=np.int64)
-        v = v[v <= v[0] + int(seconds * 1e9)]
+        # Drain what was published inside the window, however far behind the probe is.
+        if not probe.spin_until(lambda: vel[-1][0] > end and cmd[-1][0] > end, 120.0):
+            raise RuntimeError('the probe fell more than 120 s behind the loop (a loaded '
+                               'machine): no figures')
+        v = np.array([t for t, _ in vel], dtype=np.int64)
+        c = np.array([t for t, _ in cmd], dtype=np.int64)
+        v = v[(v >= start) & (v <= end)]
+        c = c[(c >= v[0]) & (c <= v[-1] + PERIOD_NS)]
         periods = np.diff(v)
         jitter = np.abs(periods - PERIOD_NS) / 1e6
         # Each command answers the latest measurement published before it.
         idx = np.searchsorted(v, c, side='right') - 1
-        ok = (idx >= 0) & (c <= v[-1] + PERIOD_NS)
-        latency = (c[ok] - v[idx[ok]]) / 1e6
+        latency = (c - v[idx]) / 1e6
         return {'rate_hz': (len(v) - 1) / ((v[-1] - v[0]) / 1e9),
                 'jitter_p50_ms': float(np.percentile(jitter, 50)),
                 'jitter_p99_ms': float(np.percentile(jitter, 99)),
@@ -263,11 +267,48 @@ def bench_pingpong(executor: str, seconds: float) -> dict:
         _stop([echo])
 
 
+def bench_cli_realtime(tries: int) -> list:
+    """``dcmotor hil --gains --realtime``: relative ITAE gap to the model, one per try."""
+    import tempfile
+
+    from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams
+    from dcmotor_ros.core.objective import Objective
+    from dcmotor_ros.core.simulate import Scenario, simulate
+
+    gains = PAPER_GAINS['itae']
+    model = simulate(PlantParams(), ControllerParams(), np.array([gains]), Scenario(horizon=0.5))
+    itae_model = float(Objective.parse('itae').score_response(model)[0])
+    main = 'import sys; from dcmotor_ros.cli import main; sys.exit(main())'
+    gaps = []
+    with tempfile.TemporaryDirectory(prefix='bench_hil_') as tmp:
+        for attempt in range(tries):
+            path = os.path.join(tmp, f'live{attempt}.json')
+            subprocess.run([sys.executable, '-c', main, 'hil', '--gains', *map(str, gains),
+                            '--realtime', '--horizon', '0.5', '--json', path, '--out',
+                            os.path.join(tmp, f'rt{attempt}')], env=_env('single'), cwd=REPO,
+                           capture_output=True, check=True, timeout=600)
+            with open(path, encoding='utf-8') as fh:
+                live = json.load(fh)
+            gaps.append(abs(live['metrics']['itae'] - itae_model) / itae_model)
+    return gaps
+
+
+def _print_gaps(gaps: list) -> None:
+    load = os.getloadavg()[0]
+    print('dcmotor hil --gains --realtime: ITAE gap to the model '
+          + ' '.join(f'{100 * g:.2f} %' for g in gaps)
+          + f' (min {100 * min(gaps):.2f} %; load average {load:.2f})')
+
+
 def main() -> int:
     """Run every measurement for every executor and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--seconds', type=float, default=5.0, help='window of each measure')
+    parser.add_argument('--cli-tries', type=int, default=0, metavar='N',
+                        help='also run dcmotor hil --gains --realtime N times (ITAE gap)')
+    parser.add_argument('--cli-only', action='store_true',
+                        help='only the --cli-tries runs, not the executor measurements')
     parser.add_argument('--role', choices=('echo', 'ping'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'echo':
@@ -278,6 +319,13 @@ def main() -> int:
         return 0
     _isolate()
     configure_middleware()
+    if args.cli_only:
+        gaps = bench_cli_realtime(max(args.cli_tries, 1))
+        if args.json:
+            print(json.dumps({'cli_realtime_itae_gaps': gaps}, indent=2))
+        else:
+            _print_gaps(gaps)
+        return 0
     results = {}
     for executor in EXECUTORS:
         r = bench_realtime(executor, args.seconds)
@@ -288,9 +336,11 @@ def main() -> int:
     best = max(EXECUTORS, key=lambda e: results[e]['lockstep_ticks_per_s'])
     keys = ('rate_hz', 'jitter_p99_ms', 'latency_p99_ms', 'lockstep_ticks_per_s',
             'pingpong_per_s', 'lockstep_ratio')
+    gaps = bench_cli_realtime(args.cli_tries) if args.cli_tries > 0 else None
     if args.json:
+        extra = {} if gaps is None else {'cli_realtime_itae_gaps': gaps}
         print(json.dumps({**{k: results[best][k] for k in keys}, 'executor': best,
-                          'executors': results}, indent=2))
+                          'executors': results, **extra}, indent=2))
         return 0
     load = os.getloadavg()
     print(f'bench_hil: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} '
@@ -307,6 +357,8 @@ def main() -> int:
               f'({r["lockstep_ticks_per_s"] / 1000:.2f}x real time, goal >= 3x)   ping-pong '
               f'{r["pingpong_per_s"]:.0f}/s   ratio {r["lockstep_ratio"]:.2f} (goal >= 0.5)')
     print(f'\nbetter executor (lockstep throughput): {best}')
+    if gaps is not None:
+        _print_gaps(gaps)
     return 0
 
 

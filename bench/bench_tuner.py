@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 import time
@@ -38,9 +37,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from dcmotor_ros.core.config import PlantParams  # noqa: E402
-from dcmotor_ros.core.objective import Objective, PAPER_BOUNDS, TuningProblem  # noqa: E402
+from dcmotor_ros.core.objective import Objective  # noqa: E402
+from dcmotor_ros.core.problem import PAPER_BOUNDS, TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
+from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 
 
 def population(n: int, seed: int = 0) -> np.ndarray:
@@ -63,36 +64,18 @@ def model_rate(horizon: float, seconds: float = 3.0) -> float:
 
 
 class Session:
-    """An rclpy context of this process in the benchmark's domain, spun in a thread."""
+    """An rclpy session of this process in the benchmark's domain, spun in a thread."""
 
     def __init__(self) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-        self.rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('bench_tuner', context=self.context)
-        self.rec = rclpy.create_node('bench_tuner_recorder', context=self.context,
-                                     start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        from dcmotor_ros.ros.session import Session as RosSession
+        self.session = RosSession('single')
+        self.node = self.session.add_node('bench_tuner')
+        self.rec = self.session.add_node('bench_tuner_recorder', spun=False,
+                                         start_parameter_services=False)
+        self.session.start()
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.rec.destroy_node()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
@@ -104,12 +87,11 @@ def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
     objective = Objective.parse('itae')
     scenario = Scenario(horizon=horizon)
     names = [f'/{tag}{i}' for i in range(rigs)]
-    procs = []
+    system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     runners = []
     try:
         for ns in names:
-            for name, argv in pr.rig_commands(ns, lockstep):
-                procs.append(pr.Proc(name, argv, env, os.path.join(logs, f'{tag}_{name}.log')))
+            system.start_rig(ns, lockstep)
         for ns in names:
             runners.append(RigRunner(session.node, session.rec, ns, '/motor_sim',
                                      '/pid_controller', scenario, objective, wait_timeout=120,
@@ -124,10 +106,7 @@ def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
     finally:
         for r in runners:
             r.close()
-        for p in procs:
-            p.send(signal.SIGTERM)
-        for p in procs:
-            p.stop(signal.SIGTERM)
+        system.stop()
     model = objective.score_response(simulate(PlantParams(), None, X, scenario))
     live = np.array([ev.cost for ev, _ in out])
     ok = np.array([ev.valid for ev, _ in out]) & (model < 1e6)

@@ -7,14 +7,15 @@ A thin shell over :mod:`dcmotor_ros.hil`: it declares the parameters of
 :data:`~dcmotor_ros.hil.settings.PARAMETERS`, waits for the rigs, runs the
 :class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread while the executor serves the
 service clients, publishes ``ga_tuner/progress`` (diagnostic_msgs/DiagnosticStatus) once per
-generation, and exits when the job is done (code 0), interrupted by SIGINT/SIGTERM (the bag is
-closed, the checkpoint kept; code 130), or failed (missing rig, not a controller, bad
+generation, and exits when the job is done (code 0), interrupted by SIGINT, SIGTERM or SIGHUP
+(the bag is closed, the checkpoint kept; code 130), or failed (missing rig, not a controller, bad
 parameter: one clear line, code 1 or 2).
 """
 
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -23,17 +24,20 @@ from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from dcmotor_ros.core.config import ROS_KEYS
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Interrupted, NotAController, RigMissing
-from dcmotor_ros.ros.params import ROS_KEYS
+from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
+from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.ros.runtime import configure_middleware
 
-PROGRESS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Seconds the job has to stop (restore the rigs, close the bag) when the node shuts down.
+SHUTDOWN_TIMEOUT = 30.0
+#: Seconds between two notices while the node waits for its job.
+NOTICE = 5.0
 
 
 class GaTuner(Node):
@@ -188,10 +192,15 @@ class GaTuner(Node):
             pass
 
     def shutdown(self) -> None:
-        """Stop the job (if running) and wait for it to close the bag."""
+        """Stop the job (if running) and wait for it to close the bag (saying so, bounded)."""
         self.stop.set()
-        if self.worker.is_alive():
-            self.worker.join(timeout=30.0)
+        t0 = time.monotonic()
+        while self.worker.is_alive() and time.monotonic() - t0 < SHUTDOWN_TIMEOUT:
+            self.worker.join(timeout=NOTICE)
+            if self.worker.is_alive():
+                self.get_logger().warning(
+                    f'waiting for the job to restore the rigs and close the bag '
+                    f'({time.monotonic() - t0:.0f} s of {SHUTDOWN_TIMEOUT:g} s)')
         if self.recorder_node is not None:
             self.recorder_node.destroy_node()
 
@@ -200,19 +209,22 @@ def main(args=None):
     """
     Run the ga_tuner until its job ends; return the job's exit code.
 
-    SIGINT and SIGTERM stop the job gracefully (the context stays up so the rigs' current loops
-    are restored and the bag is closed); a second signal ends the process at once.
+    SIGINT, SIGTERM and SIGHUP stop the job gracefully (the context stays up so the rigs'
+    current loops are restored and the bag is closed); a second signal ends the process at
+    once.  Started by ``dcmotor hil``, it also stops when that process dies (see
+    :mod:`dcmotor_ros.ros.lifetime`).
     """
     configure_middleware()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 
     def on_signal(signum, frame):
+        on_stop_signal()
         if stop.is_set():
             raise KeyboardInterrupt
         stop.set()
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, on_signal)
     node = None
     code = 1

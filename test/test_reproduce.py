@@ -2,18 +2,20 @@
 # Licensed under the Apache License, Version 2.0.
 """``dcmotor reproduce``, its report, the conclusions check and the classical baselines."""
 
+import copy
 import json
 import math
 
 import control
 import numpy as np
 import pytest
+from pngs import assert_png, grid, WIDE
 
-from dcmotor_ros import report
+from dcmotor_ros.outputs import reproduce_report as report
 from dcmotor_ros.cli import main
 from dcmotor_ros.core import baseline
 from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams
-from dcmotor_ros.core.objective import PAPER_BOUNDS
+from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.plant import continuous
 
 
@@ -40,7 +42,7 @@ def test_small_reproduction_writes_the_report_and_figures(small_run):
     for name in ('fig5_itse.png', 'fig6_itae.png', 'fig7_peak_overshoot.png',
                  'fig8_abs_error.png', 'fig9_squared_error.png', 'overlay.png',
                  'baselines.png', 'convergence.png'):
-        assert (out / name).stat().st_size > 0
+        assert_png(out / name, grid(5) if name == 'convergence.png' else WIDE)
         assert f']({name})' in text
     assert set(data['runs']) == {'itse', 'itae', 'peak_overshoot', 'abs_error',
                                  'squared_error'}
@@ -58,8 +60,12 @@ def test_small_reproduction_writes_the_report_and_figures(small_run):
 
 def test_report_numbers_come_from_the_data(small_run):
     _, _, data = small_run
-    data = dict(data, runtime_s=12.345)
-    assert 'in 12.3 s' in report.render(data)
+    data = copy.deepcopy(dict(data, runtime_s=12.345))
+    run = data['runs']['itae']['default']
+    run['gains'] = [1.25, 2.5, 3.75, 4.125]
+    text = report.render(data)
+    assert 'in 12.3 s' in text
+    assert f'ours, default | 1.25 | 2.5 | 3.75 | 4.125 | {run["generations"]}' in text
 
 
 def test_bad_models_are_refused(tmp_path, capsys):
@@ -109,7 +115,7 @@ def test_conclusions_fail_when_the_numbers_disagree():
 
 def test_conclusions_need_their_models():
     checks = report.check_conclusions({'itse': _m(0.1, 0, 0, 0)}, 36.652)
-    assert all(c['holds'] is None for c in checks)
+    assert len(checks) == 5 and all(c['holds'] is None for c in checks)
 
 
 # -- classical baselines ---------------------------------------------------------------------

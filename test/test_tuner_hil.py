@@ -9,27 +9,25 @@ Waits are on conditions with timeouts, never on bare sleeps.
 """
 
 import json
+import os
 import signal
 import sys
-import threading
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
+from pngs import assert_png, RESPONSE, WIDE
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
-from dcmotor_ros.core.objective import PENALTY, Objective
+from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
-from dcmotor_ros.ga_tuner_node import PROGRESS_QOS
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing
-from dcmotor_ros.hil.processes import rig_commands
+from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
+from dcmotor_ros.ros.qos import PROGRESS_QOS
+from dcmotor_ros.ros.session import Session
 from rosutil import NodeProcess, Probe
 
 PAPER = (9.917, 7.689, 3.804, 2.019)
@@ -63,24 +61,15 @@ def rig0(ros_env):
 
 
 class Live:
-    """This test's own rclpy context: a node spun in a thread, and a recorder node."""
+    """This test's own rclpy session: a node spun in a thread, and a recorder node."""
 
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('tuner_test', context=self.context)
-        self.rec = rclpy.create_node('tuner_test_recorder', context=self.context,
-                                     start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.stop = threading.Event()
+        self.session = Session('single')
+        self.node = self.session.add_node('tuner_test')
+        self.rec = self.session.add_node('tuner_test_recorder', spun=False,
+                                         start_parameter_services=False)
         self.runners = []
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self.stop.is_set():
-            self.executor.spin_once(timeout_sec=0.05)
+        self.session.start()
 
     def runner(self, rig, controller='/pid_controller', horizon=0.3, wait_timeout=60.0):
         r = RigRunner(self.node, self.rec, rig, '/motor_sim', controller,
@@ -92,12 +81,7 @@ class Live:
     def close(self) -> None:
         for r in self.runners:
             r.close()
-        self.stop.set()
-        self.thread.join(timeout=5.0)
-        self.executor.shutdown()
-        self.rec.destroy_node()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        self.session.close()
 
 
 @pytest.fixture(scope='module')
@@ -145,6 +129,38 @@ def test_live_step_equals_the_batch_model(rig0, live):
     # The hold of the current loop is released after every evaluation.
     assert runner._get(runner.params, ['current_kp', 'current_ki']) == {
         'current_kp': ControllerParams().current_kp, 'current_ki': ControllerParams().current_ki}
+
+
+def test_the_bag_records_what_the_graph_says(rig0, live, tmp_path):
+    runner = live.runner('/t0')
+    runner.wait_ready()
+    ev, rec = evaluate(runner, PAPER)
+    assert ev.valid, ev.reason
+    # Lockstep: the joint states are stamped with the simulated time (the rig's /clock).
+    assert rec.stamps[0] % 1_000_000 == 0 and rec.stamps[-1] < 3600 * 10**9
+    with bag.BagWriter(tmp_path / 'b', distro='jazzy') as writer:
+        writer.write_recording(rec, runner.offered_qos())
+        writer.write_evaluation(ev)
+    with open(tmp_path / 'b' / 'metadata.yaml', encoding='utf-8') as fh:
+        info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t['topic_metadata']
+              for t in info['topics_with_message_count']}
+    for name in bag.RIG_TOPICS:
+        meta = topics[f'/t0/{name}']
+        pubs = live.node.get_publishers_info_by_topic(f'/t0/{name}')
+        assert pubs, name
+        # The hash rosbag2 records is the one the publishers announce.
+        assert meta['type_description_hash'] == str(pubs[0].topic_type_hash), name
+        assert [(q['reliability'], q['durability']) for q in meta['offered_qos_profiles']] == [
+            (p.qos_profile.reliability.name.lower(), p.qos_profile.durability.name.lower())
+            for p in pubs], name
+    latched = {n: topics[f'/t0/{n}']['offered_qos_profiles'][0]['durability']
+               for n in bag.RIG_TOPICS}
+    assert latched == {'setpoint': 'transient_local', 'motor/velocity': 'transient_local',
+                       'motor/current': 'transient_local',
+                       'motor/joint_states': 'transient_local',
+                       'motor/voltage_command': 'volatile'}
+    assert topics['/ga_tuner/evaluation']['offered_qos_profiles'] == []
 
 
 def test_a_rejected_gain_set_is_recorded_with_its_reason(rig0, live):
@@ -203,9 +219,10 @@ def reference_run(rig0, ros_env, tmp_path_factory):
 
 def test_hil_run_outputs_bag_and_progress(reference_run):
     out, doc = reference_run['out'], reference_run['doc']
-    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'response.png',
-                 'convergence.png', 'checkpoint.json'):
+    for name in ('results.json', 'pid_controller.yaml', 'report.md', 'checkpoint.json'):
         assert (out / name).is_file(), name
+    assert_png(out / 'response.png', RESPONSE)
+    assert_png(out / 'convergence.png', WIDE)
     assert doc['mode'] == 'hil' and doc['cost_source'] == 'hil'
     assert doc['evaluation_counts']['valid'] == doc['evaluations'] == 8
     # A log line and a progress message per generation.
@@ -227,6 +244,15 @@ def test_hil_run_outputs_bag_and_progress(reference_run):
     rec = bag.read_recording(path, best)
     assert Objective.parse('itae').score_response(rec.response())[0] == best.cost == doc['cost']
     assert list(best.gains) == [doc['gains'][k] for k in ('kp', 'ki', 'kd', 'wd')]
+    # rosbag2's records: the distro, the profiles offered on the rig's topics.
+    with open(f'{path}/metadata.yaml', encoding='utf-8') as fh:
+        info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+    assert info['ros_distro'] == (os.environ.get('ROS_DISTRO') or 'jazzy')
+    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in info['topics_with_message_count']}
+    assert offered['/t0/motor/velocity'][0]['durability'] == 'transient_local'
+    assert offered['/t0/motor/voltage_command'][0]['durability'] == 'volatile'
+    assert offered['/t0/setpoint'] and offered['/ga_tuner/evaluation'] == []
     # The live cost of the best gains is the model's (lockstep).
     assert doc['hil_cost'] == pytest.approx(doc['model_cost'], rel=1e-12)
 

@@ -19,14 +19,14 @@ import sys
 
 import numpy as np
 
-from dcmotor_ros.cli import UsageError
+from dcmotor_ros.commands._args import UsageError
 from dcmotor_ros.commands.simulate import add_config_argument, load_config
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import identify as ident
 from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil.bag import read_step_tests
-from dcmotor_ros.results import write_json
+from dcmotor_ros.outputs.files import write_json
 
 HELP = 'Identify the drive\'s parameters from recorded step responses (bags or hil --json).'
 
@@ -180,7 +180,7 @@ def _print(result: ident.Identification, fits: tuple) -> None:
 def _plot(path: str, result: ident.Identification, fitted: list, held: list,
           fits: tuple, most: int = 6) -> str:
     """Measured vs identified (and nominal) velocity and current, one row per recording."""
-    from dcmotor_ros import plots  # noqa: F401 - selects the headless backend
+    from dcmotor_ros.outputs import plots  # noqa: F401 - selects the headless backend
     import matplotlib.pyplot as plt
     shown = fitted[:most - min(len(held), most // 2)] + held[:most // 2]
     by_name = {f.name: f for f in fits}

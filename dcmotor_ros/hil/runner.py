@@ -11,7 +11,8 @@ does, in this order:
    otherwise :class:`~dcmotor_ros.hil.errors.NotAController` stops the run, so the tuner never
    writes gains into an unrelated node;
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
-   refusal is returned as a *rejected* evaluation with the controller's reason (penalized);
+   refusal is returned as a *rejected* evaluation with the controller's reason (penalized), and
+   so is a loop that diverges with the gains (a non-finite command: at once, not retried);
 3. publish the setpoint step (reliable, transient local, acknowledged before going on);
 4. reset the controller then the simulator (their ``~/reset`` services);
 5. record ``motor/velocity``, ``motor/current``, ``motor/voltage_command`` and
@@ -19,8 +20,11 @@ does, in this order:
    time (:class:`~dcmotor_ros.hil.recorder.Recorder`);
 6. score the recording with the same :class:`~dcmotor_ros.core.objective.Objective` as the model.
 
-A recording with gaps or lost samples, a rig that stops ticking or does not answer, raise
-:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Works with the simulator in
+A recording with gaps or lost samples, a rig that stops ticking or does not answer, or a
+process of the rig that died (``dcmotor hil`` says so on the rig's
+:data:`~dcmotor_ros.hil.supervisor.EXIT_TOPIC`, or calls :meth:`RigRunner.fault`) raise
+:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Every wait is bounded and says
+what it waits for when it lasts more than :data:`NOTICE` s.  Works with the simulator in
 lockstep (the default for tuning: deterministic, as fast as the middleware allows) and in real
 time (the recording then takes the horizon in wall time).
 """
@@ -35,23 +39,24 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.typesys import Stores, get_typestore
+from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64
-from std_srvs.srv import Trigger
 
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
+from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
-from .errors import Interrupted, NotAController, RigFault, RigMissing
+from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
-from .recorder import Incomplete, Recorder, RecordingError
+from .recorder import Incomplete, offered_qos, Recorder, RecordingError
 from .settings import rig_node, rig_topic
+from .supervisor import EXIT_TOPIC
 
 __all__ = ['RigRunner', 'Interrupted', 'RigFault', 'RigMissing', 'NotAController']
 
@@ -64,6 +69,10 @@ HEARTBEAT_PERIOD = 3.0
 REPAIR_WAIT = HEARTBEAT_PERIOD + 2.0
 #: Seconds without any tick before a rig counts as stopped.
 STALL = HEARTBEAT_PERIOD + 3.0
+#: Seconds of waiting after which a wait says what it is waiting for (then again as often).
+NOTICE = 5.0
+#: Bound of each parameter or reset call to a rig's node, s.
+CALL_TIMEOUT = 5.0
 
 
 class RigRunner:
@@ -106,13 +115,10 @@ class RigRunner:
         self.wait_timeout = wait_timeout
         self.stop = stop or threading.Event()
         self.log = log
-        self.params = AsyncParameterClient(node, self.controller)
-        self.sim_params = AsyncParameterClient(node, self.simulator)
-        self.reset_sim = node.create_client(Trigger, f'{self.simulator}/reset')
-        self.reset_ctrl = node.create_client(Trigger, f'{self.controller}/reset')
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'), qos)
+        self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop)
+        self.sim_params = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop)
+        self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
+                                                  STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)
         self.period_ns = 1_000_000
         self.lockstep = True
@@ -124,6 +130,26 @@ class RigRunner:
         self.last_stamp = 0
         self._offset = 0
         self._bag_last = -1
+        self._fault: str | None = None
+        self._exits = node.create_subscription(
+            DiagnosticStatus, rig_topic(rig, EXIT_TOPIC),
+            lambda msg: self.fault(msg.message), DIAGNOSTICS_QOS)
+
+    def fault(self, reason: str) -> None:
+        """
+        Drop the attempt in flight: a process of the rig died (``reason`` names it).
+
+        Thread-safe.  The wait in progress (or the next one) raises
+        :class:`~dcmotor_ros.hil.errors.RigFault` with ``reason``, and the rig is waited for
+        again before its next evaluation.
+        """
+        self._fault = reason
+        self.healthy = False
+
+    def _check_fault(self) -> None:
+        reason, self._fault = self._fault, None
+        if reason is not None:
+            raise RigFault(reason)
 
     # -- presence -------------------------------------------------------------------------------
 
@@ -132,11 +158,10 @@ class RigRunner:
         names = {(ns.rstrip('/') + '/' + n) for n, ns in
                  self.node.get_node_names_and_namespaces()}
         out = [n for n in (self.simulator, self.controller) if n not in names]
-        for client, what in ((self.reset_sim, f'{self.simulator}/reset'),
-                             (self.reset_ctrl, f'{self.controller}/reset')):
-            if not client.service_is_ready() and what.rsplit('/', 1)[0] not in out:
-                out.append(what)
-        if not self.params.services_are_ready() and self.controller not in out:
+        for client in (self.sim_params, self.params):
+            if not client.reset_ready() and client.target not in out:
+                out.append(f'{client.target}/reset')
+        if not self.params.parameter_services_ready() and self.controller not in out:
             out.append(f'{self.controller} parameter services')
         if not out:
             out += self.recorder.ensure_subscriptions()
@@ -182,6 +207,7 @@ class RigRunner:
                 said = waited
             if stop.wait(0.1):
                 raise Interrupted('stopped')
+        self._fault = None  # a death before now is the past of the processes that answer
         self.healthy = True
 
     def _check_rig(self, stop: threading.Event) -> None:
@@ -215,29 +241,21 @@ class RigRunner:
 
     # -- services ------------------------------------------------------------------------------
 
-    def _wait(self, future: Any, timeout: float, what: str, interruptible: bool = True) -> Any:
-        t0 = time.monotonic()
-        while not future.done():
-            if interruptible and self.stop.is_set():
-                future.cancel()
-                raise Interrupted('stopped')
-            if time.monotonic() - t0 > timeout:
-                future.cancel()
-                self.healthy = False
-                raise RigFault(f'{what}: no answer within {timeout:g} s')
-            time.sleep(0.001)
-        if future.exception() is not None:
+    def _call(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """Make one call of a :class:`NodeClient`; a missing or failed answer is a rig fault."""
+        try:
+            return call(*args, **kwargs)
+        except (NoAnswer, CallFailed) as exc:
+            self._check_fault()  # a process of the rig died: blame it, not the call
             self.healthy = False
-            raise RigFault(f'{what}: {future.exception()}')
-        return future.result()
+            raise RigFault(str(exc)) from None
 
-    def _get(self, client: AsyncParameterClient, names: Sequence[str]) -> dict:
-        listed = self._wait(client.list_parameters(), 5.0, 'list_parameters').result.names
+    def _get(self, client: NodeClient, names: Sequence[str]) -> dict:
+        listed = self._call(client.list_parameters)
         have = [n for n in names if n in listed]
         if not have:
             return {}
-        values = self._wait(client.get_parameters(have), 5.0, 'get_parameters').values
-        return {n: Parameter.from_parameter_msg(_msg(n, v)).value for n, v in zip(have, values)}
+        return self._call(client.get_parameters, have)
 
     def verify(self) -> None:
         """
@@ -249,14 +267,12 @@ class RigRunner:
             Naming the node and what it lacks.
 
         """
-        listed = set(self._wait(self.params.list_parameters(), 5.0,
-                                'list_parameters').result.names)
+        listed = set(self._call(self.params.list_parameters))
         lacking = [n for n in GAIN_NAMES if n not in listed]
         if lacking:
             raise NotAController(f'{self.controller} does not declare {", ".join(lacking)}: it is '
                                  'not a pid_controller; refusing to write gains into it')
-        desc = self._wait(self.params.describe_parameters(list(GAIN_NAMES)), 5.0,
-                          'describe_parameters').descriptors
+        desc = self._call(self.params.describe_parameters, GAIN_NAMES)
         wrong = [d.name for d in desc if d.type != ParameterType.PARAMETER_DOUBLE]
         if wrong:
             raise NotAController(f'{self.controller}: {", ".join(wrong)} not of type double: it '
@@ -270,15 +286,14 @@ class RigRunner:
 
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
-        params = [Parameter(n, Parameter.Type.DOUBLE, float(v)) for n, v in zip(GAIN_NAMES, gains)]
-        res = self._wait(self.params.set_parameters_atomically(params), 5.0,
-                         'set_parameters_atomically').result
+        res = self._call(self.params.set_parameters_atomically,
+                         {n: float(v) for n, v in zip(GAIN_NAMES, gains)})
         return bool(res.successful), res.reason
 
-    def _trigger(self, client: Any, what: str) -> None:
-        res = self._wait(client.call_async(Trigger.Request()), 5.0, what)
+    def _reset(self, client: NodeClient) -> None:
+        res = self._call(client.reset)
         if not res.success:
-            raise RigFault(f'{what}: {res.message}')
+            raise RigFault(f'{client.target}/reset: {res.message}')
 
     # -- one evaluation ------------------------------------------------------------------------
 
@@ -309,10 +324,17 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        rec = self._record_step(gains)
+        try:
+            rec = self._record_step(gains)
+        except Diverged as exc:
+            self.log(f'evaluation {generation}/{individual} on {self.rig}: {exc}')
+            return Evaluation(generation, individual, gains, PENALTY, status='rejected',
+                              reason=str(exc), rig=self.rig, attempts=attempt,
+                              start_ns=self._bag_stamp(self.last_stamp),
+                              end_ns=self._bag_stamp(self.last_stamp),
+                              wall_s=time.monotonic() - t_wall), None
         resp = rec.response(gains)
         cost = float(self.objective.score_response(resp)[0])
-        from .tuning import metrics_of
         ev = Evaluation(generation, individual, gains, cost, rig=self.rig, attempts=attempt,
                         metrics=metrics_of(resp), start_ns=int(rec.stamps[0]),
                         end_ns=int(rec.stamps[-1]), samples=len(rec),
@@ -336,7 +358,8 @@ class RigRunner:
                 self._wait_commands(max(first, mark) + samples + 1)
             else:  # the controller may skip ticks in real time: count the ticks
                 self._until(lambda: rec.count('motor/joint_states') >= ticks_then + samples + 2,
-                            f'{self.simulator}: not ticking')
+                            f'{self.simulator} ticking through the horizon')
+            self._check_finite(rec.commands(mark), 'after the setpoint step')
             cut = self._complete_cut(gains, samples, mark, first)
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
@@ -375,22 +398,21 @@ class RigRunner:
         rec = self.recorder
         try:
             self._hold(True)
-            self._trigger(self.reset_ctrl, f'{self.controller}/reset')
+            self._reset(self.params)
             self._wait_zero_commands()
-            self._trigger(self.reset_sim, f'{self.simulator}/reset')
+            self._reset(self.sim_params)
             self._wait_commands(rec.count('motor/voltage_command') + 2)
-            self._trigger(self.reset_ctrl, f'{self.controller}/reset')
+            self._reset(self.params)
         finally:
             self._hold(False)
 
     def _hold(self, on: bool) -> None:
         values = (0.0, 0.0) if on else self._current_gains
-        params = [Parameter(n, Parameter.Type.DOUBLE, float(v))
-                  for n, v in zip(('current_kp', 'current_ki'), values)]
         # Releasing the hold is not interruptible: a stopped tuner must not leave it on.
-        res = self._wait(self.params.set_parameters_atomically(params), 5.0,
-                         'set_parameters_atomically (current loop hold)',
-                         interruptible=on).result
+        res = self._call(self.params.set_parameters_atomically,
+                         {n: float(v) for n, v in zip(('current_kp', 'current_ki'), values)},
+                         what='set_parameters_atomically (current loop hold)',
+                         interruptible=on)
         if not res.successful:
             raise RigFault(f'{self.controller}: current loop hold refused: {res.reason}')
 
@@ -402,17 +424,25 @@ class RigRunner:
 
         def check() -> bool:
             u = rec.commands(cursor[0])
+            self._check_finite(u, 'at rest after its reset')
             cursor[0] += u.size
             for v in u:
                 run[0] = run[0] + 1 if v == 0.0 else 0
             return run[0] >= n
 
-        self._until(check, f'{self.controller}: no 0 V commands after the reset')
+        self._until(check, f'0 V commands from {self.controller} after its reset')
+
+    def _check_finite(self, u: np.ndarray, when: str) -> None:
+        """Raise Diverged when a command in ``u`` is not finite."""
+        bad = np.flatnonzero(~np.isfinite(u))
+        if bad.size:
+            raise Diverged(f'diverged: {self.controller} commanded {u[bad[0]]} V {when} with '
+                           'these gains')
 
     def _wait_commands(self, count: int) -> None:
         rec = self.recorder
         self._until(lambda: rec.count('motor/voltage_command') >= count,
-                    f'{self.controller}: not answering ticks')
+                    f'{self.controller} answering the ticks')
 
     def _wait_first_nonzero(self, start: int) -> tuple[int, int]:
         """
@@ -438,14 +468,29 @@ class RigRunner:
             cursor[0] += u.size
             return bool(found) or cursor[0] > limit
 
-        self._until(check, f'{self.controller}: no response to the setpoint step',
+        self._until(check, f'{self.controller} answering the setpoint step',
                     stall=STALL + self.scenario.horizon)
         return (found[0] if found else -1), rec.count('motor/joint_states')
 
-    def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL) -> None:
-        """Poll ``predicate`` while ticks flow; RigFault when nothing moves for ``stall`` s."""
+    def _until(self, predicate: Callable[[], bool], what: str, stall: float = STALL,
+               timeout: float | None = None) -> None:
+        """
+        Poll ``predicate`` while ticks flow, saying what it waits for every NOTICE s.
+
+        Raises
+        ------
+        RigFault
+            When nothing moves for ``stall`` s, after ``timeout`` s in all (default:
+            ``wait_timeout`` + 10 horizons), or when a process of the rig died.
+        Interrupted
+            When ``stop`` is set.
+
+        """
+        if timeout is None:
+            timeout = self.wait_timeout + 10.0 * self.scenario.horizon
         rec = self.recorder
-        last, since = -1, time.monotonic()
+        t0 = time.monotonic()
+        last, since, said = -1, t0, t0
         while not predicate():
             n = rec.count('motor/joint_states') + rec.count('motor/voltage_command')
             now = time.monotonic()
@@ -453,7 +498,17 @@ class RigRunner:
                 last, since = n, now
             elif now - since > stall:
                 self.healthy = False
-                raise RigFault(f'{what} (no tick for {stall:g} s: rig stopped?)')
+                raise RigFault(f'no tick from {self.rig} for {stall:g} s while waiting for '
+                               f'{what}')
+            if now - t0 > timeout:
+                self.healthy = False
+                raise RigFault(f'gave up waiting for {what} after {timeout:g} s ({n} messages '
+                               'of the rig seen)')
+            if now - said >= NOTICE:
+                said = now
+                self.log(f'rig {self.rig}: waiting for {what} ({now - t0:.0f} s of '
+                         f'{timeout:g} s; {n} messages of the rig so far)')
+            self._check_fault()
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
@@ -474,6 +529,7 @@ class RigRunner:
                 if time.monotonic() > deadline:
                     raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
                                    ) from None
+            self._check_fault()
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 
@@ -536,6 +592,18 @@ class RigRunner:
     def _bag_stamp(self, sim_ns: int) -> int:
         return int(sim_ns) + self._offset
 
+    def offered_qos(self) -> dict:
+        """
+        Return rig topic -> the QoS profiles its publishers offered, read from the graph.
+
+        The recorded topics' as the recorder found them when it subscribed; ``setpoint``'s
+        (this runner's publisher and any other) read now.
+        """
+        out = dict(self.recorder.offered)
+        out['setpoint'] = offered_qos(self.node.get_publishers_info_by_topic(
+            rig_topic(self.rig, 'setpoint')))
+        return out
+
     def close(self) -> None:
         """Stop the recorder thread."""
         self.recorder.stop()
@@ -554,8 +622,3 @@ def _first(a: Any) -> float:
 def _duration(seconds: float):
     from rclpy.duration import Duration
     return Duration(nanoseconds=int(seconds * 1e9))
-
-
-def _msg(name: str, value: Any):
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    return ParameterMsg(name=name, value=value)

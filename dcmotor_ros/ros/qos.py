@@ -5,8 +5,9 @@ QoS profiles of the HIL topics, shared by both nodes and by any tool that listen
 
 Every control-path topic is ``RELIABLE``: a lockstep tick must never be lost.  Writers keep
 ``WRITER_DEPTH`` samples so a reader that falls behind (a recorder on a loaded machine) gets
-its gaps repaired; the nodes' own readers keep one sample (``KEEP_LAST`` 1), the latest, which
-is the only useful one in real time and the only one in flight in lockstep.
+its gaps repaired; the controller's readers keep one sample (``KEEP_LAST`` 1), the latest,
+which is the only useful one in real time and the only one in flight in lockstep (the
+simulator's command readers keep more: see Floods below).
 
 - Measurements (``motor/velocity``, ``motor/current``, ``motor/joint_states``) and ``/clock``
   are ``TRANSIENT_LOCAL``: an endpoint that matches late still receives the pending sample, so a
@@ -14,6 +15,11 @@ is the only useful one in real time and the only one in flight in lockstep.
   (``ros2 topic echo``, bag recorders) are compatible.
 - Commands (``motor/voltage_command``, ``motor/load_torque``, ``setpoint``) are ``VOLATILE``:
   a stale command is never replayed into a new tick, and any reliable publisher matches.
+- The step-test runner's ``setpoint`` publisher (``STEP_SETPOINT_QOS``) keeps its one pending
+  step (``TRANSIENT_LOCAL``, depth 1); the command subscribers, volatile, match it.
+- ``ga_tuner/progress`` (``PROGRESS_QOS``) keeps the last 10 reports for a late listener.
+- The bag recorder subscribes with the reliability of the publishers it finds
+  (:func:`matching_qos`), so that a best-effort publisher is recorded too.
 
 Floods (issue 11).  A reliable reader delivers each writer's samples in order, so after a lost
 sample the later ones wait for the repair, and a Fast DDS reader whose history is full rejects
@@ -36,12 +42,14 @@ Writers keep their depth, so recorders still get every command repaired.
 """
 
 import os
+from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
            'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS', 'CLOCK_QOS',
-           'DIAGNOSTICS_QOS', 'HEARTBEAT_PERIOD_MS', 'PROFILES_FILE', 'recorder_qos']
+           'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS', 'PROGRESS_QOS', 'HEARTBEAT_PERIOD_MS',
+           'PROFILES_FILE', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
@@ -67,6 +75,8 @@ COMMAND_SUB_QOS = _profile(1, latched=False)
 SIM_COMMAND_SUB_QOS = _profile(SIM_COMMAND_DEPTH, latched=False)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
+STEP_SETPOINT_QOS = _profile(1, latched=True)
+PROGRESS_QOS = _profile(10, latched=True)
 
 
 def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
@@ -84,3 +94,28 @@ def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
 
     """
     return _profile(depth, latched)
+
+
+def matching_qos(publishers: Iterable, depth: int) -> QoSProfile:
+    """
+    Return a volatile ``KEEP_LAST`` QoS whose reliability matches every publisher of a topic.
+
+    Parameters
+    ----------
+    publishers : iterable of rclpy.topic_endpoint_info.TopicEndpointInfo
+        The topic's publishers (``node.get_publishers_info_by_topic``).
+    depth : int
+        Samples the subscriber may queue.
+
+    Returns
+    -------
+    QoSProfile
+        ``BEST_EFFORT`` when any publisher is best effort (a reliable reader would not match
+        it), else ``RELIABLE``.
+
+    """
+    best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                      for i in publishers)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                      else ReliabilityPolicy.RELIABLE)

@@ -9,27 +9,31 @@ Executor choice and the spin loop that every node's ``main`` runs.
 fire, signals are not seen), so the nodes drive it with ``spin_once`` in a loop, which works for
 both executors.  ``DCMOTOR_EXECUTOR=single`` selects the SingleThreadedExecutor instead.
 
-SIGINT and SIGTERM only set a flag that the spin loop checks between two callbacks; the node is
-then destroyed and the context shut down outside any callback.  (rclpy's own handlers shut the
-context down at once, so a timer callback running at that moment fails to publish and the node
-ends with a traceback.)
+SIGINT, SIGTERM and SIGHUP only set a flag that the spin loop checks between two callbacks; the
+node is then destroyed and the context shut down outside any callback.  (rclpy's own handlers
+shut the context down at once, so a timer callback running at that moment fails to publish and
+the node ends with a traceback.)
+
+A node started by :mod:`dcmotor_ros.hil.supervisor` does not outlive it (see
+:mod:`dcmotor_ros.ros.lifetime`).
 """
 
 from __future__ import annotations
 
 import os
 import signal
-import threading
-
 import sys
+import threading
 from typing import Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.qos import PROFILES_FILE
 
 __all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin', 'configure_middleware',
@@ -57,36 +61,43 @@ _STOP = threading.Event()
 
 
 def _request_stop(signum: int, frame: object) -> None:
+    on_stop_signal()
     _STOP.set()
 
 
 def init(args: list[str] | None = None) -> None:
     """
-    Initialise rclpy for a node process: middleware defaults, SIGINT/SIGTERM to a stop flag.
+    Initialise rclpy for a node process: middleware defaults, stop signals to a stop flag.
 
-    Use instead of ``rclpy.init`` in a node's ``main``; :func:`spin` returns once a signal came.
+    Use instead of ``rclpy.init`` in a node's ``main``; :func:`spin` returns once SIGINT,
+    SIGTERM or SIGHUP came.  A process of a supervisor also ends when it dies (see
+    :mod:`dcmotor_ros.ros.lifetime`).
     """
     configure_middleware()
     _STOP.clear()
-    signal.signal(signal.SIGINT, _request_stop)
-    signal.signal(signal.SIGTERM, _request_stop)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _request_stop)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
-def make_executor(kind: str | None = None) -> Executor:
-    """Return the executor ``kind`` (default: ``$DCMOTOR_EXECUTOR`` or ``DEFAULT_EXECUTOR``)."""
+def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
+    """
+    Return the executor ``kind`` (default: ``$DCMOTOR_EXECUTOR`` or ``DEFAULT_EXECUTOR``).
+
+    ``context`` is the context it waits in (default: rclpy's global one).
+    """
     kind = kind or os.environ.get('DCMOTOR_EXECUTOR', DEFAULT_EXECUTOR)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
+        return EventsExecutor(context=context)
     if kind == 'single':
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     raise ValueError(f'DCMOTOR_EXECUTOR: must be one of {", ".join(EXECUTORS)}, got {kind!r}')
 
 
 def spin(node: Node, executor: Executor | None = None) -> None:
     """
-    Spin ``node`` until SIGINT/SIGTERM (after :func:`init`) or ``rclpy.shutdown``.
+    Spin ``node`` until a stop signal (after :func:`init`) or ``rclpy.shutdown``.
 
     May raise what ``rclpy.spin`` raises: ``KeyboardInterrupt``, ``ExternalShutdownException``.
     """
@@ -98,7 +109,7 @@ def spin(node: Node, executor: Executor | None = None) -> None:
 
 def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """
-    Run the node ``make_node()`` until SIGINT/SIGTERM: a node executable's whole ``main``.
+    Run the node ``make_node()`` until a stop signal: a node executable's whole ``main``.
 
     Returns
     -------
@@ -107,7 +118,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         ``NAME: error: ...``).
 
     """
-    init(args)  # rclpy.init, with SIGINT/SIGTERM ending spin() between two callbacks
+    init(args)  # rclpy.init, with a stop signal ending spin() between two callbacks
     node = None
     try:
         node = make_node()
