@@ -19,6 +19,13 @@ Watchdog (armed by the first command): no complete tick for ``watchdog_timeout``
 held -> 0 V commanded once and the integrators held (no step runs) until measurements resume.
 It counts node-clock time, so under ``use_sim_time`` (lockstep) it counts simulated time, which
 stands still while the loop waits: a slow machine never trips it there.
+
+Numeric health: the parameters are bounded (:class:`~dcmotor_ros.core.config.ControllerParams`
+says why), yet finite inputs can still overflow the state (e.g. a measured 1e308 rad/s).  A tick
+that leaves a non-finite value in the state or the command faults the node: 0 V is commanded,
+the state is reset, the fault is counted and said once in the log and at once on
+``/diagnostics`` (level ERROR, with the reason) until a tick is healthy again: the next valid
+input (or parameter set) resumes control, no ``~/reset`` needed.
 """
 
 import math
@@ -63,6 +70,8 @@ class PidController(ScreenedParameters, Node):
         self._invalid = {'motor/velocity': 0, 'motor/current': 0, 'setpoint': 0}
         self._last_tick = self.get_clock().now()
         self._starved = False
+        self._fault = ''  # why the last tick faulted ('' while healthy)
+        self._faults = 0
 
         self._pub_command = self.create_publisher(Float64, 'motor/voltage_command',
                                                   COMMAND_QOS)
@@ -123,6 +132,12 @@ class PidController(ScreenedParameters, Node):
         u = controller_step(self._state, self._packed, self._setpoint, self._velocity,
                             self._current)
         self._command = float(u[0])
+        if not (math.isfinite(self._command) and np.isfinite(self._state).all()):
+            self._on_fault()
+        elif self._fault:
+            self._fault = ''
+            self.get_logger().info('state finite again: control resumed')
+            self._publish_diagnostics()
         self._msg_command.data = self._command
         self._pub_command.publish(self._msg_command)
         self._velocity = self._current = None
@@ -132,6 +147,21 @@ class PidController(ScreenedParameters, Node):
             self._starved = False
             self.get_logger().info('measurements resumed: control running')
             self._publish_diagnostics()
+
+    def _on_fault(self) -> None:
+        """Fault on a non-finite state or command: 0 V, state reset, counted, ERROR."""
+        values = zip(_STATE_NAMES + ('voltage_command',),
+                     [*map(float, self._state[0]), self._command])
+        bad = [f'{name} = {value!r}' for name, value in values if not math.isfinite(value)]
+        reason = (f'non-finite {", ".join(bad)} after velocity {self._velocity!r} rad/s, '
+                  f'current {self._current!r} A, setpoint {self._setpoint!r} rad/s')
+        self._state[:] = 0.0
+        self._command = 0.0
+        self._faults += 1
+        if not self._fault:
+            self.get_logger().error(f'{reason}: 0 V commanded, state reset')
+        self._fault = reason
+        self._publish_diagnostics()
 
     def _finite(self, value: float, topic: str) -> bool:
         if math.isfinite(value):
@@ -169,7 +199,9 @@ class PidController(ScreenedParameters, Node):
 
     def _publish_diagnostics(self) -> None:
         params = self._params[ControllerParams]
-        if self._starved:
+        if self._fault:
+            level, message = diagnostics.ERROR, f'{self._fault}: 0 V commanded, state reset'
+        elif self._starved:
             level, message = diagnostics.WARN, 'no measurements: 0 V commanded'
         elif self._setpoint is None:
             level, message = diagnostics.WARN, 'waiting for a setpoint'
@@ -178,7 +210,8 @@ class PidController(ScreenedParameters, Node):
         values = {name: getattr(params, name) for name in ('kp', 'ki', 'kd', 'wd')}
         values.update({'setpoint': float('nan') if self._setpoint is None else self._setpoint,
                        'voltage_command': self._command, 'ticks': self._ticks,
-                       'starved': self._starved})
+                       'starved': self._starved, 'faults': self._faults,
+                       'fault': self._fault})
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))
         values.update({f'invalid_{k.replace("motor/", "")}': v for k, v in self._invalid.items()})
         self._pub_diag.publish(diagnostics.status_array(

@@ -1,14 +1,16 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Fault injection into the live nodes: a flood of foreign commands (issue 11).
+Fault injection into the live nodes: a flood of foreign commands, absurd values (issue 11).
 
-Real processes, real DDS: a real-time ``motor_sim`` + ``pid_controller`` rig in its own
-namespace, settled on the setpoint, then three foreign publishers of ``motor/voltage_command``
-(each a small rclpy process, the flooder below) sending as fast as they can.  The simulator must
-count them and, once they are gone, the loop must be back to normal within 1 s.
+Real processes, real DDS.  The flood: a real-time ``motor_sim`` + ``pid_controller`` rig in its
+own namespace, settled on the setpoint, then three foreign publishers of
+``motor/voltage_command`` (each a small rclpy process, the flooder below) sending as fast as
+they can; the simulator must count them and, once they are gone, the loop must be back to normal
+within 1 s.  Absurd values: a ``pid_controller`` alone, the test playing the simulator.
 """
 
+import math
 import re
 import sys
 import time
@@ -22,7 +24,8 @@ from std_msgs.msg import Float64
 
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 from dcmotor_ros.ros import diagnostics
-from dcmotor_ros.ros.qos import COMMAND_QOS, HEARTBEAT_PERIOD_MS, PROFILES_FILE, recorder_qos
+from dcmotor_ros.ros.qos import (COMMAND_QOS, HEARTBEAT_PERIOD_MS, MEASUREMENT_QOS,
+                                 PROFILES_FILE, recorder_qos)
 
 NS = '/flood'
 SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
@@ -165,3 +168,98 @@ def test_heartbeat_profile_matches_the_constant():
                        '{*}heartbeatPeriod')
     ms = int(period.find('{*}sec').text) * 1000 + int(period.find('{*}nanosec').text) / 1e6
     assert ms == HEARTBEAT_PERIOD_MS
+
+
+CTRL_NS = '/fault_ctrl'
+
+
+@pytest.fixture(scope='module')
+def controller(ros_env):
+    # No watchdog: the test's ticks come when it sends them.
+    ctrl = NodeProcess('pid_controller', ros_env, ['-r', f'__ns:={CTRL_NS}',
+                                                   '-p', 'watchdog_timeout:=0.0'])
+    probe = Probe('probe_faults_ctrl')
+    try:
+        probe.ctrl = ctrl
+        probe.commands = probe.record(Float64, f'{CTRL_NS}/motor/voltage_command',
+                                      recorder_qos(latched=False))
+        probe.diag = probe.record(DiagnosticArray, '/diagnostics', recorder_qos(latched=False),
+                                  field=lambda m: (time.monotonic(), m.status[0]))
+        pubs = [probe.node.create_publisher(Float64, f'{CTRL_NS}/{topic}', qos)
+                for topic, qos in (('motor/velocity', MEASUREMENT_QOS),
+                                   ('motor/current', MEASUREMENT_QOS),
+                                   ('setpoint', COMMAND_QOS))]
+        probe.velocity, probe.current, probe.setpoint = pubs
+        commands = probe.subscriptions[f'{CTRL_NS}/motor/voltage_command']
+        probe.wait(lambda: min(p.get_subscription_count() for p in pubs) > 0 and
+                   commands.get_publisher_count() > 0, 'the controller matched', START_TIMEOUT,
+                   alive=ctrl)
+        probe.params = probe.client(f'{CTRL_NS}/pid_controller')  # barrier, as in the others
+        yield probe
+    finally:
+        probe.close()
+        ctrl.close()
+
+
+def _tick(probe, velocity, current=0.0):
+    """Play one simulator tick; return the controller's answer."""
+    n = len(probe.commands)
+    probe.velocity.publish(Float64(data=velocity))
+    probe.current.publish(Float64(data=current))
+    probe.wait(lambda: len(probe.commands) > n, f'the answer to velocity {velocity!r}',
+               alive=probe.ctrl)
+    return probe.commands[-1]
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('values, rule', [
+    ({'kp': 1e308, 'ki': 1e308, 'kd': 1e308, 'wd': 1e308}, 'kp: must be a finite number >= 0 '
+                                                           'and <= 10000'),
+    ({'ki': 1e6}, 'ki: must be a finite number >= 0 and <= 100000'),
+    ({'wd': 1e-300}, 'wd: must be a finite number >= 0.001 and <= 1e+06'),
+    ({'voltage_limit': 1e9}, 'voltage_limit: must be a finite number >= 0.001 and <= 1000'),
+    ({'tacho_gain': 1e-300}, 'tacho_gain: must be a finite number >= 1e-06 and <= 100'),
+])
+def test_absurd_controller_parameters_refused(controller, values, rule):
+    before = controller.params.get_parameters(list(values))
+    result = controller.params.set_parameters_atomically(values)
+    assert not result.successful and rule in result.reason, result.reason
+    assert controller.params.get_parameters(list(values)) == before
+
+
+def _ctrl_status(probe):
+    for _, status in reversed(probe.diag):
+        if status.name == f'{CTRL_NS}/pid_controller':
+            return {kv.key: kv.value for kv in status.values} | {'_level': status.level,
+                                                                 '_message': status.message}
+    return {}
+
+
+@pytest.mark.ros
+def test_non_finite_controller_state_faults_and_recovers(controller):
+    # Within the bounds, back-calculation anti-windup and a measured 1e308 rad/s overflow the
+    # velocity integral (kp * e = -inf, and the back-calculation feeds v_s - v = +inf back).
+    result = controller.params.set_parameters_atomically({'antiwindup': 'back_calculation',
+                                                          'kp': 1e4})
+    assert result.successful, result.reason
+    controller.setpoint.publish(Float64(data=10.0))
+    assert _tick(controller, 1.0) != 0.0
+    faults = int(_ctrl_status(controller).get('faults', 0))
+
+    assert _tick(controller, 1e308) == 0.0  # the fault: 0 V
+    controller.wait(lambda: _ctrl_status(controller).get('_level') == diagnostics.ERROR,
+                    'the fault on /diagnostics', alive=controller.ctrl)
+    status = _ctrl_status(controller)
+    assert 'non-finite velocity_integral' in status['_message'], status
+    assert '1e+308' in status['fault'] and int(status['faults']) == faults + 1
+    assert all(float(status[k]) == 0.0
+               for k in ('velocity_integral', 'derivative_filter', 'current_integral'))
+    controller.ctrl.wait_output('non-finite velocity_integral')
+
+    # The next valid input resumes control: no ~/reset.
+    u = _tick(controller, 1.0)
+    assert u != 0.0 and math.isfinite(u)
+    controller.wait(lambda: _ctrl_status(controller).get('_level') == diagnostics.OK,
+                    'the controller healthy again on /diagnostics', alive=controller.ctrl)
+    assert int(_ctrl_status(controller)['faults']) == faults + 1
+    controller.ctrl.wait_output('control resumed')

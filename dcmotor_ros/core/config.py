@@ -224,32 +224,43 @@ class ControllerParams:
     volts, so the paper's gains keep their meaning; its output is a current reference in current
     sensor volts.  Defaults are the paper's ITAE gains (Table 4) and the current PI derived in
     docs/controller.md (pole-zero cancellation of tau_a for a 200 rad/s current loop).
+
+    Bounds keep the arithmetic meaningful (issue 11): a gain beyond them turns the state into
+    inf or NaN without commanding anything a drive could do.  The gains may be 1000 times the
+    paper's search range (kp <= 1e4, ki <= 1e5, kd <= 1e3); wd from 1e-3 rad/s (a derivative
+    that filters for ~17 min) to 1e6 rad/s (far above any sample rate: the filter passes
+    through); the current PI 100 times its derived defaults or more; the limits from 1 mA / 1 mV
+    to 1e5 A / 1e3 V; tracking times up to 1e4 s; the sensor gains the controller assumes from
+    1e-6 to 1e2 V per unit (the paper's are ~1e-2); 1 Hz to 1 MHz.
     """
 
-    kp: float = _p(9.917, 'Velocity PID proportional gain (paper Kp)', 'V/V', ge=0.0)
-    ki: float = _p(7.689, 'Velocity PID integral gain (paper Ki)', '1/s', ge=0.0)
-    kd: float = _p(3.804, 'Velocity PID derivative gain (paper Kd)', 's', ge=0.0)
-    wd: float = _p(2.019, 'Derivative filter cut-off (paper wd, Simulink N)', 'rad/s', gt=0.0)
-    current_kp: float = _p(_CKP, 'Current PI proportional gain', 'V/V', ge=0.0)
-    current_ki: float = _p(_CKI, 'Current PI integral gain', '1/s', ge=0.0)
+    kp: float = _p(9.917, 'Velocity PID proportional gain (paper Kp)', 'V/V', ge=0.0, le=1e4)
+    ki: float = _p(7.689, 'Velocity PID integral gain (paper Ki)', '1/s', ge=0.0, le=1e5)
+    kd: float = _p(3.804, 'Velocity PID derivative gain (paper Kd)', 's', ge=0.0, le=1e3)
+    wd: float = _p(2.019, 'Derivative filter cut-off (paper wd, Simulink N)', 'rad/s',
+                   ge=1e-3, le=1e6)
+    current_kp: float = _p(_CKP, 'Current PI proportional gain', 'V/V', ge=0.0, le=1e4)
+    current_ki: float = _p(_CKI, 'Current PI integral gain', '1/s', ge=0.0, le=1e6)
     current_limit: float = _p(523.0, 'Limit of the current reference (velocity PID output), '
-                              '+-; 523 A is the current sensor full scale (5 V)', 'A', gt=0.0)
+                              '+-; 523 A is the current sensor full scale (5 V)', 'A',
+                              ge=1e-3, le=1e5)
     voltage_limit: float = _p(5.0, 'Limit of the voltage command (current PI output), +-',
-                              'V', gt=0.0)
+                              'V', ge=1e-3, le=1e3)
     antiwindup: str = _p('conditional', 'Anti-windup of both integrators',
                          choices=ANTIWINDUP_MODES)
     tracking_time: float = _p(0.1, 'Back-calculation tracking time constant of the velocity '
-                              'PID (>= the sample period)', 's', gt=0.0)
+                              'PID (>= the sample period)', 's', gt=0.0, le=1e4)
     current_tracking_time: float = _p(0.01, 'Back-calculation tracking time constant of the '
-                                      'current PI (>= the sample period)', 's', gt=0.0)
+                                      'current PI (>= the sample period)', 's', gt=0.0,
+                                      le=1e4)
     derivative_on: str = _p('error', 'Input of the derivative term: the error, or minus the '
                             'measurement (no kick on setpoint steps)', choices=DERIVATIVE_MODES)
     tacho_gain: float = _p(5.0 / 183.26, 'Tacho gain the controller assumes (converts rad/s '
-                           'to tacho volts)', 'V/(rad/s)', gt=0.0)
+                           'to tacho volts)', 'V/(rad/s)', ge=1e-6, le=1e2)
     current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain the controller assumes '
-                                    '(converts A to sensor volts)', 'V/A', gt=0.0)
+                                    '(converts A to sensor volts)', 'V/A', ge=1e-6, le=1e2)
     rate_hz: float = _p(1000.0, 'Control rate: one command per measurement tick', 'Hz',
-                        gt=0.0)
+                        ge=1.0, le=1e6)
 
     @property
     def dt(self) -> float:
@@ -275,9 +286,9 @@ class ControllerNodeParams:
 
     watchdog_timeout: float = _p(0.1, 'No measurement for this long -> 0 V commanded and '
                                  'integrators held until measurements resume; 0 disables',
-                                 's', ge=0.0)
+                                 's', ge=0.0, le=3600.0)
     diagnostics_period: float = _p(1.0, 'Period of the state published on /diagnostics', 's',
-                                   gt=0.0)
+                                   ge=1e-3, le=3600.0)
 
 
 def from_mapping(cls: type, values: Mapping[str, Any], source: str = '') -> Any:
