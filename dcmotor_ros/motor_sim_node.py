@@ -35,12 +35,21 @@ publisher sent a sample, so the publishers are told apart by the graph: every pu
 ``motor/voltage_command`` that is not the node ``pid_controller`` of the simulator's namespace is
 foreign (``foreign_command_publishers``); excess commands while one is matched make the status
 WARN.  Every command read is still applied, as the latest.
+
+Numeric health: the parameters are bounded (:class:`~dcmotor_ros.core.config.PlantParams` says
+why) and a plant change is refused unless its discretized matrices are finite and stable
+(:func:`~dcmotor_ros.core.plant.check_discrete`); a load torque beyond ``MAX_LOAD_TORQUE`` is
+ignored and counted like NaN.  Should the state still turn non-finite, the node faults: 0 V,
+the state reset to rest, the fault counted and said once in the log and on ``/diagnostics``
+(level ERROR, with the reason, until a status follows a healthy tick); the next tick runs from
+rest, no ``~/reset`` needed.
 """
 
 import math
 import sys
 import time
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -52,7 +61,8 @@ from std_srvs.srv import Trigger
 
 import numpy as np
 
-from dcmotor_ros.core.config import PlantParams, SimNodeParams
+from dcmotor_ros.core.config import field_specs, PlantParams, replace, SimNodeParams
+from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.plant import DiscretePlant, N_STATES, plant_output, plant_step
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
@@ -60,12 +70,15 @@ from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS,
                                  SIM_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
-__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD']
+__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'MAX_LOAD_TORQUE']
 
 #: Period of the simulator's /diagnostics status, s (and at once on a watchdog change).
 DIAGNOSTICS_PERIOD = 1.0
 #: Ticks a late real-time timer call may catch up at once; a longer stall is an overrun.
 MAX_CATCH_UP = 10
+#: Largest load torque accepted, N m (about 15 times the stall torque of the paper's drive at
+#: the current sensor's full scale, K * 523 A = 643 N m); beyond it a command is counted invalid.
+MAX_LOAD_TORQUE = 1e4
 _POS, _VEL = 3, 2
 
 
@@ -80,6 +93,9 @@ class MotorSim(ScreenedParameters, Node):
         plant, sim = self._params[PlantParams], self._params[SimNodeParams]
         self._lockstep = sim.mode == 'lockstep'
         self._plant = DiscretePlant.from_params(plant)
+        self.add_on_set_parameters_callback(self._check_plant)
+        self._fault = ''  # why the state last turned non-finite, until a healthy status
+        self._faults = 0
         self._period_ns = round(1e9 / plant.rate_hz)
         self._rng = np.random.default_rng(sim.noise_seed)
         self._x = np.zeros((1, N_STATES))
@@ -180,7 +196,7 @@ class MotorSim(ScreenedParameters, Node):
             self._publish_tick()
 
     def _on_load(self, msg: Float64) -> None:
-        if not math.isfinite(msg.data):
+        if not (math.isfinite(msg.data) and abs(msg.data) <= MAX_LOAD_TORQUE):
             self._invalid['motor/load_torque'] += 1
             return
         self._load[0] = msg.data
@@ -194,6 +210,17 @@ class MotorSim(ScreenedParameters, Node):
         response.success = True
         response.message = f'state at rest from tick {self._k + 1}'
         return response
+
+    def _check_plant(self, params: list) -> SetParametersResult:
+        """Refuse a plant change whose discretized matrices are not a physical drive."""
+        names = field_specs(PlantParams)
+        changes = {p.name: p.value for p in params if p.name in names}
+        try:
+            if changes:
+                DiscretePlant.from_params(replace(self._params[PlantParams], **changes))
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=f'rejected: {exc}')
+        return SetParametersResult(successful=True)
 
     def _on_params(self, changed: dict) -> None:
         if PlantParams in changed:
@@ -232,6 +259,20 @@ class MotorSim(ScreenedParameters, Node):
         plant_step(self._plant, self._x, self._u, self._load, self._variant)
         self._k += 1
         self._count_commands()
+        if not np.isfinite(self._x).all():
+            self._on_fault()
+
+    def _on_fault(self) -> None:
+        """Fault on a non-finite state: 0 V, the state at rest, counted, ERROR."""
+        reason = (f'non-finite state {self._x[0].tolist()} at tick {self._k} (command '
+                  f'{float(self._u[0])!r} V, load {float(self._load[0])!r} N m)')
+        self._x[:] = 0.0
+        self._u[0] = 0.0
+        self._faults += 1
+        if not self._fault:
+            self.get_logger().error(f'{reason}: 0 V, state reset')
+        self._fault = reason
+        self._publish_diagnostics(healthy=False)
 
     def _count_commands(self) -> None:
         """Close the command count of the tick just advanced over."""
@@ -262,13 +303,15 @@ class MotorSim(ScreenedParameters, Node):
                                       f'{self._k} (is a controller running?)')
             self._publish_diagnostics()
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, healthy: bool = True) -> None:
         sim = self._params[SimNodeParams]
         waiting = self._lockstep and self._waiting_since is not None and \
             time.monotonic() - self._waiting_since > max(sim.watchdog_timeout, 0.05)
         foreign = self._foreign_command_publishers()
         flooded = foreign and self._excess > self._excess_reported
-        if not self._drive_enabled:
+        if self._fault:
+            level, message = diagnostics.ERROR, f'{self._fault}: 0 V, state reset'
+        elif not self._drive_enabled:
             level, message = diagnostics.WARN, 'no voltage command: drive disabled (0 V)'
         elif waiting:
             level, message = diagnostics.WARN, f'lockstep: waiting for command of tick {self._k}'
@@ -289,7 +332,10 @@ class MotorSim(ScreenedParameters, Node):
                   'commands_per_tick_max': self._commands_max, 'excess_commands': self._excess,
                   'ticks_without_command': self._ticks_without_command,
                   'watchdog_trips': self._watchdog_trips,
-                  'foreign_command_publishers': ' '.join(foreign)}
+                  'foreign_command_publishers': ' '.join(foreign),
+                  'faults': self._faults, 'fault': self._fault}
+        if healthy:
+            self._fault = ''
         self._commands_max, self._excess_reported = 0, self._excess
         self._pub_diag.publish(diagnostics.status_array(
             self.get_fully_qualified_name(), level, message, values,

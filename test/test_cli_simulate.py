@@ -62,7 +62,7 @@ def test_config_file_is_used(tmp_path, capsys):
 
 @pytest.mark.parametrize('argv, culprit', [
     (['--kp', '-1'], 'kp: must be a finite number >= 0'),
-    (['--wd', '0'], 'wd: must be a finite number > 0'),
+    (['--wd', '0'], 'wd: must be a finite number >= 0.001'),
     (['--horizon', 'abc'], "--horizon: not a number: 'abc'"),
     (['--horizon', 'nan'], "--horizon: must be finite"),
     (['--horizon', '-1'], 'horizon: must be > 0'),
@@ -87,4 +87,4 @@ def test_bad_config_value_names_file_and_key_in_a_real_process(tmp_path):
                            str(cfg)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip() == (f'dcmotor simulate: error: {cfg}: motor_sim.inertia: must '
-                                   'be a finite number > 0, got -2.0')
+                                   'be a finite number >= 1e-07 and <= 10000, got -2.0')

@@ -98,14 +98,15 @@ def test_wrong_type_is_rejected(params_file, key, value):
 
 
 @pytest.mark.parametrize('key, value, rule', [
-    ('inertia', 0.0, '> 0'),
-    ('inertia', -1.94, '> 0'),
-    ('armature_resistance', -0.0099, '> 0'),
-    ('armature_inductance', 0.0, '> 0'),
+    ('inertia', 0.0, '>= 1e-07 and <= 10000'),
+    ('inertia', -1.94, '>= 1e-07'),
+    ('inertia', 1e-300, '>= 1e-07'),
+    ('armature_resistance', -0.0099, '>= 1e-06'),
+    ('armature_inductance', 0.0, '>= 1e-07 and <= 100'),
     ('tacho_time_constant', math.nan, 'finite'),
     ('converter_time_constant', math.inf, 'finite'),
     ('viscous_friction', -0.1, '>= 0'),
-    ('rate_hz', 0.0, '> 0'),
+    ('rate_hz', 0.0, '>= 1 and <= 1e+06'),
     ('mode', 'fast', "'realtime'"),
 ])
 def test_non_physical_value_is_rejected(params_file, key, value, rule):

@@ -22,7 +22,10 @@ from rosutil import NodeProcess, Probe, START_TIMEOUT
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 
+from dcmotor_ros.core.config import PlantParams
+from dcmotor_ros.core.plant import check_discrete, discretize, DiscretePlant
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
+from dcmotor_ros.motor_sim_node import MAX_LOAD_TORQUE
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.qos import (COMMAND_QOS, HEARTBEAT_PERIOD_MS, MEASUREMENT_QOS,
                                  PROFILES_FILE, recorder_qos)
@@ -150,8 +153,8 @@ def test_command_flood_counted_and_recovered(rig):
 
     # From 1 s after the flood on: the drive enabled, the watchdog not tripping, no foreign
     # publisher left, the controller's commands read and applied.
-    seen = [(s['steady_time'], s['drive_enabled'], s['watchdog_trips'], s['_message'])
-            for s in after]
+    seen = [(s['steady_time'], s['drive_enabled'], s['watchdog_trips'], s['commands_received'],
+             s['excess_commands'], s['_message']) for s in after]
     assert all(s['drive_enabled'] == 'True' for s in after), seen
     assert len({s['watchdog_trips'] for s in after}) == 1, seen
     assert all(s['foreign_command_publishers'] == '' and s['_level'] == diagnostics.OK
@@ -263,3 +266,76 @@ def test_non_finite_controller_state_faults_and_recovers(controller):
                     'the controller healthy again on /diagnostics', alive=controller.ctrl)
     assert int(_ctrl_status(controller)['faults']) == faults + 1
     controller.ctrl.wait_output('control resumed')
+
+
+SIM_NS = '/fault_sim'
+
+
+@pytest.fixture(scope='module')
+def simulator(ros_env):
+    sim = NodeProcess('motor_sim', ros_env, ['-r', f'__ns:={SIM_NS}',
+                                             '-p', 'watchdog_timeout:=0.0'])
+    probe = Probe('probe_faults_sim')
+    try:
+        probe.sim = sim
+        probe.diag = probe.record(DiagnosticArray, '/diagnostics', recorder_qos(latched=False),
+                                  field=lambda m: (time.monotonic(), m.status[0]))
+        probe.load = probe.node.create_publisher(Float64, f'{SIM_NS}/motor/load_torque',
+                                                 COMMAND_QOS)
+        probe.wait(lambda: probe.load.get_subscription_count() > 0, 'the simulator subscribing',
+                   START_TIMEOUT, alive=sim)
+        probe.params = probe.client(f'{SIM_NS}/motor_sim')
+        yield probe
+    finally:
+        probe.close()
+        sim.close()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('values, rule', [
+    ({'inertia': 1e-300}, 'inertia: must be a finite number >= 1e-07 and <= 10000'),
+    ({'armature_inductance': 1e-300}, 'armature_inductance: must be a finite number >= 1e-07 '
+                                      'and <= 100'),
+    ({'viscous_friction': 1e308}, 'viscous_friction: must be a finite number >= 0 and <= 10000'),
+    ({'tacho_time_constant': 1e9}, 'tacho_time_constant: must be a finite number >= 1e-07 and '
+                                   '<= 1000'),
+])
+def test_absurd_plant_parameters_refused(simulator, values, rule):
+    before = simulator.params.get_parameters(list(values))
+    result = simulator.params.set_parameters_atomically(values)
+    assert not result.successful and rule in result.reason, result.reason
+    assert simulator.params.get_parameters(list(values)) == before
+
+
+@pytest.mark.ros
+def test_load_torque_beyond_the_bound_counted_like_nan(simulator):
+    def status():
+        for _, s in reversed(simulator.diag):
+            if s.name == f'{SIM_NS}/motor_sim':
+                return {kv.key: kv.value for kv in s.values}
+        return {}
+
+    simulator.wait(lambda: status(), 'a simulator status', alive=simulator.sim)
+    invalid = int(status()['invalid_load_torques'])
+    simulator.load.publish(Float64(data=1e308))
+    simulator.wait(lambda: int(status()['invalid_load_torques']) == invalid + 1,
+                   'the 1e308 N m load torque counted invalid', alive=simulator.sim)
+    assert float(status()['load_torque']) == 0.0 and status()['velocity'] == '0.0'
+    simulator.load.publish(Float64(data=MAX_LOAD_TORQUE))  # the bound itself is a load
+    simulator.wait(lambda: float(status()['load_torque']) == MAX_LOAD_TORQUE,
+                   'the bound accepted', alive=simulator.sim)
+    assert int(status()['invalid_load_torques']) == invalid + 1
+
+
+def test_discretized_matrices_checked():
+    good = discretize(PlantParams())
+    assert check_discrete(*good) is None
+    nan = good[0].copy()
+    nan[2, 2] = math.nan
+    assert check_discrete(nan, good[1]) == 'not finite'
+    assert check_discrete(1.01 * good[0], good[1]).startswith('unstable: spectral radius')
+    # The corners of the bounds discretize into a physical drive.
+    for corner in ({'inertia': 1e-7, 'armature_inductance': 1e-7, 'rate_hz': 1.0},
+                   {'inertia': 1e4, 'armature_resistance': 1e-6, 'rate_hz': 1e6},
+                   {'viscous_friction': 1e4, 'inertia': 1e-7, 'converter_time_constant': 1e3}):
+        DiscretePlant.from_params(PlantParams(**corner))

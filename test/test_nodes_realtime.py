@@ -210,7 +210,7 @@ def test_atomic_gain_change_keeps_integrator(rig):
     ('kp', -1.0, ['kp']),
     ('ki', float('nan'), ['ki']),
     ('kd', float('inf'), ['kd', 'finite']),
-    ('wd', 0.0, ['wd', '> 0']),
+    ('wd', 0.0, ['wd', '>= 0.001']),
     ('antiwindup', 'clamp', ['antiwindup', 'one of']),
     ('tracking_time', 1e-4, ['tracking_time', 'sample period']),
     ('kp', 'ten', ['kp', "got 'ten'"]),  # screened before rclpy's type check, which names none
@@ -238,7 +238,8 @@ def test_wrong_type_in_an_atomic_set_is_named_and_changes_nothing(rig):
     result = rig.ctrl_client.set_parameters_atomically({'kp': 5.0, 'ki': 'fast', 'kd': 1.0,
                                                         'wd': 2.0})
     assert not result.successful
-    assert "ki: must be a finite number >= 0, got 'fast'" in result.reason, result.reason
+    assert "ki: must be a finite number >= 0 and <= 100000, got 'fast'" in result.reason, \
+        result.reason
     assert rig.ctrl_client.get_parameters(['kp', 'ki', 'kd', 'wd']) == before
 
 

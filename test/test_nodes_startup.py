@@ -51,10 +51,10 @@ def test_params_files_load_and_sigterm_ends_cleanly(ros_env, tmp_path):
 @pytest.mark.parametrize('node, body, words', [
     ('motor_sim', {'motor_sim': {'ros__parameters': {'inertial': 1.0}}},
      ['inertial', 'unknown parameter']),
-    ('motor_sim', {'/**': {'ros__parameters': {'inertia': -1.0}}}, ['inertia', '> 0']),
+    ('motor_sim', {'/**': {'ros__parameters': {'inertia': -1.0}}}, ['inertia', '>= 1e-07']),
     ('pid_controller', {'pid_controller': {'ros__parameters': {'antiwindup': 'clamp'}}},
      ['antiwindup', 'one of']),
-    ('pid_controller', {'pid_controller': {'ros__parameters': {'wd': 0.0}}}, ['wd', '> 0']),
+    ('pid_controller', {'pid_controller': {'ros__parameters': {'wd': 0.0}}}, ['wd', '>= 0.001']),
 ])
 def test_bad_config_stops_with_one_line(ros_env, tmp_path, node, body, words):
     path = tmp_path / 'bad.yaml'

@@ -156,24 +156,36 @@ class PlantParams:
     The drive of the seed paper (Tables 1 and 3) and its sample rate.
 
     Defaults are the paper's values.  States and signals are SI: volts, amperes, rad/s, N m.
+
+    Bounds keep the discretized model meaningful (issue 11): from a micro-motor to a mill
+    drive, inertia 1e-7 to 1e4 kg m^2, inductance 1e-7 to 1e2 H, resistance 1e-6 to 1e4 Ohm,
+    motor constant 1e-4 to 1e3 N m/A, viscous friction up to 1e4 N m/(rad/s); time constants
+    100 ns to 1000 s; gains 1e-3 to 1e4 (converter) and 1e-6 to 1e2 V per unit (sensors); the
+    converter input up to 1 kV; 1 Hz to 1 MHz.  Beyond them, the matrix exponential of the
+    zero-order hold under- or overflows (an inertia of 1e-300 kg m^2 gave NaN velocities).  The
+    discretized matrices are checked too (:func:`~dcmotor_ros.core.plant.check_discrete`).
     """
 
     rate_hz: float = _p(1000.0, 'Sample and PWM rate; the plant is discretized exactly '
-                        '(zero-order hold) at 1/rate_hz', 'Hz', gt=0.0)
-    converter_gain: float = _p(48.0, 'H-bridge gain, 240 V / 5 V', 'V/V', gt=0.0)
-    converter_time_constant: float = _p(0.5e-3, 'H-bridge first-order lag', 's', gt=0.0)
-    input_limit: float = _p(5.0, 'Converter control input saturation, +-', 'V', gt=0.0)
-    armature_resistance: float = _p(0.0099, 'Armature resistance Ra', 'Ohm', gt=0.0)
-    armature_inductance: float = _p(0.73e-3, 'Armature inductance La', 'H', gt=0.0)
+                        '(zero-order hold) at 1/rate_hz', 'Hz', ge=1.0, le=1e6)
+    converter_gain: float = _p(48.0, 'H-bridge gain, 240 V / 5 V', 'V/V', ge=1e-3, le=1e4)
+    converter_time_constant: float = _p(0.5e-3, 'H-bridge first-order lag', 's', ge=1e-7,
+                                        le=1e3)
+    input_limit: float = _p(5.0, 'Converter control input saturation, +-', 'V', ge=1e-3,
+                            le=1e3)
+    armature_resistance: float = _p(0.0099, 'Armature resistance Ra', 'Ohm', ge=1e-6, le=1e4)
+    armature_inductance: float = _p(0.73e-3, 'Armature inductance La', 'H', ge=1e-7, le=1e2)
     motor_constant: float = _p(1.23, 'Back-emf and torque constant K', 'V/(rad/s) = N m/A',
-                               gt=0.0)
-    inertia: float = _p(1.94, 'Moment of inertia J', 'kg m^2', gt=0.0)
-    viscous_friction: float = _p(0.0, 'Viscous friction b', 'N m/(rad/s)', ge=0.0)
-    current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain, 5/523', 'V/A', gt=0.0)
-    current_sensor_time_constant: float = _p(0.8e-3, 'Current sensor lag', 's', gt=0.0)
+                               ge=1e-4, le=1e3)
+    inertia: float = _p(1.94, 'Moment of inertia J', 'kg m^2', ge=1e-7, le=1e4)
+    viscous_friction: float = _p(0.0, 'Viscous friction b', 'N m/(rad/s)', ge=0.0, le=1e4)
+    current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain, 5/523', 'V/A',
+                                    ge=1e-6, le=1e2)
+    current_sensor_time_constant: float = _p(0.8e-3, 'Current sensor lag', 's', ge=1e-7,
+                                             le=1e3)
     tacho_gain: float = _p(5.0 / 183.26, 'Tacho-generator gain, 5/183.26', 'V/(rad/s)',
-                           gt=0.0)
-    tacho_time_constant: float = _p(25e-3, 'Tacho-generator lag', 's', gt=0.0)
+                           ge=1e-6, le=1e2)
+    tacho_time_constant: float = _p(25e-3, 'Tacho-generator lag', 's', ge=1e-7, le=1e3)
 
     @property
     def dt(self) -> float:
@@ -198,9 +210,9 @@ class SimNodeParams:
                    choices=('realtime', 'lockstep'))
     watchdog_timeout: float = _p(0.1, 'No voltage command for this long -> 0 V applied (drive '
                                  'disabled) until commands resume; 0 disables the watchdog',
-                                 's', ge=0.0)
+                                 's', ge=0.0, le=3600.0)
     velocity_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
-                                   'published tacho velocity', 'rad/s', ge=0.0)
+                                   'published tacho velocity', 'rad/s', ge=0.0, le=1e6)
     noise_seed: int = _p(0, 'Seed of the tacho noise generator')
 
 

@@ -31,9 +31,10 @@ import numpy as np
 import scipy.linalg
 
 from .config import PlantParams
+from .errors import ConfigError
 
-__all__ = ['N_STATES', 'STATE_NAMES', 'continuous', 'discretize', 'DiscretePlant',
-           'plant_output', 'plant_step']
+__all__ = ['N_STATES', 'STATE_NAMES', 'continuous', 'discretize', 'check_discrete',
+           'DiscretePlant', 'plant_output', 'plant_step']
 
 STATE_NAMES = ('converter_voltage', 'armature_current', 'velocity', 'position',
                'measured_current', 'measured_velocity')
@@ -104,6 +105,34 @@ def _discretize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     return E[:n, :n].copy(), E[:n, n:].copy()
 
 
+#: Slack on the unit circle: the position integrator's eigenvalue is exactly 1.
+STABILITY_SLACK = 1e-9
+
+
+def check_discrete(Ad: np.ndarray, Bd: np.ndarray) -> str | None:
+    """
+    Say why discretized matrices are not a physical drive, or return None.
+
+    A passive drive neither creates energy nor loses its numbers: every entry must be finite
+    and every eigenvalue of ``Ad`` inside the unit circle, up to ``STABILITY_SLACK`` (the
+    position integrator sits on it).
+
+    Examples
+    --------
+    >>> check_discrete(*discretize(PlantParams())) is None
+    True
+    >>> check_discrete(2 * np.eye(6), np.zeros((6, 2)))
+    'unstable: spectral radius 2 > 1'
+
+    """
+    if not (np.isfinite(Ad).all() and np.isfinite(Bd).all()):
+        return 'not finite'
+    radius = float(np.max(np.abs(np.linalg.eigvals(Ad))))
+    if radius > 1.0 + STABILITY_SLACK:
+        return f'unstable: spectral radius {radius:g} > 1'
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class DiscretePlant:
     """
@@ -136,6 +165,10 @@ class DiscretePlant:
         if len(rates) != 1:
             raise ValueError(f'plant variants must share rate_hz, got {sorted(rates)}')
         mats = [discretize(p) for p in params]
+        for p, (Ad, Bd) in zip(params, mats):
+            why = check_discrete(Ad, Bd)
+            if why is not None:
+                raise ConfigError(f'plant discretized at {p.rate_hz:g} Hz is {why}: {p}')
         return cls(Ad=np.ascontiguousarray([m[0] for m in mats]),
                    Bd=np.ascontiguousarray([m[1] for m in mats]),
                    u_max=np.array([p.input_limit for p in params]),
