@@ -155,7 +155,8 @@ def test_command_flood_counted_and_recovered(rig):
     # publisher left, the controller's commands read and applied.
     seen = [(s['steady_time'], s['drive_enabled'], s['watchdog_trips'], s['commands_received'],
              s['excess_commands'], s['_message']) for s in after]
-    assert all(s['drive_enabled'] == 'True' for s in after), seen
+    ctrl = [(c.get('ticks'), c.get('starved'), c['_message']) for c in _statuses(rig, CTRL)[-5:]]
+    assert all(s['drive_enabled'] == 'True' for s in after), (seen, ctrl)
     assert len({s['watchdog_trips'] for s in after}) == 1, seen
     assert all(s['foreign_command_publishers'] == '' and s['_level'] == diagnostics.OK
                for s in after), seen
