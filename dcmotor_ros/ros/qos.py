@@ -28,7 +28,8 @@ foreign commands made the simulator reject and lose the controller's commands; t
 writer, which keeps ``WRITER_DEPTH`` samples, re-sent its backlog only when its periodic
 heartbeat (3 s by default) or a full history (5000 samples, 5 s) asked the reader what it
 missed, and each re-sent backlog overflowed the reader again: commands came through in bursts
-every few seconds, for as long as watched, after a 5 s flood.  Two changes break that circle:
+every few seconds, for as long as watched, after a 5 s flood.  Two changes make that circle rare
+(not impossible: docs/faults.md has the figures):
 
 - the simulator's command readers keep ``SIM_COMMAND_DEPTH`` samples (``SIM_COMMAND_SUB_QOS``),
   room for what arrives while a hole is repaired, so nothing is rejected; the node applies them
