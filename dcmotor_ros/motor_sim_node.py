@@ -38,12 +38,31 @@ Watchdog (real time): no command for ``watchdog_timeout`` -> 0 V applied (drive 
 commands resume; said once in the log and on ``/diagnostics``.  In lockstep time stands still
 while a command is awaited, so no command is ever late; a wait longer than ``watchdog_timeout``
 of wall time is reported once.
+
+Commands per tick (``/diagnostics``): the commands read since the previous tick are counted at
+each tick; ``commands_per_tick_max`` is the largest count since the last status and
+``excess_commands`` adds up every command beyond the first of its tick: one controller answers
+each tick once, so an excess is a command of another publisher or one that came faster than one
+per tick (also a real-time catch-up, whose ticks run back to back).  rclpy does not say which
+publisher sent a sample, so the publishers are told apart by the graph: every publisher of
+``motor/voltage_command`` that is not the node ``pid_controller`` of the simulator's namespace is
+foreign (``foreign_command_publishers``); excess commands while one is matched make the status
+WARN.  Every command read is still applied, as the latest.
+
+Numeric health: the parameters are bounded (:class:`~dcmotor_ros.core.config.PlantParams` says
+why) and a plant change is refused unless its discretized matrices are finite and stable
+(:func:`~dcmotor_ros.core.plant.check_discrete`); a load torque beyond ``MAX_LOAD_TORQUE`` is
+ignored and counted like NaN.  Should the state still turn non-finite, the node faults: 0 V,
+the state reset to rest, the fault counted and said once in the log and on ``/diagnostics``
+(level ERROR, with the reason, until a status follows a healthy tick); the next tick runs from
+rest, no ``~/reset`` needed.
 """
 
 import math
 import sys
 import time
 
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -55,15 +74,16 @@ from std_srvs.srv import Trigger
 
 import numpy as np
 
-from dcmotor_ros.core.config import PlantParams, SimNodeParams
+from dcmotor_ros.core.config import field_specs, PlantParams, replace, SimNodeParams
+from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step, SensorNoise
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
-from dcmotor_ros.ros.qos import (CLOCK_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
-                                 MEASUREMENT_QOS)
+from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS,
+                                 SIM_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
-__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'TEMPERATURE_EVERY']
+__all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'TEMPERATURE_EVERY', 'MAX_LOAD_TORQUE']
 
 #: Period of the simulator's /diagnostics status, s (and at once on a watchdog change).
 DIAGNOSTICS_PERIOD = 1.0
@@ -72,6 +92,9 @@ MAX_CATCH_UP = 10
 #: ``motor/temperature`` is published on every tick k with k % TEMPERATURE_EVERY == 0 (10 Hz at
 #: 1 kHz: the winding's thermal time constants are seconds to minutes).
 TEMPERATURE_EVERY = 100
+#: Largest load torque accepted, N m (about 15 times the stall torque of the paper's drive at
+#: the current sensor's full scale, K * 523 A = 643 N m); beyond it a command is counted invalid.
+MAX_LOAD_TORQUE = 1e4
 _POS, _VEL = 3, 2
 
 
@@ -86,6 +109,9 @@ class MotorSim(ScreenedParameters, Node):
         plant, sim = self._params[PlantParams], self._params[SimNodeParams]
         self._lockstep = sim.mode == 'lockstep'
         self._plant = DiscretePlant.from_params(plant)
+        self.add_on_set_parameters_callback(self._check_plant)
+        self._fault = ''  # why the state last turned non-finite, until a healthy status
+        self._faults = 0
         self._period_ns = round(1e9 / plant.rate_hz)
         self._noise = SensorNoise(plant)
         self._x = self._plant.rest()
@@ -108,6 +134,11 @@ class MotorSim(ScreenedParameters, Node):
         self._waiting_since = None
         self._wait_reported = False
         self._overruns = 0
+        self._commands = 0  # commands read since the previous tick
+        self._commands_total = self._excess = self._excess_reported = 0
+        self._commands_max = 0  # most commands in one tick since the last status
+        self._ticks_without_command = 0
+        self._watchdog_trips = 0
 
         self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS)
         self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS)
@@ -119,10 +150,11 @@ class MotorSim(ScreenedParameters, Node):
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
+        # Room for what arrives while a lost command is repaired (dcmotor_ros.ros.qos: floods).
         self.create_subscription(Float64, 'motor/voltage_command', self._on_command,
-                                 COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
-                                 COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS)
         if sim.reset_service:
             self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
@@ -174,6 +206,7 @@ class MotorSim(ScreenedParameters, Node):
             return
         self._u[0] = msg.data
         self._last_command = time.monotonic()
+        self._commands += 1
         if self._stale:  # computed from the motion before the reset: not applied
             self._stale, self._u[0] = False, 0.0
             self._stale_dropped += 1
@@ -188,7 +221,7 @@ class MotorSim(ScreenedParameters, Node):
             self._publish_tick()
 
     def _on_load(self, msg: Float64) -> None:
-        if not math.isfinite(msg.data):
+        if not (math.isfinite(msg.data) and abs(msg.data) <= MAX_LOAD_TORQUE):
             self._invalid['motor/load_torque'] += 1
             return
         self._load[0] = msg.data
@@ -211,6 +244,17 @@ class MotorSim(ScreenedParameters, Node):
         response.success = True
         response.message = 'bridge re-enabled' if was else 'no fault to clear'
         return response
+
+    def _check_plant(self, params: list) -> SetParametersResult:
+        """Refuse a plant change whose discretized matrices are not a physical drive."""
+        names = field_specs(PlantParams)
+        changes = {p.name: p.value for p in params if p.name in names}
+        try:
+            if changes:
+                DiscretePlant.from_params(replace(self._params[PlantParams], **changes))
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=f'rejected: {exc}')
+        return SetParametersResult(successful=True)
 
     def _on_params(self, changed: dict) -> None:
         if PlantParams in changed:
@@ -264,6 +308,29 @@ class MotorSim(ScreenedParameters, Node):
         if self._plant.params[0].overcurrent_trip > 0.0 and \
                 bool(self._plant.tripped(self._x)[0]) != self._tripped:
             self._check_trip()
+        self._count_commands()
+        if not np.isfinite(self._x).all():
+            self._on_fault()
+
+    def _on_fault(self) -> None:
+        """Fault on a non-finite state: 0 V, the state at rest, counted, ERROR."""
+        reason = (f'non-finite state {self._x[0].tolist()} at tick {self._k} (command '
+                  f'{float(self._u[0])!r} V, load {float(self._load[0])!r} N m)')
+        self._plant.reset(self._x)
+        self._u[0] = 0.0
+        self._faults += 1
+        if not self._fault:
+            self.get_logger().error(f'{reason}: 0 V, state reset')
+        self._fault = reason
+        self._publish_diagnostics(healthy=False)
+
+    def _count_commands(self) -> None:
+        """Close the command count of the tick just advanced over."""
+        n, self._commands = self._commands, 0
+        self._commands_total += n
+        self._commands_max = max(self._commands_max, n)
+        self._excess += max(n - 1, 0)
+        self._ticks_without_command += n == 0
 
     def _check_trip(self) -> None:
         """Say a change of the trip latch (core state) in the log and on /diagnostics."""
@@ -287,6 +354,7 @@ class MotorSim(ScreenedParameters, Node):
 
     def _set_drive(self, enabled: bool, why: str) -> None:
         self._drive_enabled = enabled
+        self._watchdog_trips += not enabled
         if enabled:
             self.get_logger().info(why)
         else:
@@ -303,16 +371,23 @@ class MotorSim(ScreenedParameters, Node):
                                       f'{self._k} (is a controller running?)')
             self._publish_diagnostics()
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, healthy: bool = True) -> None:
         sim = self._params[SimNodeParams]
         waiting = self._lockstep and self._waiting_since is not None and \
             time.monotonic() - self._waiting_since > max(sim.watchdog_timeout, 0.05)
-        if self._tripped:
+        foreign = self._foreign_command_publishers()
+        flooded = foreign and self._excess > self._excess_reported
+        if self._fault:
+            level, message = diagnostics.ERROR, f'{self._fault}: 0 V, state reset'
+        elif self._tripped:
             level, message = diagnostics.ERROR, self._trip_reason() + ': bridge off (0 V)'
         elif not self._drive_enabled:
             level, message = diagnostics.WARN, 'no voltage command: drive disabled (0 V)'
         elif waiting:
             level, message = diagnostics.WARN, f'lockstep: waiting for command of tick {self._k}'
+        elif flooded:
+            level, message = diagnostics.WARN, ('commands faster than one per tick; foreign '
+                                                'publishers: ' + ', '.join(foreign))
         elif self._at_full_scale:
             level, message = diagnostics.WARN, 'measured current at the sensor full scale'
         else:
@@ -327,12 +402,29 @@ class MotorSim(ScreenedParameters, Node):
                   'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped,
                   'tripped': self._tripped, 'trips': int(self._plant.trips(self._x)[0]),
                   'temperature': float(self._plant.temperature(self._x)[0]),
-                  'full_scale_ticks': self._full_scale_ticks}
+                  'full_scale_ticks': self._full_scale_ticks,
+                  'commands_received': self._commands_total,
+                  'commands_per_tick_max': self._commands_max, 'excess_commands': self._excess,
+                  'ticks_without_command': self._ticks_without_command,
+                  'watchdog_trips': self._watchdog_trips,
+                  'foreign_command_publishers': ' '.join(foreign),
+                  'faults': self._faults, 'fault': self._fault}
+        if healthy:
+            self._fault = ''
+        self._commands_max, self._excess_reported = 0, self._excess
         self._pub_diag.publish(diagnostics.status_array(
             diagnostics.status_name(self.get_name(), 'drive'), level, message, values,
             self.get_clock().now().to_msg(),
             diagnostics.hardware_id(self._params[SimNodeParams].hardware_id,
                                     self.get_namespace())))
+
+    def _foreign_command_publishers(self) -> list[str]:
+        """Full names of the publishers of the command topic other than the rig's controller."""
+        own = self.get_namespace().rstrip('/') + '/pid_controller'
+        infos = self.get_publishers_info_by_topic(
+            self.resolve_topic_name('motor/voltage_command'))
+        names = (f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+        return sorted(name for name in names if name != own)
 
 
 def main(args=None) -> int:

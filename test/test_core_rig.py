@@ -154,10 +154,10 @@ def test_starts_beyond_breakaway():
 @pytest.mark.parametrize('b', [0.0, 2.0])
 @pytest.mark.parametrize('w0', [5.0, -5.0])
 def test_friction_alone_never_reverses_the_velocity(b, w0):
-    # A shaft spinning at w0 with no drive (0 V, and an armature inductance so large that the
-    # back-emf drives no current worth a torque) coasts down on friction alone: it stops at
-    # exactly 0.0 and stays there, never crossing zero.
-    p = replace(STICKY, viscous_friction=b, armature_inductance=1e3)
+    # A shaft spinning at w0 with no drive (0 V, and an armature inductance so large, the
+    # schema's bound of 100 H, that the back-emf drives no current worth a torque) coasts down
+    # on friction alone: it stops at exactly 0.0 and stays there, never crossing zero.
+    p = replace(STICKY, viscous_friction=b, armature_inductance=1e2)
     dplant = DiscretePlant.from_params(p)
     X = dplant.rest()
     X[0, 2] = w0
@@ -278,10 +278,11 @@ def stalled_equilibrium(dplant, volts):
 
 
 def test_heating_equals_closed_form_for_a_constant_current():
-    # A stalled shaft (breakaway far above the stall torque) at its electrical equilibrium: the
+    # A stalled shaft (breakaway 1e4 N m, the bound, far above the 596 N m stall torque) at its
+    # electrical equilibrium: the
     # current is constant, and with alpha = 0 the rise is R_th i^2 Ra (1 - exp(-t / tau)).
     p = replace(P0, thermal_resistance=0.05, thermal_time_constant=2.0,
-                coulomb_friction=1e6, ambient_temperature=30.0)
+                coulomb_friction=1e4, ambient_temperature=30.0)
     dplant = DiscretePlant.from_params(p)
     X = stalled_equilibrium(dplant, 0.1)
     i = X[0, 1]
@@ -297,7 +298,7 @@ def test_heating_equals_closed_form_for_a_constant_current():
 def test_hot_winding_draws_less_current():
     # With alpha, the stall current follows v_c / Ra(T) as the winding heats (tau_th >> La/Ra).
     alpha = 0.00393
-    p = replace(P0, thermal_resistance=0.05, thermal_time_constant=2.0, coulomb_friction=1e6,
+    p = replace(P0, thermal_resistance=0.05, thermal_time_constant=2.0, coulomb_friction=1e4,
                 resistance_temperature_coefficient=alpha)
     dplant = DiscretePlant.from_params(p)
     X = stalled_equilibrium(dplant, 0.1)

@@ -168,60 +168,84 @@ class PlantParams:
     The drive of the seed paper (Tables 1 and 3) and its sample rate.
 
     Defaults are the paper's values.  States and signals are SI: volts, amperes, rad/s, N m.
+
+    Bounds keep the discretized model meaningful (issue 11): from a micro-motor to a mill
+    drive, inertia 1e-7 to 1e4 kg m^2, inductance 1e-7 to 1e2 H, resistance 1e-6 to 1e4 Ohm,
+    motor constant 1e-4 to 1e3 N m/A, viscous friction up to 1e4 N m/(rad/s); time constants
+    100 ns to 1000 s; gains 1e-3 to 1e4 (converter) and 1e-6 to 1e2 V per unit (sensors); the
+    converter input up to 1 kV; 1 Hz to 1 MHz.  Beyond them, the matrix exponential of the
+    zero-order hold under- or overflows (an inertia of 1e-300 kg m^2 gave NaN velocities).  The
+    discretized matrices are checked too (:func:`~dcmotor_ros.core.plant.check_discrete`).
+    The rig effects: friction torques up to 1e4 N m, noise up to 1e6 (rad/s or A), sensor
+    range and dead zone up to 1 kV, a resistance coefficient up to 1/K, thermal resistance up to
+    1e3 K/W and time constant 1 ms to 1e7 s, trip current up to 1e7 A and time up to an hour.
     """
 
     rate_hz: float = _p(1000.0, 'Sample and PWM rate; the plant is discretized exactly '
-                        '(zero-order hold) at 1/rate_hz', 'Hz', gt=0.0)
-    converter_gain: float = _p(48.0, 'H-bridge gain, 240 V / 5 V', 'V/V', gt=0.0)
-    converter_time_constant: float = _p(0.5e-3, 'H-bridge first-order lag', 's', gt=0.0)
-    input_limit: float = _p(5.0, 'Converter control input saturation, +-', 'V', gt=0.0)
-    armature_resistance: float = _p(0.0099, 'Armature resistance Ra', 'Ohm', gt=0.0)
-    armature_inductance: float = _p(0.73e-3, 'Armature inductance La', 'H', gt=0.0)
+                        '(zero-order hold) at 1/rate_hz', 'Hz', ge=1.0, le=1e6)
+    converter_gain: float = _p(48.0, 'H-bridge gain, 240 V / 5 V', 'V/V', ge=1e-3, le=1e4)
+    converter_time_constant: float = _p(0.5e-3, 'H-bridge first-order lag', 's', ge=1e-7,
+                                        le=1e3)
+    input_limit: float = _p(5.0, 'Converter control input saturation, +-', 'V', ge=1e-3,
+                            le=1e3)
+    armature_resistance: float = _p(0.0099, 'Armature resistance Ra', 'Ohm', ge=1e-6, le=1e4)
+    armature_inductance: float = _p(0.73e-3, 'Armature inductance La', 'H', ge=1e-7, le=1e2)
     motor_constant: float = _p(1.23, 'Back-emf and torque constant K', 'V/(rad/s) = N m/A',
-                               gt=0.0)
-    inertia: float = _p(1.94, 'Moment of inertia J', 'kg m^2', gt=0.0)
-    viscous_friction: float = _p(0.0, 'Viscous friction b', 'N m/(rad/s)', ge=0.0)
-    current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain, 5/523', 'V/A', gt=0.0)
-    current_sensor_time_constant: float = _p(0.8e-3, 'Current sensor lag', 's', gt=0.0)
+                               ge=1e-4, le=1e3)
+    inertia: float = _p(1.94, 'Moment of inertia J', 'kg m^2', ge=1e-7, le=1e4)
+    viscous_friction: float = _p(0.0, 'Viscous friction b', 'N m/(rad/s)', ge=0.0, le=1e4)
+    current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain, 5/523', 'V/A',
+                                    ge=1e-6, le=1e2)
+    current_sensor_time_constant: float = _p(0.8e-3, 'Current sensor lag', 's', ge=1e-7,
+                                             le=1e3)
     tacho_gain: float = _p(5.0 / 183.26, 'Tacho-generator gain, 5/183.26', 'V/(rad/s)',
-                           gt=0.0)
-    tacho_time_constant: float = _p(25e-3, 'Tacho-generator lag', 's', gt=0.0)
+                           ge=1e-6, le=1e2)
+    tacho_time_constant: float = _p(25e-3, 'Tacho-generator lag', 's', ge=1e-7, le=1e3)
     # -- a rig that is not the model (docs/rigs.md); every default leaves the paper's drive --
-    coulomb_friction: float = _p(0.0, 'Kinetic (Coulomb) friction torque T_C', 'N m', ge=0.0)
+    coulomb_friction: float = _p(0.0, 'Kinetic (Coulomb) friction torque T_C', 'N m', ge=0.0,
+                                 le=1e4)
     breakaway_friction: float = _p(0.0, 'Static friction at standstill T_brk; 0 means equal '
-                                   'to coulomb_friction, else must be >= it', 'N m', ge=0.0)
+                                   'to coulomb_friction, else must be >= it', 'N m', ge=0.0,
+                                   le=1e4)
     stribeck_velocity: float = _p(0.1, 'Velocity scale w_s of the Stribeck fall from breakaway '
-                                  'to Coulomb friction', 'rad/s', gt=0.0)
+                                  'to Coulomb friction', 'rad/s', ge=1e-6,
+                                  le=1e4)
     command_delay: int = _p(0, 'Extra transport/computation delay: the command answering tick '
                             'k is applied over [k + d, k + d + 1)', 'ticks', ge=0, le=1000)
     velocity_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
-                                   'measured (tacho) velocity', 'rad/s', ge=0.0)
+                                   'measured (tacho) velocity', 'rad/s', ge=0.0,
+                                   le=1e6)
     current_noise_std: float = _p(0.0, 'Standard deviation of white noise added to the '
-                                  'measured current', 'A', ge=0.0)
+                                  'measured current', 'A', ge=0.0, le=1e6)
     noise_seed: int = _p(0, 'Seed of the generator of the tacho and current noise', ge=0)
     adc_bits: int = _p(0, 'Quantization of both sensor signals over +-sensor_full_scale '
                        '(2^adc_bits codes); 0 = ideal', 'bits', ge=0, le=32)
     sensor_full_scale: float = _p(0.0, 'Sensor voltage range, +-; both measurements saturate '
                                   'there (5 V: 523 A, 183.26 rad/s); 0 = no saturation', 'V',
-                                  ge=0.0)
+                                  ge=0.0, le=1e3)
     converter_dead_zone: float = _p(0.0, 'Converter input magnitude below which the bridge '
                                     'outputs 0 V (linear beyond it, offset by the dead zone); '
-                                    'after the input saturation', 'V', ge=0.0)
+                                    'after the input saturation', 'V', ge=0.0,
+                                    le=1e3)
     resistance_temperature_coefficient: float = _p(
         0.0, 'alpha of Ra(T) = Ra (1 + alpha (T - ambient_temperature)); copper 0.00393', '1/K',
-        ge=0.0)
+        ge=0.0, le=1.0)
     thermal_resistance: float = _p(0.0, 'Winding-to-ambient thermal resistance: the winding '
                                    'heats by the copper losses i^2 Ra(T) over it; 0 = no '
-                                   'heating', 'K/W', ge=0.0)
-    thermal_time_constant: float = _p(600.0, 'Winding thermal time constant', 's', gt=0.0)
+                                   'heating', 'K/W', ge=0.0,
+                                   le=1e3)
+    thermal_time_constant: float = _p(600.0, 'Winding thermal time constant', 's',
+                                      ge=1e-3, le=1e7)
     ambient_temperature: float = _p(25.0, 'Ambient temperature, at which Ra = '
-                                    'armature_resistance', 'degC', ge=-273.15)
+                                    'armature_resistance', 'degC', ge=-273.15,
+                                    le=1e3)
     overcurrent_trip: float = _p(0.0, 'The bridge trips (0 V, latched until ~/clear_fault or '
                                  '~/reset) after abs(i_a) > overcurrent_trip for '
-                                 'overcurrent_trip_time; 0 = never', 'A', ge=0.0)
+                                 'overcurrent_trip_time; 0 = never', 'A', ge=0.0,
+                                 le=1e7)
     overcurrent_trip_time: float = _p(0.005, 'How long abs(i_a) must exceed overcurrent_trip to '
                                       'trip (rounded up to whole periods, at least one)', 's',
-                                      ge=0.0)
+                                      ge=0.0, le=3600.0)
 
     @property
     def dt(self) -> float:
@@ -264,7 +288,7 @@ class SimNodeParams:
                    choices=('realtime', 'lockstep'))
     watchdog_timeout: float = _p(0.1, 'No voltage command for this long -> 0 V applied (drive '
                                  'disabled) until commands resume; 0 disables the watchdog',
-                                 's', ge=0.0)
+                                 's', ge=0.0, le=3600.0)
     reset_service: bool = _p(True, 'Offer ~/reset (state back to rest); false: no ~/reset, as '
                              'a real rig cannot be put back at rest by a service')
     hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
@@ -291,32 +315,43 @@ class ControllerParams:
     volts, so the paper's gains keep their meaning; its output is a current reference in current
     sensor volts.  Defaults are the paper's ITAE gains (Table 4) and the current PI derived in
     docs/controller.md (pole-zero cancellation of tau_a for a 200 rad/s current loop).
+
+    Bounds keep the arithmetic meaningful (issue 11): a gain beyond them turns the state into
+    inf or NaN without commanding anything a drive could do.  The gains may be 1000 times the
+    paper's search range (kp <= 1e4, ki <= 1e5, kd <= 1e3); wd from 1e-3 rad/s (a derivative
+    that filters for ~17 min) to 1e6 rad/s (far above any sample rate: the filter passes
+    through); the current PI 100 times its derived defaults or more; the limits from 1 mA / 1 mV
+    to 1e5 A / 1e3 V; tracking times up to 1e4 s; the sensor gains the controller assumes from
+    1e-6 to 1e2 V per unit (the paper's are ~1e-2); 1 Hz to 1 MHz.
     """
 
-    kp: float = _p(9.917, 'Velocity PID proportional gain (paper Kp)', 'V/V', ge=0.0)
-    ki: float = _p(7.689, 'Velocity PID integral gain (paper Ki)', '1/s', ge=0.0)
-    kd: float = _p(3.804, 'Velocity PID derivative gain (paper Kd)', 's', ge=0.0)
-    wd: float = _p(2.019, 'Derivative filter cut-off (paper wd, Simulink N)', 'rad/s', gt=0.0)
-    current_kp: float = _p(_CKP, 'Current PI proportional gain', 'V/V', ge=0.0)
-    current_ki: float = _p(_CKI, 'Current PI integral gain', '1/s', ge=0.0)
+    kp: float = _p(9.917, 'Velocity PID proportional gain (paper Kp)', 'V/V', ge=0.0, le=1e4)
+    ki: float = _p(7.689, 'Velocity PID integral gain (paper Ki)', '1/s', ge=0.0, le=1e5)
+    kd: float = _p(3.804, 'Velocity PID derivative gain (paper Kd)', 's', ge=0.0, le=1e3)
+    wd: float = _p(2.019, 'Derivative filter cut-off (paper wd, Simulink N)', 'rad/s',
+                   ge=1e-3, le=1e6)
+    current_kp: float = _p(_CKP, 'Current PI proportional gain', 'V/V', ge=0.0, le=1e4)
+    current_ki: float = _p(_CKI, 'Current PI integral gain', '1/s', ge=0.0, le=1e6)
     current_limit: float = _p(523.0, 'Limit of the current reference (velocity PID output), '
-                              '+-; 523 A is the current sensor full scale (5 V)', 'A', gt=0.0)
+                              '+-; 523 A is the current sensor full scale (5 V)', 'A',
+                              ge=1e-3, le=1e5)
     voltage_limit: float = _p(5.0, 'Limit of the voltage command (current PI output), +-',
-                              'V', gt=0.0)
+                              'V', ge=1e-3, le=1e3)
     antiwindup: str = _p('conditional', 'Anti-windup of both integrators',
                          choices=ANTIWINDUP_MODES)
     tracking_time: float = _p(0.1, 'Back-calculation tracking time constant of the velocity '
-                              'PID (>= the sample period)', 's', gt=0.0)
+                              'PID (>= the sample period)', 's', gt=0.0, le=1e4)
     current_tracking_time: float = _p(0.01, 'Back-calculation tracking time constant of the '
-                                      'current PI (>= the sample period)', 's', gt=0.0)
+                                      'current PI (>= the sample period)', 's', gt=0.0,
+                                      le=1e4)
     derivative_on: str = _p('error', 'Input of the derivative term: the error, or minus the '
                             'measurement (no kick on setpoint steps)', choices=DERIVATIVE_MODES)
     tacho_gain: float = _p(5.0 / 183.26, 'Tacho gain the controller assumes (converts rad/s '
-                           'to tacho volts)', 'V/(rad/s)', gt=0.0)
+                           'to tacho volts)', 'V/(rad/s)', ge=1e-6, le=1e2)
     current_sensor_gain: float = _p(5.0 / 523.0, 'Current sensor gain the controller assumes '
-                                    '(converts A to sensor volts)', 'V/A', gt=0.0)
+                                    '(converts A to sensor volts)', 'V/A', ge=1e-6, le=1e2)
     rate_hz: float = _p(1000.0, 'Control rate: one command per measurement tick', 'Hz',
-                        gt=0.0)
+                        ge=1.0, le=1e6)
 
     @property
     def dt(self) -> float:
@@ -342,9 +377,9 @@ class ControllerNodeParams:
 
     watchdog_timeout: float = _p(0.1, 'No measurement for this long -> 0 V commanded and '
                                  'integrators held until measurements resume; 0 disables',
-                                 's', ge=0.0)
+                                 's', ge=0.0, le=3600.0)
     diagnostics_period: float = _p(1.0, 'Period of the state published on /diagnostics', 's',
-                                   gt=0.0)
+                                   ge=1e-3, le=3600.0)
     hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "
                           'node namespace')
 

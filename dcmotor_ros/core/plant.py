@@ -68,9 +68,10 @@ import numpy as np
 import scipy.linalg
 
 from .config import PlantParams
+from .errors import ConfigError
 
 __all__ = ['N_STATES', 'STATE_NAMES', 'AUX_STATE_NAMES', 'continuous', 'discretize',
-           'DiscretePlant', 'SensorNoise', 'plant_output', 'plant_step']
+           'check_discrete', 'DiscretePlant', 'SensorNoise', 'plant_output', 'plant_step']
 
 STATE_NAMES = ('converter_voltage', 'armature_current', 'velocity', 'position',
                'measured_current', 'measured_velocity')
@@ -246,6 +247,34 @@ class SensorNoise:
         return self._rng.standard_normal((ticks, 2))
 
 
+#: Slack on the unit circle: the position integrator's eigenvalue is exactly 1.
+STABILITY_SLACK = 1e-9
+
+
+def check_discrete(Ad: np.ndarray, Bd: np.ndarray) -> str | None:
+    """
+    Say why discretized matrices are not a physical drive, or return None.
+
+    A passive drive neither creates energy nor loses its numbers: every entry must be finite
+    and every eigenvalue of ``Ad`` inside the unit circle, up to ``STABILITY_SLACK`` (the
+    position integrator sits on it).
+
+    Examples
+    --------
+    >>> check_discrete(*discretize(PlantParams())) is None
+    True
+    >>> check_discrete(2 * np.eye(6), np.zeros((6, 2)))
+    'unstable: spectral radius 2 > 1'
+
+    """
+    if not (np.isfinite(Ad).all() and np.isfinite(Bd).all()):
+        return 'not finite'
+    radius = float(np.max(np.abs(np.linalg.eigvals(Ad))))
+    if radius > 1.0 + STABILITY_SLACK:
+        return f'unstable: spectral radius {radius:g} > 1'
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class DiscretePlant:
     """
@@ -292,6 +321,10 @@ class DiscretePlant:
         if len(rates) != 1:
             raise ValueError(f'plant variants must share rate_hz, got {sorted(rates)}')
         mats = [discretize(p) for p in params]
+        for p, (Ad, Bd) in zip(params, mats):
+            why = check_discrete(Ad, Bd)
+            if why is not None:
+                raise ConfigError(f'plant discretized at {p.rate_hz:g} Hz is {why}: {p}')
         extra = [_discretize_effects(p) for p in params]
         Bd = np.ascontiguousarray([m[1] for m in mats])
         return cls(Ad=np.ascontiguousarray([m[0] for m in mats]), Bd=Bd,

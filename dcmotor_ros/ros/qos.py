@@ -5,8 +5,9 @@ QoS profiles of the HIL topics, shared by both nodes and by any tool that listen
 
 Every control-path topic is ``RELIABLE``: a lockstep tick must never be lost.  Writers keep
 ``WRITER_DEPTH`` samples so a reader that falls behind (a recorder on a loaded machine) gets
-its gaps repaired; the nodes' own readers keep one sample (``KEEP_LAST`` 1), the latest, which
-is the only useful one in real time and the only one in flight in lockstep.
+its gaps repaired; the controller's readers keep one sample (``KEEP_LAST`` 1), the latest,
+which is the only useful one in real time and the only one in flight in lockstep (the
+simulator's command readers keep more: see Floods below).
 
 - Measurements (``motor/velocity``, ``motor/current``, ``motor/joint_states``) and ``/clock``
   are ``TRANSIENT_LOCAL``: an endpoint that matches late still receives the pending sample, so a
@@ -19,18 +20,46 @@ is the only useful one in real time and the only one in flight in lockstep.
 - ``ga_tuner/progress`` (``PROGRESS_QOS``) keeps the last 10 reports for a late listener.
 - The bag recorder subscribes with the reliability of the publishers it finds
   (:func:`matching_qos`), so that a best-effort publisher is recorded too.
+
+Floods (issue 11).  A reliable reader delivers each writer's samples in order, so after a lost
+sample the later ones wait for the repair, and a Fast DDS reader whose history is full rejects
+what it cannot store: the writer must send it again.  With a one-sample reader, a flood of
+foreign commands made the simulator reject and lose the controller's commands; the controller's
+writer, which keeps ``WRITER_DEPTH`` samples, re-sent its backlog only when its periodic
+heartbeat (3 s by default) or a full history (5000 samples, 5 s) asked the reader what it
+missed, and each re-sent backlog overflowed the reader again: commands came through in bursts
+every few seconds, for as long as watched, after a 5 s flood.  Two changes make that circle rare
+(not impossible: docs/faults.md has the figures):
+
+- the simulator's command readers keep ``SIM_COMMAND_DEPTH`` samples (``SIM_COMMAND_SUB_QOS``),
+  room for what arrives while a hole is repaired, so nothing is rejected; the node applies them
+  in order and the last one read before a tick is the one in force;
+- the node processes' writers send a heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS
+  profile ``fastdds_profiles.xml`` of this package, loaded by
+  :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless ``FASTRTPS_DEFAULT_PROFILES_FILE``
+  names another): a hole is repaired within a few ticks, in a small batch.
+
+Writers keep their depth, so recorders still get every command repaired.
 """
 
+import os
 from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
-           'COMMAND_SUB_QOS', 'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS',
-           'PROGRESS_QOS', 'recorder_qos', 'matching_qos']
+           'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS', 'CLOCK_QOS',
+           'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS', 'PROGRESS_QOS', 'HEARTBEAT_PERIOD_MS',
+           'PROFILES_FILE', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
+#: Samples the simulator's command readers keep (see the module docstring).
+SIM_COMMAND_DEPTH = 100
+#: Heartbeat period of the node processes' reliable writers, ms (in ``PROFILES_FILE``).
+HEARTBEAT_PERIOD_MS = 50
+#: The Fast DDS XML profile that sets it.
+PROFILES_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
 
 
 def _profile(depth: int, latched: bool) -> QoSProfile:
@@ -44,6 +73,7 @@ MEASUREMENT_QOS = _profile(WRITER_DEPTH, latched=True)
 MEASUREMENT_SUB_QOS = _profile(1, latched=True)
 COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
+SIM_COMMAND_SUB_QOS = _profile(SIM_COMMAND_DEPTH, latched=False)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
 STEP_SETPOINT_QOS = _profile(1, latched=True)
