@@ -142,7 +142,8 @@ def test_bad_input_raises_identification_errors():
 
 # -- bags and files ----------------------------------------------------------------------------
 
-def _write_bag(path, plant=TRUTH, cases=CASES, controller=CTRL, with_controller=True):
+def _write_bag(path, plant=TRUTH, cases=CASES, controller=CTRL, with_controller=True,
+               split=False):
     """Write simulated step tests as a tuner's bag (one rig, evaluations back to back)."""
     custom = bag.controller_custom_data(controller) if with_controller else {}
     start = 1_000_000_000
@@ -155,13 +156,17 @@ def _write_bag(path, plant=TRUTH, cases=CASES, controller=CTRL, with_controller=
             w.write_evaluation(Evaluation(0, i, tuple(g), 1.0, rig='/rig0',
                                           start_ns=int(rec.stamps[0]),
                                           end_ns=int(rec.stamps[-1]), samples=len(rec)))
+            if split:  # one file per evaluation, as the tuner's one per generation
+                w.split()
         w.write_evaluation(Evaluation(0, len(cases), (1.0, 1.0, 1.0, 1.0), 1e6,
                                       status='rejected', reason='test', rig='/rig0'))
 
 
-def test_bag_reads_back_as_the_step_tests_that_made_it(tmp_path):
+@pytest.mark.parametrize('split', [False, True], ids=['one_file', 'split'])
+def test_bag_reads_back_as_the_step_tests_that_made_it(tmp_path, split):
     ctrl = dataclasses.replace(CTRL, current_limit=400.0)
-    _write_bag(tmp_path / 'bag', controller=ctrl)
+    _write_bag(tmp_path / 'bag', controller=ctrl, split=split)
+    assert len(list((tmp_path / 'bag').glob('bag_*.mcap'))) == (len(CASES) + 1 if split else 1)
     tests, notes = bag.read_step_tests(tmp_path / 'bag')
     assert len(tests) == len(CASES) and [t.name for t in tests] == ['bag#0.0', 'bag#0.1',
                                                                     'bag#0.2', 'bag#0.3']

@@ -2,7 +2,12 @@
 # Licensed under the Apache License, Version 2.0.
 """The run's rosbag2: written with rosbags, read back, re-scored to the logged cost."""
 
+import os
+import signal
 import struct
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -93,6 +98,64 @@ def test_bag_round_trip_reproduces_costs(tmp_path, storage):
         assert stats['message_count'] == sum(c for _, c in topics.values())
         assert stats['channels'] == len(topics)
         assert stats['start'] == 1_000_000_000
+
+
+def test_a_split_bag_lists_its_closed_files_and_reads_as_one(tmp_path):
+    objective = Objective.parse('itae')
+    path = tmp_path / 'run'
+    written = list(_evaluations(objective))
+    with bag.BagWriter(path) as writer:
+        writer.split()  # nothing written yet: no file
+        for rec, ev in written:
+            writer.write_recording(rec)
+            writer.write_evaluation(ev)
+            writer.split()
+    assert writer.files == ['run_0.mcap', 'run_1.mcap', 'run_2.mcap']
+    assert sorted(os.listdir(path)) == ['metadata.yaml', 'run_0.mcap', 'run_1.mcap',
+                                        'run_2.mcap']
+    for name in writer.files:  # each file is closed: its own summary
+        assert _mcap_statistics(path / name)['message_count'] == 1 + 4 * len(written[0][0]) + 1
+    n = len(written[0][0])
+    topics = bag.bag_topics(path)
+    assert topics['/ga_tuner/evaluation'] == ('diagnostic_msgs/msg/DiagnosticStatus', 3)
+    assert topics['/rig0/motor/velocity'] == ('std_msgs/msg/Float64', 2 * n)
+    evs = bag.read_evaluations(path)
+    assert [e.to_dict() for e in evs] == [ev.to_dict() for _, ev in written]
+    for back in evs:
+        got = bag.read_recording(path, back)
+        assert float(objective.score_response(got.response())[0]) == back.cost
+
+
+#: A writer that closes two generations, writes a third and is killed with SIGKILL mid-file.
+KILLED_WRITER = textwrap.dedent('''
+    import os, signal, sys
+    sys.path.insert(0, sys.argv[2])
+    from test_tuner_bag import _evaluations
+    from dcmotor_ros.core.objective import Objective
+    from dcmotor_ros.hil import bag
+    writer = bag.BagWriter(sys.argv[1])
+    for g, (rec, ev) in enumerate(_evaluations(Objective.parse('itae'))):
+        writer.write_recording(rec)
+        writer.write_evaluation(ev)
+        if g < 2:
+            writer.split()
+    os.kill(os.getpid(), signal.SIGKILL)
+''')
+
+
+def test_sigkill_while_writing_keeps_every_closed_file_readable(tmp_path):
+    path = tmp_path / 'run'
+    here = os.path.dirname(os.path.abspath(__file__))
+    proc = subprocess.run([sys.executable, '-c', KILLED_WRITER, str(path), here],
+                          cwd=os.path.dirname(here), timeout=120, capture_output=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
+    assert (path / 'run_2').is_dir()  # the file in flight, left aside
+    evs = bag.read_evaluations(path)  # plain rosbags, no recovery
+    assert [e.individual for e in evs] == [0, 1]
+    objective = Objective.parse('itae')
+    for back in evs:
+        got = bag.read_recording(path, back)
+        assert float(objective.score_response(got.response())[0]) == back.cost
 
 
 def test_rejected_evaluation_round_trips(tmp_path):

@@ -38,10 +38,16 @@ start_ns, end_ns, samples, wall_s`` and ``metric.<name>`` for each step-response
 are written with ``repr`` so they read back bit for bit: re-scoring the recording between
 ``start_ns`` and ``end_ns`` of the rig reproduces ``cost`` exactly (tested).
 
-The writer is thread-safe (rig threads write concurrently) and :meth:`BagWriter.close` is
-idempotent; a tuner closes it from its SIGINT/SIGTERM path, so an interrupted run leaves a valid
-bag with everything recorded so far.  A process killed with SIGKILL leaves no summary: the
-container writer keeps the open chunk in memory.
+The bag is split as rosbag2 splits its bags: files ``<bag>_0.mcap``, ``<bag>_1.mcap``... in the
+bag directory, each one closed (summary and index written, synced to disk) by
+:meth:`BagWriter.split` — the tuner splits after every generation — and ``metadata.yaml``
+rewritten atomically (a temporary file renamed over it) with ``relative_file_paths`` and
+``files`` listing the closed files only.  The file being written lives in a directory of its
+own (``<bag>/<bag>_<n>/``) until it is closed, so a tuner killed with SIGKILL, or a machine that
+loses power, leaves a bag that rosbags (and ``ros2 bag``) read as it was after the last split:
+every generation finished before the kill.  The writer is thread-safe (rig threads write
+concurrently) and :meth:`BagWriter.close` is idempotent; a tuner closes it from its
+SIGINT/SIGTERM path, so an interrupted run keeps everything recorded so far.
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import threading
 from typing import Iterable
 
@@ -57,7 +64,7 @@ import numpy as np
 import yaml
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                 QosReliability, QosTime)
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
 from dcmotor_ros.core import config as cfg
@@ -106,9 +113,45 @@ def _stamp(ns: int):
     return T(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
+def _merged_metadata(files: list[dict], storage: str, custom: dict[str, str]) -> dict:
+    """
+    Return the ``rosbag2_bagfile_information`` of a bag made of closed ``files``.
+
+    ``files`` are the metadata of each file as its writer wrote it (one file each); the topics'
+    message counts are summed, the times spanned, ``relative_file_paths`` and ``files`` list
+    them in order.  Every other key is the last file's (the writer's own choice of fields).
+    """
+    doc = dict(files[-1]) if files else {
+        'version': 9, 'storage_identifier': storage, 'compression_format': '',
+        'compression_mode': '', 'custom_data': custom or None, 'ros_distro': 'rosbags'}
+    topics: dict[tuple, dict] = {}
+    for info in files:
+        for t in info['topics_with_message_count']:
+            meta = t['topic_metadata']
+            key = (meta['name'], meta['type'])
+            if key in topics:
+                topics[key]['message_count'] += t['message_count']
+            else:
+                topics[key] = {'topic_metadata': meta, 'message_count': t['message_count']}
+    entries = [f for info in files for f in info['files']]
+    spans = [(f['starting_time']['nanoseconds_since_epoch'], f['duration']['nanoseconds'])
+             for f in entries if f['message_count']]
+    start = min((s for s, _ in spans), default=0)
+    end = max((s + d for s, d in spans), default=0)
+    doc.update({
+        'relative_file_paths': [f['path'] for f in entries],
+        'files': entries,
+        'message_count': sum(info['message_count'] for info in files),
+        'topics_with_message_count': list(topics.values()),
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'duration': {'nanoseconds': end - start},
+    })
+    return doc
+
+
 class BagWriter:
     """
-    A rosbag2 being recorded: open on construction, closed by :meth:`close` or ``with``.
+    A split rosbag2 being recorded: open on construction, closed by :meth:`close` or ``with``.
 
     Parameters
     ----------
@@ -132,28 +175,94 @@ class BagWriter:
                  custom_data: dict | None = None) -> None:
         if storage not in STORAGES:
             raise ValueError(f'storage: must be one of {", ".join(STORAGES)}, got {storage!r}')
-        self.path = os.fspath(path)
-        plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-        self._writer = Writer(self.path, version=9, storage_plugin=plugin)
-        for key, value in (custom_data or {}).items():
-            self._writer.set_custom_data(str(key), str(value))
-        self._writer.open()
+        self.path = os.fspath(path).rstrip(os.sep) or os.sep
+        self._plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+        self._storage = storage
+        self._custom = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        try:
+            os.makedirs(self.path)
+        except FileExistsError:
+            raise WriterError(f'{self.path} exists already, not overwriting.') from None
+        self._writer: Writer | None = None
+        self._files: list[dict] = []  # the closed files' metadata.yaml, in order
         self._conns: dict[str, object] = {}
         self._lock = threading.Lock()
         self.closed = False
         self.counts: dict[str, int] = {}
+        self._write_metadata()
+
+    @property
+    def files(self) -> list[str]:
+        """Return the closed files of the bag (names relative to :attr:`path`), in order."""
+        return [f['relative_file_paths'][0] for f in self._files]
+
+    def _open_file(self) -> Writer:
+        name = f'{os.path.basename(self.path)}_{len(self._files)}'
+        writer = Writer(os.path.join(self.path, name), version=9, storage_plugin=self._plugin)
+        for key, value in self._custom.items():
+            writer.set_custom_data(key, value)
+        writer.open()
+        self._conns = {}
+        return writer
+
+    def _close_file(self) -> None:
+        """Close the file being written, move it into the bag and list it in metadata.yaml."""
+        writer, self._writer = self._writer, None
+        writer.close()
+        part = os.fspath(writer.path)
+        with open(os.path.join(part, 'metadata.yaml'), encoding='utf-8') as fh:
+            info = yaml.safe_load(fh)['rosbag2_bagfile_information']
+        name = info['relative_file_paths'][0]
+        with open(os.path.join(part, name), 'rb') as fh:
+            os.fsync(fh.fileno())
+        os.replace(os.path.join(part, name), os.path.join(self.path, name))
+        shutil.rmtree(part)
+        self._files.append(info)
+        self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        """Write ``metadata.yaml`` of the closed files atomically (and durably)."""
+        doc = _merged_metadata(self._files, self._storage, self._custom)
+        meta = os.path.join(self.path, 'metadata.yaml')
+        tmp = meta + '.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            yaml.safe_dump({'rosbag2_bagfile_information': doc}, fh, sort_keys=False)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, meta)
+        fd = os.open(self.path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def split(self) -> None:
+        """
+        Close the file being written (when it holds messages); the next message starts another.
+
+        After it returns, everything written so far is in closed files listed in
+        ``metadata.yaml``: readable whatever happens to the process next.
+        """
+        with self._lock:
+            if self.closed:
+                raise RuntimeError(f'bag {self.path} is closed')
+            if self._writer is not None:
+                self._close_file()
 
     def _connection(self, topic: str, msgtype: str):
+        if self._writer is None:
+            self._writer = self._open_file()
         conn = self._conns.get(topic)
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=_TYPES,
                                                offered_qos_profiles=[_QOS])
             self._conns[topic] = conn
-            self.counts[topic] = 0
+            self.counts.setdefault(topic, 0)
         return conn
 
     def _write(self, topic: str, msgtype: str, stamp_ns: int, data: bytes) -> None:
-        self._writer.write(self._connection(topic, msgtype), int(stamp_ns), data)
+        conn = self._connection(topic, msgtype)
+        self._writer.write(conn, int(stamp_ns), data)
         self.counts[topic] += 1
 
     def write_recording(self, rec: Recording) -> None:
@@ -217,12 +326,15 @@ class BagWriter:
                         data)
 
     def close(self) -> None:
-        """Write the summary and metadata.yaml; safe to call twice and from a signal path."""
+        """Close the last file and write metadata.yaml; safe to call twice, from a signal path."""
         with self._lock:
             if self.closed:
                 return
             self.closed = True
-            self._writer.close()
+            if self._writer is None and not self._files:
+                self._writer = self._open_file()  # an empty bag still has one (empty) file
+            if self._writer is not None:
+                self._close_file()
 
     def __enter__(self) -> 'BagWriter':
         return self

@@ -14,8 +14,10 @@ One ask/tell loop for every mode; only the scorer of a population differs:
     the model for the GA; then the final top k distinct individuals re-scored live, the best
     live cost wins, and the model-vs-live cost gap of each is reported.
 
-After every generation the GA state is checkpointed (``<output_dir>/checkpoint.json``, with the
-run's settings, plant and controller) and a progress entry is handed to the caller.  Setting
+After every generation the bag's file of that generation is closed (a split bag: a kill, even
+SIGKILL, keeps every finished generation readable), the GA state is checkpointed
+(``<output_dir>/checkpoint.json``, with the run's settings, plant and controller) and a
+progress entry is handed to the caller.  Setting
 the ``stop`` event (the node does on SIGINT/SIGTERM) aborts the generation in flight: the bag is
 closed with everything recorded so far, the checkpoint of the last complete generation stays,
 and ``resume`` continues from it to the result of an uninterrupted run (same seed, same
@@ -280,6 +282,10 @@ class TuningJob:
                 else:
                     costs = self._score_model(X, generation)
                 entry = run.tell(costs)
+                # The generation's file is closed before the checkpoint counts it: after a
+                # kill, the bag holds every evaluation the checkpoint has (and resume redoes
+                # the rest).
+                self.bag.split()
                 run.save(s.checkpoint, self._meta())
                 info = self._progress_entry(run, entry)
                 self.log(self._line(info))
