@@ -22,7 +22,7 @@ from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
-from dcmotor_ros.hil.errors import NotAController, RigFault, RigMissing
+from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigMissing
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.ros.qos import PROGRESS_QOS
@@ -70,8 +70,9 @@ class Live:
         self.runners = []
         self.session.start()
 
-    def runner(self, rig, controller='/pid_controller', horizon=0.3, wait_timeout=60.0):
-        r = RigRunner(self.node, self.rec, rig, '/motor_sim', controller,
+    def runner(self, rig, controller='/pid_controller', horizon=0.3, wait_timeout=60.0,
+               simulator='/motor_sim'):
+        r = RigRunner(self.node, self.rec, rig, simulator, controller,
                       Scenario(horizon=horizon), Objective.parse('itae'),
                       wait_timeout=wait_timeout, log=lambda text: None)
         self.runners.append(r)
@@ -143,6 +144,13 @@ def test_a_rejected_gain_set_is_recorded_with_its_reason(rig0, live):
 def test_the_tuner_refuses_a_node_that_is_not_a_controller(rig0, live):
     runner = live.runner('/t0', controller='/motor_sim')
     with pytest.raises(NotAController, match=r'/t0/motor_sim does not declare kp, ki, kd, wd'):
+        runner.wait_ready()
+
+
+def test_the_tuner_refuses_a_simulator_that_is_not_a_motor_sim(rig0, live):
+    runner = live.runner('/t0', simulator='/pid_controller')
+    with pytest.raises(NotASimulator, match=r'/t0/pid_controller does not publish '
+                       r'/t0/motor/velocity: it is not a motor_sim'):
         runner.wait_ready()
 
 

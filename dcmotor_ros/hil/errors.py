@@ -4,7 +4,8 @@
 
 from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
-__all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController', 'Diverged']
+__all__ = ['Interrupted', 'RigFault', 'RigMissing', 'NotAController', 'NotASimulator',
+           'Diverged']
 
 
 class RigFault(DcMotorError, RuntimeError):
@@ -21,6 +22,15 @@ class RigMissing(DcMotorError, LookupError):
 
 class NotAController(DcMotorError, TypeError):
     """The target node does not declare kp, ki, kd and wd: the tuner refuses to write to it."""
+
+
+class NotASimulator(NotAController):
+    """
+    The rig's simulator node does not publish the rig's ``motor/velocity``: not a motor_sim.
+
+    A :class:`NotAController` too, so that whatever refuses a rig whose controller is not a
+    pid_controller refuses this one the same way.
+    """
 
 
 class Diverged(Exception):

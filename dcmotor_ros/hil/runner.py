@@ -9,7 +9,8 @@ does, in this order:
 1. make sure the target is a pid_controller: it must declare ``kp``, ``ki``, ``kd`` and ``wd``
    as doubles (``list_parameters`` + ``describe_parameters``, once per controller lifetime);
    otherwise :class:`~dcmotor_ros.hil.errors.NotAController` stops the run, so the tuner never
-   writes gains into an unrelated node;
+   writes gains into an unrelated node; likewise the simulator must publish the rig's
+   ``motor/velocity`` (:class:`~dcmotor_ros.hil.errors.NotASimulator`);
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
    refusal is returned as a *rejected* evaluation with the controller's reason (penalized), and
    so is a loop that diverges with the gains (a non-finite command: at once, not retried);
@@ -52,7 +53,7 @@ from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
-from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
+from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, Recorder, RecordingError
 from .settings import rig_node, rig_topic
@@ -259,14 +260,26 @@ class RigRunner:
 
     def verify(self) -> None:
         """
-        Check that the controller declares kp, ki, kd, wd as doubles.
+        Check that the simulator is a motor_sim and the controller a pid_controller.
+
+        The simulator must publish the rig's ``motor/velocity`` (its graph, not its parameters);
+        the controller must declare kp, ki, kd, wd as doubles.
 
         Raises
         ------
+        NotASimulator
+            Naming the simulator node and the topic it does not publish.
         NotAController
-            Naming the node and what it lacks.
+            Naming the controller node and what it lacks.
 
         """
+        ns, _, name = self.simulator.rpartition('/')
+        velocity = rig_topic(self.rig, 'motor/velocity')
+        published = {t for t, _ in self.node.get_publisher_names_and_types_by_node(
+            name, ns or '/')}
+        if velocity not in published:
+            raise NotASimulator(f'{self.simulator} does not publish {velocity}: it is not a '
+                                'motor_sim; refusing to drive the rig with it')
         listed = set(self._call(self.params.list_parameters))
         lacking = [n for n in GAIN_NAMES if n not in listed]
         if lacking:
