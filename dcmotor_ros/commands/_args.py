@@ -15,11 +15,16 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Callable
+import os
+from typing import Callable, Sequence
 
-from dcmotor_ros.core.errors import DcMotorError
+from dcmotor_ros.core import config as cfg
+from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.errors import ConfigError, DcMotorError
+from dcmotor_ros.core.simulate import ARRAYS, memory_bytes
 
-__all__ = ['UsageError', 'number', 'finite']
+__all__ = ['UsageError', 'number', 'finite', 'check_gains', 'check_memory', 'available_memory',
+           'size_text']
 
 
 class UsageError(DcMotorError, ValueError):
@@ -27,9 +32,9 @@ class UsageError(DcMotorError, ValueError):
 
 
 def number(kind: Callable = float, low: float | None = None,
-           strict: bool = False) -> Callable[[str], float]:
+           strict: bool = False, high: float | None = None) -> Callable[[str], float]:
     """
-    Return an argparse ``type=`` that parses a finite ``kind`` (int or float) with a lower bound.
+    Return an argparse ``type=`` that parses a finite ``kind`` (int or float) within bounds.
 
     Parameters
     ----------
@@ -39,6 +44,8 @@ def number(kind: Callable = float, low: float | None = None,
         The lower bound, or None for any finite value.
     strict
         True: the value must be > ``low``; False: >= ``low``.
+    high
+        The upper bound (inclusive), or None for none.
 
     Returns
     -------
@@ -49,18 +56,25 @@ def number(kind: Callable = float, low: float | None = None,
     --------
     >>> number(int, 4)('10')
     10
+    >>> number(int, 0, high=232)('999')
+    Traceback (most recent call last):
+    argparse.ArgumentTypeError: must be >= 0 and <= 232, got '999'
 
     """
     what = 'an integer' if kind is int else 'a number'
-    rule = 'finite' if low is None else f'{">" if strict else ">="} {low:g}'
+    rules = [] if low is None else [f'{">" if strict else ">="} {low:g}']
+    rules += [] if high is None else [f'<= {high:g}']
+    rule = ' and '.join(rules) or 'finite'
 
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f'not {what}: {text!r}') from None
-        if not math.isfinite(value) or (low is not None and (value <= low if strict
-                                                             else value < low)):
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f'must be finite, got {text!r}')
+        if (low is not None and (value <= low if strict else value < low)) or \
+                (high is not None and value > high):
             raise argparse.ArgumentTypeError(f'must be {rule}, got {text!r}')
         return value
     parse.__name__ = kind.__name__  # argparse names the type in its own messages
@@ -69,3 +83,70 @@ def number(kind: Callable = float, low: float | None = None,
 
 #: Any finite float.
 finite = number(float)
+
+
+def check_gains(flag: str, gains: Sequence[float]) -> tuple[float, ...]:
+    """
+    Check a gain set (kp, ki, kd, wd) with the pid_controller's own rules.
+
+    Raises
+    ------
+    UsageError
+        Naming ``flag``, the gain, its value and the rule (``--gains: wd: must be a finite
+        number > 0, got 0.0``).
+
+    """
+    try:
+        return tuple(cfg.check_value(cfg.ControllerParams, n, float(g))
+                     for n, g in zip(GAIN_NAMES, gains))
+    except ConfigError as exc:
+        raise UsageError(f'{flag}: {exc}') from None
+
+
+def available_memory() -> int:
+    """Return the bytes of memory available to a new allocation (``MemAvailable``)."""
+    try:
+        with open('/proc/meminfo', encoding='ascii') as fh:
+            for line in fh:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE')
+
+
+def size_text(n: float) -> str:
+    """Write a byte count with a binary prefix: ``'7.28 TiB'``."""
+    for unit in ('B', 'KiB', 'MiB', 'GiB', 'TiB', 'PiB'):
+        if abs(n) < 1024 or unit == 'PiB':
+            return f'{n:.3g} {unit}'
+        n /= 1024
+    return f'{n:.3g} PiB'  # pragma: no cover - the loop returns
+
+
+def check_memory(what: str, rows: int, samples: int, available: int | None = None) -> None:
+    """
+    Refuse a simulation that cannot fit in memory, before it starts.
+
+    Parameters
+    ----------
+    what
+        The flags that set the size, with their values (``'--horizon 1e+09 s'``).
+    rows, samples
+        Responses simulated at once and samples of each.
+    available
+        Bytes available; default :func:`available_memory`.
+
+    Raises
+    ------
+    UsageError
+        One line: ``what``, the bytes needed (``ARRAYS`` float64 arrays of rows x samples) and
+        the bytes available.
+
+    """
+    need = memory_bytes(rows, samples)
+    have = available_memory() if available is None else available
+    if need > have:
+        raise UsageError(f'{what}: needs {size_text(need)} ({ARRAYS} arrays of {rows} x '
+                         f'{samples} samples of 8 bytes), more than the {size_text(have)} of '
+                         'memory available')

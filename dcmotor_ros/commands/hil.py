@@ -27,11 +27,13 @@ import threading
 import time
 from typing import Any
 
-from dcmotor_ros.commands._args import UsageError, number
+from dcmotor_ros.commands._args import UsageError, check_gains, check_memory, number
 from dcmotor_ros.commands.simulate import format_metrics, response_json
+from dcmotor_ros.core.config import PlantParams
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.problem import parse_bounds
+from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil import supervisor as sv
@@ -50,6 +52,12 @@ MAX_RESTARTS = 3
 TUNER_STOP_TIMEOUT = 60.0
 #: Seconds between two notices while something is waited for.
 NOTICE = 5.0
+#: The largest ROS domain id (the DDS port of a higher one does not fit: 0-232 on Linux).
+MAX_DOMAIN_ID = 232
+#: Rows of ``ARRAYS`` float64 samples (96 bytes a tick) one live recording is counted as: its
+#: raw messages (5 topics a tick, about 60-150 bytes each as Python objects) and their arrays;
+#: an upper estimate, not measured.
+LIVE_ARRAYS = 8
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,7 +102,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='set the best gains on the controllers at the end')
     parser.add_argument('--resume', metavar='CHECKPOINT',
                         help='continue an interrupted run (DIR/checkpoint.json)')
-    parser.add_argument('--domain-id', type=number(int, 0), default=None, metavar='N',
+    parser.add_argument('--domain-id', type=number(int, 0, high=MAX_DOMAIN_ID), default=None,
+                        metavar='N',
                         help='use this ROS domain instead of a free one')
     parser.add_argument('--network', action='store_true',
                         help='allow discovery beyond localhost (default: localhost only)')
@@ -216,12 +225,41 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
     return path
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run ``dcmotor hil``."""
+def check(args: argparse.Namespace) -> None:
+    """
+    Refuse what would fail later, before any process starts (one line each, exit code 2).
+
+    The gains with the pid_controller's own rules, the ``--resume`` checkpoint parsed and
+    checked, the memory that the recordings (and the model of the population) need.
+
+    Raises
+    ------
+    UsageError, CheckpointError
+        Naming the flag, the value and the rule.
+
+    """
     if args.json and args.gains is None:
         raise UsageError('--json: only with --gains (a tuning run writes DIR/results.json)')
     if args.setpoint == 0.0:
         raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
+    if args.gains is not None:
+        args.gains = list(check_gains('--gains', args.gains))
+    horizon, population = args.horizon, args.population
+    if args.resume and args.gains is None:
+        from dcmotor_ros.hil.tuning import resumed_settings
+        s, _, _, _ = resumed_settings(st.TunerSettings(resume=args.resume))
+        horizon, population = s.horizon, s.population_size
+    samples = Scenario(horizon=horizon).samples(1.0 / PlantParams().rate_hz)
+    # A generation's recordings are held together (and scored, and in hybrid mode modelled).
+    rows = (1 if args.gains is not None else population) * (1 + LIVE_ARRAYS)
+    what = f'--horizon {horizon:g} s'
+    check_memory(what if args.gains is not None else f'{what} with --population {population}',
+                 rows, samples)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``dcmotor hil``."""
+    check(args)
     os.makedirs(args.out, exist_ok=True)
     env = pr.isolated_env(args.domain_id, args.network)
     where = (f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
@@ -391,6 +429,15 @@ def _join(thread: threading.Thread, what: str, timeout: float) -> None:
             _log(f'waiting for {what} ({time.monotonic() - t0:.0f} s of {timeout:g} s)')
 
 
+def _cost_text(objective: Any, cost: float, resp: Any) -> str:
+    """Write a cost, with the reason of its penalty when it is one: ``1e+09 (penalized: ...)``."""
+    from dcmotor_ros.core.objective import PENALTY
+    if cost < PENALTY:
+        return f'{cost:.6g}'
+    reason = objective.penalty_reasons(resp.t, resp.velocity, resp.reference, resp.voltage)[0]
+    return f'{cost:.6g} (penalized: {reason})'
+
+
 def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, where: str) -> int:
     """Wait for the rig, score ``--gains`` on it, print the result; return the exit code."""
     from dcmotor_ros.core.simulate import simulate
@@ -415,7 +462,8 @@ def _evaluate(args: argparse.Namespace, runner: Any, stop: threading.Event, wher
     gains = dict(zip(('kp', 'ki', 'kd', 'wd'), args.gains))
     print(f'live loop ({runner.rig}, {mode}, {where}): step to {args.setpoint:g} rad/s over '
           f'{args.horizon:g} s, ' + ' '.join(f'{k}={v:g}' for k, v in gains.items()))
-    print(f'  cost {args.fitness:<14} {ev.cost:12.6g} (model: {model_cost:.6g})')
+    print(f'  cost {args.fitness:<14} {_cost_text(runner.objective, ev.cost, resp)} '
+          f'(model: {_cost_text(runner.objective, model_cost, model)})')
     metrics = metrics_of(resp)
     print(format_metrics({k: [v] for k, v in metrics.items()}))
     if args.json:

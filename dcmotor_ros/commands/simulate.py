@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from dcmotor_ros.commands._args import finite
+from dcmotor_ros.commands._args import check_memory, finite, number
 from dcmotor_ros.core import config
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
@@ -59,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--setpoint', type=finite, default=DEFAULT_SETPOINT, metavar='RAD_S',
                         help='velocity setpoint step at t = 0 [rad/s] (default: 36.652, the '
                         'paper\'s 1 V command)')
-    parser.add_argument('--horizon', type=finite, default=2.0, metavar='S',
+    parser.add_argument('--horizon', type=number(float, 0, True), default=2.0, metavar='S',
                         help='simulated time [s] (default: 2)')
     parser.add_argument('--load-torque', type=finite, default=0.0, metavar='NM',
                         help='load torque step [N m] (default: 0)')
@@ -115,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
                         load_torque=args.load_torque, load_time=args.load_time)
     if args.setpoint == 0.0:
         raise ValueError('--setpoint: must be non-zero (the metrics are relative to it)')
+    check_memory(f'--horizon {args.horizon:g} s', 1, scenario.samples(1.0 / plant.rate_hz))
     resp = simulate(plant, ctrl, scenario=scenario, open_loop=args.open_loop)
     metrics = step_info(resp.t, resp.velocity, resp.reference, resp.voltage)
     gains = None if args.open_loop is not None else dict(zip(('kp', 'ki', 'kd', 'wd'),

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from dcmotor_ros.commands._args import UsageError, number
+from dcmotor_ros.commands._args import UsageError, check_memory, number
 from dcmotor_ros.commands.simulate import add_config_argument, format_metrics, load_config
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
@@ -152,6 +152,8 @@ def build(settings: dict[str, Any], plant: cfg.PlantParams,
                             target_cost=settings['target_cost'],
                             stall_generations=settings['stall_generations'],
                             tolerance=settings['tolerance'])
+    check_memory(f'--population {config.population} with --horizon {horizon:g} s',
+                 config.population * problem.n_variants, scenario.samples(1.0 / plant.rate_hz))
     return problem, config, scenario
 
 

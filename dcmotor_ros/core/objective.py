@@ -222,31 +222,81 @@ class Objective:
         twice, spans more than the 2 % band, and spans at least 95 % of what it spanned in the
         quarter before (a limit cycle or a growing oscillation, not a slow stable approach).
         """
+        diverged, oscillating, _ = self._instability(t, y, r, event_time)
+        return (diverged >= 0) | oscillating
+
+    def penalty_reasons(self, t: np.ndarray, velocity: np.ndarray, reference: np.ndarray,
+                        voltage: np.ndarray | None = None,
+                        event_time: float | None = None) -> list[str]:
+        """
+        Say why each response costs :data:`PENALTY` (``''`` for one that does not).
+
+        Arguments as in :meth:`row_costs`.  The reasons, in the order they are checked:
+        ``'diverged at t = 0.31 s'`` (the first sample not finite or beyond
+        ``divergence_limit`` times the setpoint), ``'oscillates without decaying after t =
+        0.5 s'``, ``'itae is not finite'``, ``'cost 2e+09 beyond the penalty'``.
+
+        Examples
+        --------
+        >>> t = np.arange(5) * 0.1
+        >>> Objective.parse('iae').penalty_reasons(t, [[0, 1, 2, 99, 1]], [[1, 1, 1, 1, 1]])
+        ['diverged at t = 0.3 s']
+
+        """
+        y = np.atleast_2d(np.asarray(velocity, dtype=float))
+        r = np.atleast_2d(np.asarray(reference, dtype=float))
+        t = np.asarray(t, dtype=float)
+        diverged, oscillating, event = self._instability(t, y, r, event_time)
+        costs = self.row_costs(t, y, r, voltage, event_time)
+        values = self._metric_values(t, y, r, voltage)
+        out = []
+        for i in range(y.shape[0]):
+            bad = [m for m in self.metric_names if not np.isfinite(values[m][i])]
+            if diverged[i] >= 0:
+                out.append(f'diverged at t = {t[diverged[i]]:.3g} s')
+            elif oscillating[i]:
+                out.append(f'oscillates without decaying after t = {event:.3g} s')
+            elif bad:
+                out.append(f'{", ".join(bad)} {"is" if len(bad) == 1 else "are"} not finite')
+            elif costs[i] >= PENALTY:
+                out.append(f'cost beyond the penalty {PENALTY:g}')
+            else:
+                out.append('')
+        return out
+
+    def _instability(self, t: np.ndarray, y: np.ndarray, r: np.ndarray,
+                     event_time: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+        """
+        Return the first diverged sample of each row (-1: none), the oscillating rows, the event.
+
+        See :meth:`unstable` for the rules.
+        """
         t = np.asarray(t, dtype=float)
         y = np.atleast_2d(np.asarray(y, dtype=float))
         r = np.atleast_2d(np.asarray(r, dtype=float))
         scale = np.abs(r[:, -1])
         scale = np.where(scale > 0, scale, 1.0)
-        finite = np.all(np.isfinite(y), axis=-1)
         yf = np.where(np.isfinite(y), y, 0.0)
-        out = ~finite | (np.max(np.abs(yf), axis=-1) > self.divergence_limit * scale)
+        beyond = ~np.isfinite(y) | (np.abs(yf) > self.divergence_limit * scale[:, None])
+        diverged = np.where(beyond.any(axis=-1), np.argmax(beyond, axis=-1), -1)
+        none = np.zeros(y.shape[0], dtype=bool)
         if event_time is None:
             steps = np.flatnonzero(np.any(np.diff(r, axis=-1) != 0, axis=0))
             event_time = float(t[steps[-1] + 1]) if steps.size else float(t[0])
         span = t[-1] - event_time
         if span <= 0:
-            return out
+            return diverged, none, event_time
         e = r[:, -1:] - yf
         a = (t >= event_time + 0.5 * span) & (t < event_time + 0.75 * span)
         b = t >= event_time + 0.75 * span
         if a.sum() < 4 or b.sum() < 4:
-            return out
+            return diverged, none, event_time
         ptp_a = np.ptp(e[:, a], axis=-1)
         ptp_b = np.ptp(e[:, b], axis=-1)
         eb = e[:, b] - e[:, b].mean(axis=-1, keepdims=True)
         crossings = np.count_nonzero(np.diff(np.signbit(eb), axis=-1), axis=-1)
         oscillating = (crossings >= 2) & (ptp_b > 0.02 * scale) & (ptp_b >= 0.95 * ptp_a)
-        return out | oscillating
+        return diverged, oscillating, event_time
 
     def _metric_values(self, t, y, r, voltage) -> dict[str, np.ndarray]:
         out = {}

@@ -24,10 +24,15 @@ from .config import ControllerParams, PlantParams
 from .controller import N_CTRL_STATES, _control, pack
 from .plant import N_STATES, DiscretePlant, _output, _step
 
-__all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SETPOINT']
+__all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SETPOINT',
+           'ARRAYS', 'memory_bytes']
 
 #: The paper's reference: a 1 V command times 183.26 / 5, in rad/s.
 DEFAULT_SETPOINT = 183.26 / 5.0
+#: Float64 arrays of shape (rows, samples) that :func:`simulate` and the scoring of its response
+#: hold at once, at most: the 4 outputs, reference, load, noise and the metrics' temporaries
+#: (the peak measured with tracemalloc was 11.0 such arrays for 1 row, 9.1 for 20 rows).
+ARRAYS = 12
 
 
 def reference_velocity(command_volts: float = 1.0) -> float:
@@ -163,6 +168,22 @@ def _closed_loop(Ad, Bd, u_max, case, P, ref, load, noise, open_loop, use_open_l
             w_out[n, k] = x[2]
             i_m_out[n, k] = i_m
             u_out[n, k] = _step(ad, bd, u_max[c], x, u, load[c, k], tmp)
+
+
+def memory_bytes(rows: int, samples: int) -> int:
+    """
+    Return the bytes a simulation of ``rows`` responses of ``samples`` needs at its peak.
+
+    ``ARRAYS`` float64 arrays of shape (rows, samples), scoring included: compare it with the
+    memory available before simulating.
+
+    Examples
+    --------
+    >>> memory_bytes(1, 2001)
+    192096
+
+    """
+    return ARRAYS * 8 * int(rows) * int(samples)
 
 
 def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,

@@ -39,7 +39,7 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metrics_of
-from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.problem import TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
@@ -239,6 +239,11 @@ class TuningJob:
         for ev, rec in out:
             self.counts[ev.status] += 1
             self.counts['retries'] += ev.attempts - 1
+            if ev.valid and rec is not None and ev.cost >= PENALTY:
+                r = rec.response(ev.gains)
+                why = self.objective.penalty_reasons(r.t, r.velocity, r.reference, r.voltage)
+                self.log(f'evaluation {generation}/{ev.individual} on {ev.rig}: cost '
+                         f'{ev.cost:g} (penalized: {why[0]})')
             if ev.valid and rec is not None and (self.best_live is None or
                                                  ev.cost < self.best_live[0]):
                 self.best_live = (ev.cost, ev, rec)
