@@ -18,7 +18,7 @@ import sys
 import numpy as np
 import pytest
 from rosutil import REPO
-from test_faults_processes import children
+from test_faults_processes import assert_none_left, children, dcmotor
 
 from dcmotor_ros import cli
 from dcmotor_ros.commands import _args
@@ -113,3 +113,18 @@ def test_a_penalized_cost_says_why():
     nan = objective.penalty_reasons(resp.t, np.full((1, resp.t.size), np.nan),
                                     resp.reference[1:])
     assert nan == ['diverged at t = 0 s']
+
+
+@pytest.mark.ros
+def test_dcmotor_hil_gains_says_why_its_cost_is_penalized(tmp_path):
+    # Issue 11: `cost itae 1e+09` next to `itae 0.689985` with no reason.
+    proc = dcmotor('hil', '--gains', '1e6', '100', '10', '50', '--horizon', '1', '--out',
+                   str(tmp_path / 'run'))
+    try:
+        assert proc.wait_exit(timeout=240) == 0, proc.output()
+        text = proc.output()
+        assert re.search(r'cost itae +1e\+09 \(penalized: oscillates without decaying after '
+                         r't = 0 s\) \(model: 1e\+09 \(penalized: oscillates', text), text
+        assert_none_left(proc.proc.pid)
+    finally:
+        proc.close()
