@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import ParameterType
+from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -74,6 +75,9 @@ STALL = HEARTBEAT_PERIOD + 3.0
 NOTICE = 5.0
 #: Bound of each parameter or reset call to a rig's node, s.
 CALL_TIMEOUT = 5.0
+#: Seconds a simulator node may be seen without its ``motor/velocity`` publisher before it is
+#: refused as not a motor_sim (the graph learns a new node's endpoints one by one).
+SIM_GRACE = 2 * HEARTBEAT_PERIOD
 
 
 class RigRunner:
@@ -275,11 +279,15 @@ class RigRunner:
         """
         ns, _, name = self.simulator.rpartition('/')
         velocity = rig_topic(self.rig, 'motor/velocity')
-        published = {t for t, _ in self.node.get_publisher_names_and_types_by_node(
-            name, ns or '/')}
-        if velocity not in published:
-            raise NotASimulator(f'{self.simulator} does not publish {velocity}: it is not a '
-                                'motor_sim; refusing to drive the rig with it')
+        # A motor_sim just (re)started may be seen before all its publishers are: refuse only
+        # a node that has not published the velocity for SIM_GRACE s.
+        t0 = time.monotonic()
+        while velocity not in self._published(name, ns or '/'):
+            if time.monotonic() - t0 >= SIM_GRACE:
+                raise NotASimulator(f'{self.simulator} does not publish {velocity}: it is not '
+                                    'a motor_sim; refusing to drive the rig with it')
+            if self.stop.wait(0.1):
+                raise Interrupted('stopped')
         listed = set(self._call(self.params.list_parameters))
         lacking = [n for n in GAIN_NAMES if n not in listed]
         if lacking:
@@ -290,6 +298,14 @@ class RigRunner:
         if wrong:
             raise NotAController(f'{self.controller}: {", ".join(wrong)} not of type double: it '
                                  'is not a pid_controller; refusing to write gains into it')
+
+    def _published(self, name: str, namespace: str) -> set[str]:
+        """Return the topics node ``namespace/name`` publishes (RigFault: the node is gone)."""
+        try:
+            return {t for t, _ in self.node.get_publisher_names_and_types_by_node(
+                name, namespace)}
+        except NodeNameNonExistentError:
+            raise RigFault(f'{self.simulator} gone from the graph') from None
 
     def read_config(self) -> tuple[dict, dict]:
         """Return the rig's plant and controller parameters as declared by its nodes."""
