@@ -416,7 +416,8 @@ class MotorSim(ScreenedParameters, Node):
             diagnostics.status_name(self.get_name(), 'drive'), level, message, values,
             self.get_clock().now().to_msg(),
             diagnostics.hardware_id(self._params[SimNodeParams].hardware_id,
-                                    self.get_namespace())))
+                                    self.get_namespace()),
+            self.get_fully_qualified_name()))
 
     def _foreign_command_publishers(self) -> list[str]:
         """Full names of the publishers of the command topic other than the rig's controller."""

@@ -231,7 +231,8 @@ class PidController(ScreenedParameters, Node):
             diagnostics.status_name(self.get_name(), 'loop'), level, message, values,
             self.get_clock().now().to_msg(),
             diagnostics.hardware_id(self._params[ControllerNodeParams].hardware_id,
-                                    self.get_namespace())))
+                                    self.get_namespace()),
+            self.get_fully_qualified_name()))
 
 
 def main(args=None) -> int:

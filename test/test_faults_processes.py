@@ -163,17 +163,20 @@ def test_bringup_sigkill_leaves_no_node(tmp_path):
         proc.close()
 
 
-def test_a_diverging_live_evaluation_ends_penalized_with_its_reason(tmp_path):
-    # kd * wd overflows: the controller commands NaN even at rest.  Not retried (the gains,
-    # not the rig, are at fault): one penalized evaluation, its reason printed, exit code 1.
+def test_the_hanging_gains_of_issue_11_are_refused_at_once(tmp_path):
+    # Issue 11 finding 4: these gains made `dcmotor hil` print nothing for 150 s (kd * wd
+    # overflowed, the controller commanded NaN).  They are now beyond the schema's bounds: one
+    # line naming the gain and its rule, exit code 2, no process started (the bounds keep the
+    # arithmetic finite, so a loop can no longer command NaN: test_faults_nodes.py).
+    out = tmp_path / 'run'
     proc = dcmotor('hil', '--gains', '1e308', '1e308', '1e308', '1e308', '--realtime',
-                   '--horizon', '1', '--out', str(tmp_path / 'run'))
+                   '--horizon', '1', '--out', str(out))
     try:
-        assert proc.wait_exit(timeout=120) == 1, proc.output()
-        text = proc.output()
-        assert re.search(r'cost 1e\+09 \(penalized, rejected: diverged: /rig0/pid_controller '
-                         r'commanded nan V', text), text
-        assert 'retrying' not in text and 'Traceback' not in text, text
+        assert proc.wait_exit(timeout=60) == 2, proc.output()
+        lines = proc.output().strip().splitlines()
+        assert lines == ['dcmotor hil: error: --gains: kp: must be a finite number >= 0 and '
+                         '<= 10000, got 1e+308'], lines
+        assert not out.exists()
         assert_none_left(proc.proc.pid)
     finally:
         proc.close()

@@ -117,8 +117,9 @@ def test_lockstep_with_every_effect_equals_simulate(ros_env, tmp_path):
 
 
 def _latest(diag, name):
+    """Return the latest status of node ``name`` (its full name, the status's value ``node``)."""
     for status in reversed(diag):
-        if status.name == name:
+        if any(kv.key == 'node' and kv.value == name for kv in status.values):
             return status
     return None
 

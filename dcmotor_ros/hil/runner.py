@@ -9,7 +9,8 @@ does, in this order:
 1. make sure the target is a pid_controller: it must declare ``kp``, ``ki``, ``kd`` and ``wd``
    as doubles (``list_parameters`` + ``describe_parameters``, once per controller lifetime);
    otherwise :class:`~dcmotor_ros.hil.errors.NotAController` stops the run, so the tuner never
-   writes gains into an unrelated node;
+   writes gains into an unrelated node; likewise the simulator must publish the rig's
+   ``motor/velocity`` (:class:`~dcmotor_ros.hil.errors.NotASimulator`);
 2. set the four gains with ONE ``set_parameters_atomically`` call and check ``successful``; a
    refusal is returned as a *rejected* evaluation with the controller's reason (penalized), and
    so is a loop that diverges with the gains (a non-finite command: at once, not retried);
@@ -60,6 +61,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import ParameterType
+from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.node import Node
 from rosbags.typesys import Stores, get_typestore
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -75,7 +77,7 @@ from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
-from .errors import Diverged, Interrupted, NotAController, RigFault, RigMissing
+from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, offered_qos, Recorder, RecordingError
 from .safety import Breach, Safety, Supervisor, abort_limits
@@ -97,6 +99,9 @@ STALL = HEARTBEAT_PERIOD + 3.0
 NOTICE = 5.0
 #: Bound of each parameter or Trigger call to a rig's node, s.
 CALL_TIMEOUT = 5.0
+#: Seconds a simulator node may be seen without its ``motor/velocity`` publisher before it is
+#: refused as not a motor_sim (the graph learns a new node's endpoints one by one).
+SIM_GRACE = 2 * HEARTBEAT_PERIOD
 
 
 class RigRunner:
@@ -326,14 +331,30 @@ class RigRunner:
 
     def verify(self) -> None:
         """
-        Check that the controller declares kp, ki, kd, wd as doubles.
+        Check that the simulator is a motor_sim and the controller a pid_controller.
+
+        The simulator must publish the rig's ``motor/velocity`` (its graph, not its parameters);
+        the controller must declare kp, ki, kd, wd as doubles.
 
         Raises
         ------
+        NotASimulator
+            Naming the simulator node and the topic it does not publish.
         NotAController
-            Naming the node and what it lacks.
+            Naming the controller node and what it lacks.
 
         """
+        ns, _, name = self.simulator.rpartition('/')
+        velocity = rig_topic(self.rig, 'motor/velocity')
+        # A motor_sim just (re)started may be seen before all its publishers are: refuse only
+        # a node that has not published the velocity for SIM_GRACE s.
+        t0 = time.monotonic()
+        while velocity not in self._published(name, ns or '/'):
+            if time.monotonic() - t0 >= SIM_GRACE:
+                raise NotASimulator(f'{self.simulator} does not publish {velocity}: it is not '
+                                    'a motor_sim; refusing to drive the rig with it')
+            if self.stop.wait(0.1):
+                raise Interrupted('stopped')
         listed = set(self._call(self.params.list_parameters))
         lacking = [n for n in GAIN_NAMES if n not in listed]
         if lacking:
@@ -344,6 +365,14 @@ class RigRunner:
         if wrong:
             raise NotAController(f'{self.controller}: {", ".join(wrong)} not of type double: it '
                                  'is not a pid_controller; refusing to write gains into it')
+
+    def _published(self, name: str, namespace: str) -> set[str]:
+        """Return the topics node ``namespace/name`` publishes (RigFault: the node is gone)."""
+        try:
+            return {t for t, _ in self.node.get_publisher_names_and_types_by_node(
+                name, namespace)}
+        except NodeNameNonExistentError:
+            raise RigFault(f'{self.simulator} gone from the graph') from None
 
     def read_config(self) -> tuple[dict, dict]:
         """
@@ -361,11 +390,12 @@ class RigRunner:
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name != self.simulator:
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get('node') != self.simulator:  # the publisher's full name
                 continue
             with self._status_lock:
                 self._status = {'level': status.level, 'message': status.message,
-                                'values': {kv.key: kv.value for kv in status.values}}
+                                'values': values}
                 if status.level == diagnostics.ERROR:
                     self._errors += 1
 

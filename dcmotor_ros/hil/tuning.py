@@ -17,8 +17,10 @@ One ask/tell loop for every mode; only the scorer of a population differs:
     identification experiments live, the GA on the identified model, the top k verified live,
     repeated while the model-vs-live gap is large (:mod:`~dcmotor_ros.hil.calibration`).
 
-After every generation the GA state is checkpointed (``<output_dir>/checkpoint.json``, with the
-run's settings, plant and controller) and a progress entry is handed to the caller.  Setting
+After every generation the bag's file of that generation is closed (a split bag: a kill, even
+SIGKILL, keeps every finished generation readable), the GA state is checkpointed
+(``<output_dir>/checkpoint.json``, with the run's settings, plant and controller) and a
+progress entry is handed to the caller.  Setting
 the ``stop`` event (the node does on SIGINT/SIGTERM) aborts the generation in flight: the bag is
 closed with everything recorded so far, the checkpoint of the last complete generation stays,
 and ``resume`` continues from it to the result of an uninterrupted run (same seed, same
@@ -43,7 +45,7 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metrics_of
-from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.problem import TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
@@ -254,6 +256,11 @@ class TuningJob:
         for ev, rec in out:
             self.counts[ev.status] += 1
             self.counts['retries'] += ev.attempts - 1
+            if ev.valid and rec is not None and ev.cost >= PENALTY:
+                r = rec.response(ev.gains)
+                why = self.objective.penalty_reasons(r.t, r.velocity, r.reference, r.voltage)
+                self.log(f'evaluation {generation}/{ev.individual} on {ev.rig}: cost '
+                         f'{ev.cost:g} (penalized: {why[0]})')
             if pick and ev.valid and rec is not None and (self.best_live is None or
                                                           ev.cost < self.best_live[0]):
                 self.best_live = (ev.cost, ev, rec)
@@ -309,6 +316,10 @@ class TuningJob:
                     run.stop('cancelled')
                     break
                 entry = run.tell(costs)
+                # The generation's file is closed before the checkpoint counts it: after a
+                # kill, the bag holds every evaluation the checkpoint has (and resume redoes
+                # the rest).
+                self.bag.split()
                 run.save(s.checkpoint, self._meta())
                 info = self._progress_entry(run, entry)
                 self.log(self._line(info))

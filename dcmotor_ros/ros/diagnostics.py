@@ -8,7 +8,9 @@ Every node publishes a :class:`~diagnostic_msgs.msg.DiagnosticArray` on the abso
 status is named ``<node>: <task>`` (diagnostic_updater's convention: ``motor_sim: drive``,
 ``pid_controller: loop``, ``ga_tuner: tuning``) and its ``hardware_id`` says which rig it is
 about: the node's ``hardware_id`` parameter, by default its namespace (``/rig0``), so several
-rigs share the topic and a monitor tells them apart.
+rigs share the topic and a monitor tells them apart.  The first value, ``node``, is the full
+name of the node that published the status, so that a program (the tuner's runner) finds the
+status of one node whatever ``hardware_id`` a user chose.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ def hardware_id(given: str, namespace: str) -> str:
 
 
 def status(name: str, level: bytes, message: str, values: Mapping[str, Any],
-           hardware: str) -> DiagnosticStatus:
+           hardware: str, node: str = '') -> DiagnosticStatus:
     """
     One DiagnosticStatus.
 
@@ -55,19 +57,23 @@ def status(name: str, level: bytes, message: str, values: Mapping[str, Any],
         Key -> value; floats are written with ``repr`` so they read back exactly.
     hardware : str
         The ``hardware_id`` (:func:`hardware_id`).
+    node : str, optional
+        Full name of the publishing node, the value ``node`` (first) when given.
 
     """
+    if node:
+        values = {'node': node, **values}
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware,
                             values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
 
 
 def status_array(name: str, level: bytes, message: str, values: Mapping[str, Any],
-                 stamp: Any, hardware: str) -> DiagnosticArray:
+                 stamp: Any, hardware: str, node: str = '') -> DiagnosticArray:
     """
     One-status DiagnosticArray stamped ``stamp`` (builtin_interfaces/Time).
 
     The other arguments are those of :func:`status`.
     """
-    msg = DiagnosticArray(status=[status(name, level, message, values, hardware)])
+    msg = DiagnosticArray(status=[status(name, level, message, values, hardware, node)])
     msg.header.stamp = stamp
     return msg
