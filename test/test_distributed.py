@@ -29,7 +29,7 @@ from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
-from dcmotor_ros.hil.processes import rig_commands
+from dcmotor_ros.hil.supervisor import rig_commands
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
