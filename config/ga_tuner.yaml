@@ -1,5 +1,5 @@
 # ga_tuner parameters. Load with `ros2 run dcmotor_ros ga_tuner --ros-args --params-file config/ga_tuner.yaml`.
-ga_tuner:
+'/**/ga_tuner':
   ros__parameters:
     # Objective: a metric (abs_error, abs_error_paper, iae, ise, itae, itae_paper, itse, itse_paper, overshoot, peak, peak_overshoot, peak_overshoot_paper, peak_time, rise_time, settling_time, squared_error, squared_error_paper, steady_state_error, effort) or a weighted sum such as itae+10*overshoot, on the tacho-measured velocity
     fitness: 'itae'

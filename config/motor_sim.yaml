@@ -1,7 +1,8 @@
 # motor_sim parameters: the seed paper's drive (Tables 1 and 3). Load with
 # `ros2 run dcmotor_ros motor_sim --ros-args --params-file config/motor_sim.yaml`
-# or `dcmotor simulate --config config/motor_sim.yaml`.
-motor_sim:
+# or `dcmotor simulate --config config/motor_sim.yaml`. The section applies to motor_sim in any
+# namespace (`-r __ns:=/rig0`); rate_hz and mode are read-only (start-up values).
+'/**/motor_sim':
   ros__parameters:
     # Sample and PWM rate; the plant is discretized exactly (zero-order hold) at 1/rate_hz [Hz]
     rate_hz: 1000.0

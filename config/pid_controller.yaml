@@ -1,6 +1,8 @@
 # pid_controller parameters: the paper's ITAE gains (Table 4) and the derived current PI.
 # Load with `ros2 run dcmotor_ros pid_controller --ros-args --params-file config/pid_controller.yaml`.
-pid_controller:
+# The section applies to pid_controller in any namespace (`-r __ns:=/rig0`); rate_hz is
+# read-only (a start-up value).
+'/**/pid_controller':
   ros__parameters:
     # Velocity PID proportional gain (paper Kp) [V/V]
     kp: 9.917

@@ -22,7 +22,8 @@ PID_SCHEMAS = (ControllerParams, ControllerNodeParams)
 
 def write(path: pathlib.Path, doc) -> pathlib.Path:
     """Write a YAML document (a mapping, or text as is) and return its path."""
-    path.write_text(doc if isinstance(doc, str) else yaml.safe_dump(doc), encoding='utf-8')
+    text = doc if isinstance(doc, str) else yaml.safe_dump(doc, sort_keys=False)
+    path.write_text(text, encoding='utf-8')
     return path
 
 
@@ -204,16 +205,18 @@ def test_a_bad_key_anywhere_rejects_the_whole_file(params_file):
 # -- ROS section rules ------------------------------------------------------------------------
 
 @pytest.mark.parametrize('wildcard_first', [True, False])
-def test_wildcard_section_is_merged_under_the_node_section(params_file, wildcard_first):
+def test_the_later_of_two_matching_sections_wins(params_file, wildcard_first):
+    # rcl applies the matching sections in file order, however specific their names.
     wildcard = {'/**': {'ros__parameters': {'rate_hz': 500.0, 'inertia': 9.0,
                                             'use_sim_time': False}}}
-    own = section({'inertia': 2.5})
+    own = section({'inertia': 2.5}, '/**/motor_sim')
     doc = {**wildcard, **own} if wildcard_first else {**own, **wildcard}
     path = params_file(doc)
-    values = read_params_file(path, 'motor_sim', SIM_SCHEMAS)
-    assert values == {'rate_hz': 500.0, 'inertia': 2.5, 'use_sim_time': False}
+    values = read_params_file(path, 'motor_sim', SIM_SCHEMAS, namespace='/rig0')
+    inertia = 2.5 if wildcard_first else 9.0
+    assert values == {'rate_hz': 500.0, 'inertia': inertia, 'use_sim_time': False}
     plant, = split(values, PlantParams)
-    assert (plant.rate_hz, plant.inertia) == (500.0, 2.5)
+    assert (plant.rate_hz, plant.inertia) == (500.0, inertia)
 
 
 def test_wildcard_alone_applies_to_every_node(params_file):
@@ -222,12 +225,25 @@ def test_wildcard_alone_applies_to_every_node(params_file):
     assert read_params_file(path, 'pid_controller', PID_SCHEMAS) == {'rate_hz': 2000.0}
 
 
-@pytest.mark.parametrize('name', ['/rig1/motor_sim', '/motor_sim', 'motor_sim', '/a/b/motor_sim'])
-def test_namespaced_node_section_applies(params_file, name):
+@pytest.mark.parametrize('name, applies_in', [
+    ('/rig1/motor_sim', ('/rig1',)),
+    ('/motor_sim', ('/',)),
+    ('motor_sim', ('/',)),
+    ('/a/b/motor_sim', ('/a/b',)),
+    ('/**/motor_sim', ('/', '/rig1', '/a/b')),
+    ('/*', ('/',)),
+    ('/rig1/*', ('/rig1',)),
+])
+def test_a_section_applies_where_rcl_applies_it(params_file, name, applies_in):
     path = params_file({name: {'ros__parameters': {'inertia': 2.5}},
                         '/rig1/pid_controller': {'ros__parameters': {'kp': 3.0}}})
-    assert read_params_file(path, 'motor_sim', SIM_SCHEMAS) == {'inertia': 2.5}
-    assert read_params_file(path, 'pid_controller', PID_SCHEMAS) == {'kp': 3.0}
+    for ns in ('/', '/rig1', '/a/b'):
+        expected = {'inertia': 2.5} if ns in applies_in else {}
+        assert read_params_file(path, 'motor_sim', SIM_SCHEMAS, namespace=ns) == expected
+    if not name.endswith('*'):  # a '*' node name applies to pid_controller too
+        assert read_params_file(path, 'pid_controller', PID_SCHEMAS, namespace='/rig1') == \
+            {'kp': 3.0}
+        assert read_params_file(path, 'pid_controller', PID_SCHEMAS) == {}
 
 
 def test_other_nodes_sections_are_not_checked_against_this_node(params_file):
@@ -236,9 +252,10 @@ def test_other_nodes_sections_are_not_checked_against_this_node(params_file):
     path = params_file({'/rig1/pid_controller': {'ros__parameters': {'kp': -5.0}},
                         'my_motor_sim': {'ros__parameters': {'inertia': -1.0}},
                         '/rig1/motor_sim': {'ros__parameters': {'inertia': 2.5}}})
-    assert read_params_file(path, 'motor_sim', SIM_SCHEMAS) == {'inertia': 2.5}
+    assert read_params_file(path, 'motor_sim', SIM_SCHEMAS, namespace='/rig1') == \
+        {'inertia': 2.5}
     with pytest.raises(ConfigError, match=names(path, 'pid_controller.kp')):
-        read_params_file(path, 'pid_controller', PID_SCHEMAS)
+        read_params_file(path, 'pid_controller', PID_SCHEMAS, namespace='rig1')
 
 
 def test_exponent_floats_read_as_ros_reads_them(tmp_path):
@@ -249,10 +266,31 @@ def test_exponent_floats_read_as_ros_reads_them(tmp_path):
     assert values == {'converter_time_constant': 5e-4, 'armature_inductance': 7.3e-4}
 
 
-def test_two_namespaced_sections_for_one_node_are_ambiguous(tmp_path):
+def test_each_rig_reads_its_own_section(tmp_path):
     path = tmp_path / 'two.yaml'
     path.write_text('/rig1/motor_sim:\n  ros__parameters: {inertia: 1.0}\n'
-                    '/rig2/motor_sim:\n  ros__parameters: {inertia: 2.0}\n')
-    with pytest.raises(ConfigError, match=r"two.yaml: sections '/rig1/motor_sim' and "
-                                          r"'/rig2/motor_sim' both name node 'motor_sim'"):
+                    '/rig2:\n  motor_sim:\n    ros__parameters: {inertia: 2.0}\n')
+    assert read_params_file(path, 'motor_sim', namespace='/rig1') == {'inertia': 1.0}
+    assert read_params_file(path, 'motor_sim', namespace='/rig2') == {'inertia': 2.0}
+    assert read_params_file(path, 'motor_sim') == {}
+
+
+def test_nested_parameters_are_joined_by_dots(params_file):
+    path = params_file({'/**/ga_tuner': {'ros__parameters': {'bounds': {'kp': [0.0, 1.0]},
+                                                             'seed': 3}}})
+    assert read_params_file(path, 'ga_tuner', namespace='/x') == \
+        {'bounds.kp': [0.0, 1.0], 'seed': 3}
+
+
+@pytest.mark.parametrize('name', ['/**/motor_*', '/1rig/motor_sim', '/rig//motor_sim'])
+def test_a_section_name_rcl_refuses_is_refused(params_file, name):
+    path = params_file({name: {'ros__parameters': {'inertia': 1.0}}})
+    with pytest.raises(ConfigError, match=re.escape(str(path)) + '.*not a valid node name key'):
         read_params_file(path, 'motor_sim')
+
+
+@pytest.mark.parametrize('node, namespace', [('motor-sim', '/'), ('motor_sim', '/rig 0')])
+def test_a_bad_node_or_namespace_is_refused(params_file, node, namespace):
+    path = params_file(section({'inertia': 1.0}))
+    with pytest.raises(ConfigError, match='not a valid'):
+        read_params_file(path, node, namespace=namespace)

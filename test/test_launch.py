@@ -36,6 +36,7 @@ import yaml
 from rclpy.node import Node
 from rosutil import REPO
 
+from dcmotor_ros.core.config import section_pattern
 from dcmotor_ros.core.errors import ConfigError
 
 pytestmark = pytest.mark.ros
@@ -178,8 +179,10 @@ def check_launch_file(path: str, monkeypatch) -> None:
             for p in files:
                 with open(p, encoding='utf-8') as fh:
                     sections = yaml.safe_load(fh)
-                assert set(sections) <= {built['name'], '/**'}, \
-                    f'{p}: sections {sorted(sections)} for node {built["name"]!r}'
+                fqn = f'{NAMESPACE}/{built["name"]}'
+                for name in sections:  # each section applies to this node, by rcl's rule
+                    assert section_pattern(name).fullmatch(fqn), \
+                        f'{p}: sections {sorted(sections)}: {name!r} is not for {fqn}'
             for name, value in values.items():
                 assert built['parameters'].get(name) == value, \
                     f'{built["name"]}: {name} = {built["parameters"].get(name)!r}, not {value!r}'

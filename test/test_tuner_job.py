@@ -23,9 +23,11 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 def test_config_file_is_generated_from_the_parameter_table():
     text = (REPO / 'config' / 'ga_tuner.yaml').read_text()
     assert text == st.params_yaml()
-    import yaml
-    values = yaml.safe_load(text)['ga_tuner']['ros__parameters']
-    assert st.from_mapping(values) == st.TunerSettings()
+    from dcmotor_ros.core.config import read_params_file
+    for namespace in ('/', '/lab/tuner'):  # the section applies to the tuner in any namespace
+        values = read_params_file(REPO / 'config' / 'ga_tuner.yaml', 'ga_tuner',
+                                  namespace=namespace)
+        assert st.from_mapping(values) == st.TunerSettings()
 
 
 @pytest.mark.parametrize('values, match', [

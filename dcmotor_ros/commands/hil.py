@@ -212,7 +212,7 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
                         if k.startswith('bounds.')}
     with open(path, 'w', encoding='utf-8') as fh:
         fh.write('# Parameters dcmotor hil gave the ga_tuner (--ros-args --params-file).\n')
-        yaml.safe_dump({'ga_tuner': {'ros__parameters': params}}, fh, sort_keys=False)
+        yaml.safe_dump({'/**/ga_tuner': {'ros__parameters': params}}, fh, sort_keys=False)
     return path
 
 
@@ -319,7 +319,7 @@ def _summary(out: str, wall: float) -> None:
           f'rejected, {c["failed"]} failed, {c["retries"]} retries), {wall:.0f} s in all')
     print(f'results in   {os.path.abspath(out)}/')
     for key in ('report.md', 'response', 'convergence', 'overlay', 'pid_controller.yaml',
-                'results.json'):
+                'pid_controller.load.yaml', 'results.json'):
         if key in doc['files']:
             print(f'  {os.path.basename(doc["files"][key])}')
     for bag in doc['bags']:

@@ -112,7 +112,7 @@ def _read(paths: list[str], controller: cfg.ControllerParams, log) -> list[ident
 
 def plant_yaml(plant: cfg.PlantParams, header: list[str]) -> str:
     """Render a plant as a ``motor_sim`` parameter file, each field under its description."""
-    lines = [f'# {h}' for h in header] + ['motor_sim:', '  ros__parameters:']
+    lines = [f'# {h}' for h in header] + ["'/**/motor_sim':", '  ros__parameters:']
     for name, spec in cfg.field_specs(cfg.PlantParams).items():
         unit = f' [{spec["unit"]}]' if spec['unit'] else ''
         lines += [f'    # {spec["doc"]}{unit}', f'    {name}: {getattr(plant, name)!r}']
@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f'dcmotor identify: {text}', file=sys.stderr, flush=True)
 
-    nominal, controller = load_config(args.config)
+    nominal, controller = load_config(args.config, args.namespace)
     tests = _read(args.inputs, controller, log)
     k = args.validate_every
     out = {i for i in range(len(tests)) if k and len(tests) >= k and (i + 1) % k == 0}

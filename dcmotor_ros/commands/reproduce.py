@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if unknown or not models:
         raise UsageError(f'--models: unknown model(s) {", ".join(unknown) or "(none)"}; the '
                          f'paper\'s are {", ".join(metrics.PAPER_MODELS)}')
-    plant, ctrl = load_config(args.config)
+    plant, ctrl = load_config(args.config, args.namespace)
     base = dict(DEFAULTS, seed=args.seed if args.seed is not None else 0,
                 population=args.population or 50, generations=args.generations or 150,
                 horizon=args.horizon)

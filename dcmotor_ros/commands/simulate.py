@@ -21,15 +21,23 @@ HELP = 'Simulate a step response of the drive and print its metrics.'
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    """Add ``--config PARAMS_YAML`` (repeatable) to a command's parser."""
+    """Add ``--config PARAMS_YAML`` (repeatable) and ``--namespace NS`` to a command's parser."""
     parser.add_argument('--config', metavar='PARAMS_YAML', action='append', default=[],
                         help='ROS 2 parameter file with a motor_sim and/or pid_controller '
                         'section (repeatable; later files win); default: the paper\'s values')
+    parser.add_argument('--namespace', metavar='NS', default='/',
+                        help='namespace of the rig whose sections of the --config files apply, '
+                        'by the rules of --params-file (default: /)')
 
 
-def load_config(paths: list[str]) -> tuple[config.PlantParams, config.ControllerParams]:
+def load_config(paths: list[str], namespace: str = '/'
+                ) -> tuple[config.PlantParams, config.ControllerParams]:
     """
     Read plant and controller parameters from ROS 2 parameter files, all or nothing.
+
+    The sections that apply are those ``--ros-args --params-file`` would apply to ``motor_sim``
+    and ``pid_controller`` in ``namespace`` (``/**/motor_sim:`` in any, ``motor_sim:`` only
+    in ``/``).
 
     Raises
     ------
@@ -41,9 +49,10 @@ def load_config(paths: list[str]) -> tuple[config.PlantParams, config.Controller
     ctrl: dict = {}
     for path in paths:
         plant.update(config.read_params_file(
-            path, 'motor_sim', (config.PlantParams, config.SimNodeParams)))
+            path, 'motor_sim', (config.PlantParams, config.SimNodeParams), namespace))
         ctrl.update(config.read_params_file(
-            path, 'pid_controller', (config.ControllerParams, config.ControllerNodeParams)))
+            path, 'pid_controller', (config.ControllerParams, config.ControllerNodeParams),
+            namespace))
     source = ', '.join(paths)
     p, = config.split(plant, config.PlantParams, source=source)
     c, = config.split(ctrl, config.ControllerParams, source=source)
@@ -107,7 +116,7 @@ def format_metrics(metrics: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``dcmotor simulate``."""
-    plant, ctrl = load_config(args.config)
+    plant, ctrl = load_config(args.config, args.namespace)
     changes = {k: getattr(args, k) for k in ('kp', 'ki', 'kd', 'wd') if getattr(args, k)
                is not None}
     ctrl = config.replace(ctrl, **changes)

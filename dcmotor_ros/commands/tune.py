@@ -22,7 +22,7 @@ from dcmotor_ros.core.objective import AGGREGATES, Objective
 from dcmotor_ros.core.problem import (TuningProblem, bound_flags, make_variants, parse_bounds,
                                       parse_variation)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
-from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_params_file
 
 HELP = 'Tune the velocity PID (kp, ki, kd, wd) with the genetic algorithm.'
 
@@ -98,7 +98,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help='cost over the variants: worst (max) or mean (default: worst)')
     g = parser.add_argument_group('output')
     g.add_argument('--out', metavar='DIR',
-                   help='write pid_controller.yaml, response.png, convergence.png, result.json '
+                   help='write pid_controller.yaml (and its ros2-param-load-safe variant '
+                   'pid_controller.load.yaml), response.png, convergence.png, result.json '
                    'and checkpoint.json there')
     g.add_argument('--json', metavar='FILE', help='write the result as JSON')
     g.add_argument('--checkpoint', metavar='FILE',
@@ -242,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         ctrl = cfg.from_mapping(cfg.ControllerParams, meta['controller'], args.resume)
     else:
         settings = {**DEFAULTS, **explicit_settings(args)}
-        plant, ctrl = load_config(settings['config'])
+        plant, ctrl = load_config(settings['config'], args.namespace)
     problem, config, scenario = build(settings, plant, ctrl)
     if resumed is not None and (not np.array_equal(resumed.lower, problem.lower) or
                                 not np.array_equal(resumed.upper, problem.upper)):
@@ -322,6 +323,7 @@ def write_outputs(out: str, result: ga.GAResult, record: dict, ctrl: cfg.Control
               'Load with `ros2 run dcmotor_ros pid_controller --ros-args --params-file '
               'pid_controller.yaml`.']
     paths = [write_params_file(os.path.join(out, 'pid_controller.yaml'), tuned, header),
+             write_params_file(os.path.join(out, LOAD_SAFE), tuned, header[:2], load_safe=True),
              write_json(os.path.join(out, 'result.json'), record)]
     kp, ki, kd, wd = result.x
     title = f'{objective}: kp={kp:.4g} ki={ki:.4g} kd={kd:.4g} wd={wd:.4g}'

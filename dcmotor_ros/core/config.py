@@ -9,12 +9,13 @@ ROS nodes declare their parameters from it and the README's tables are written f
 
 The files read here are ROS 2 parameter files (``--ros-args --params-file``)::
 
-    motor_sim:
+    /**/motor_sim:
       ros__parameters:
         inertia: 1.94
 
-A file may hold several nodes' sections; :func:`read_params_file` returns the section of one
-node (merged over a ``/**`` wildcard section).  Unknown keys, wrong types and non-physical values
+A file may hold several nodes' sections; :func:`read_params_file` returns what rcl gives one node
+in one namespace (``/**/motor_sim:`` applies in any namespace, ``motor_sim:`` only in the root
+one; see its Notes for the rules).  Unknown keys, wrong types and non-physical values
 raise :class:`~dcmotor_ros.core.errors.ConfigError` naming the key and the file, and nothing is
 returned half-loaded.
 """
@@ -43,8 +44,8 @@ _Loader.add_implicit_resolver(
 
 __all__ = [
     'PlantParams', 'SimNodeParams', 'ControllerParams', 'ControllerNodeParams',
-    'read_params_file', 'from_mapping', 'replace', 'check_value', 'field_specs', 'rule',
-    'ROS_KEYS',
+    'read_params_file', 'section_pattern', 'PARAMS_KEY', 'from_mapping', 'replace',
+    'check_value', 'field_specs', 'rule', 'ROS_KEYS',
     'PAPER_GAINS', 'ANTIWINDUP_MODES', 'DERIVATIVE_MODES',
 ]
 
@@ -314,67 +315,172 @@ def replace(obj: Any, **changes: Any) -> Any:
     return from_mapping(type(obj), values)
 
 
-def read_params_file(path: str | os.PathLike, node: str,
-                     schemas: tuple[type, ...] = ()) -> dict[str, Any]:
+#: Key of a node's parameters in a ROS 2 parameter file (rcl takes any key that starts so).
+PARAMS_KEY = 'ros__parameters'
+_TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*\Z')
+
+
+def _valid_section_name(name: str) -> bool:
     """
-    Read one node's section of a ROS 2 parameter file.
+    Return whether rcl accepts ``name`` as a node name key.
+
+    The name, made absolute, is ``/``-separated tokens, each a ROS name token (letters, digits
+    and ``_``, not starting with a digit), ``*`` or ``**``; no empty token.
+    """
+    tokens = name[1:].split('/') if name.startswith('/') else name.split('/')
+    return all(t in ('*', '**') or _TOKEN.match(t) for t in tokens)
+
+
+def section_pattern(name: str) -> re.Pattern:
+    r"""
+    Return the pattern of node names a section name applies to, as rclpy and rclcpp build it.
+
+    A leading ``/`` is added, then every ``/*`` becomes ``(/\w+)``, so ``/**`` matches any
+    namespace (``(/\w+)*``) and a final ``/*`` any one node name; the pattern must match the
+    node's fully qualified name entirely.
+
+    Examples
+    --------
+    >>> bool(section_pattern('/**/pid_controller').fullmatch('/rig0/pid_controller'))
+    True
+    >>> bool(section_pattern('pid_controller').fullmatch('/rig0/pid_controller'))
+    False
+
+    """
+    name = name if name.startswith('/') else '/' + name
+    return re.compile(name.replace('/*', r'(/\w+)'), re.ASCII)
+
+
+def _fqn(node: str, namespace: str) -> str:
+    if not _TOKEN.match(node):
+        raise ConfigError(f'{node!r} is not a valid node name')
+    namespace = namespace if namespace.startswith('/') else '/' + namespace
+    if namespace != '/' and not all(_TOKEN.match(t) for t in namespace[1:].split('/')):
+        raise ConfigError(f'{namespace!r} is not a valid namespace')
+    return namespace.rstrip('/') + '/' + node
+
+
+def _value(loader: yaml.SafeLoader, node: yaml.Node, where: str) -> Any:
+    if isinstance(node, yaml.ScalarNode):
+        return loader.construct_object(node, deep=True)
+    if isinstance(node, yaml.SequenceNode) and \
+            all(isinstance(i, yaml.ScalarNode) for i in node.value):
+        return loader.construct_object(node, deep=True)
+    raise ConfigError(f'{where}: a parameter value is a scalar or a list of scalars')
+
+
+def _parameters(loader, node, prefix: str, where: str, out: dict) -> None:
+    """Flatten a ``ros__parameters`` mapping into ``out`` (nested keys joined by ``.``)."""
+    for key, value in node.value:
+        name = prefix + str(loader.construct_object(key))
+        if isinstance(value, yaml.MappingNode):
+            _parameters(loader, value, name + '.', where, out)
+        else:
+            out[name] = _value(loader, value, f'{where}: {name}')
+
+
+def _sections(loader, node, prefix: str, path: str, out: dict) -> None:
+    """Collect ``section name -> parameters`` as rcl does: nested names joined by ``/``."""
+    if not isinstance(node, yaml.MappingNode):
+        raise ConfigError(f'{path}: section {prefix!r} must hold exactly one mapping '
+                          f"'{PARAMS_KEY}' (or further node names)")
+    keys = [(loader.construct_object(k), v) for k, v in node.value]
+    params = [v for k, v in keys if isinstance(k, str) and k.startswith(PARAMS_KEY)]
+    if params and (not prefix or len(params) != len(keys)):
+        raise ConfigError(f'{path}: section {prefix!r} must hold exactly one mapping '
+                          f"'{PARAMS_KEY}' (or further node names)")
+    if params:
+        if not _valid_section_name(prefix):
+            raise ConfigError(f'{path}: {prefix!r} is not a valid node name key (names, '
+                              "'*' or '**' joined by '/')")
+        for body in params:
+            if not isinstance(body, yaml.MappingNode):
+                raise ConfigError(f'{path}: section {prefix!r} must hold exactly one mapping '
+                                  f"'{PARAMS_KEY}'")
+            _parameters(loader, body, '', f'{path}: {prefix}', out.setdefault(prefix, {}))
+        return
+    for key, value in keys:
+        if not isinstance(key, str) or not key:
+            raise ConfigError(f'{path}: node name {key!r} is not a string')
+        if not isinstance(value, yaml.MappingNode):
+            raise ConfigError(f'{path}: section {prefix + key!r} must hold exactly one mapping '
+                              f"'{PARAMS_KEY}'")
+        joined = prefix + key if not prefix or prefix.endswith('/') else prefix + '/' + key
+        _sections(loader, value, joined, path, out)
+
+
+def read_params_file(path: str | os.PathLike, node: str, schemas: tuple[type, ...] = (),
+                     namespace: str = '/') -> dict[str, Any]:
+    """
+    Read the parameters a ROS 2 parameter file gives one node, by rcl's rules.
 
     Parameters
     ----------
     path : path-like
-        A YAML file of the ``node: {ros__parameters: {...}}`` form.
+        A YAML file of the ``<node name key>: {ros__parameters: {...}}`` form.
     node : str
-        Node name; a section named ``node``, ``/node``, ``/<ns>/node`` or ``/**`` applies.
+        Node name.
     schemas : tuple of dataclass types
-        When given, every key of the section must be a field of one of them (or a standard ROS
-        key such as ``use_sim_time``); values are checked against the field's rule.
+        When given, every parameter must be a field of one of them (or a ROS-owned name:
+        :data:`ROS_KEYS`, ``qos_overrides.*``); values are checked against the field's rule.
+    namespace : str
+        The node's namespace (``/`` the root, ``/rig0`` ...).
 
     Returns
     -------
     dict
-        The parameters of the section (``/**`` first, the node's own section over it); empty
-        when the file has no section for this node.
+        Parameter name (nested names joined by ``.``) -> value.
 
     Raises
     ------
     ConfigError
-        When the file is missing, not YAML, not of the ROS form, or has an unknown key or an
-        invalid value; the message names the file and the key.
+        When the file is missing, not YAML, not of the ROS form, names a section as rcl does
+        not accept, or gives this node an unknown key or an invalid value; the message names
+        the file and the key.
+
+    Notes
+    -----
+    The rules are rcl's (``rcl_yaml_param_parser``) and rclpy's/rclcpp's that apply them to a
+    node.  Nested keys above ``ros__parameters`` are joined by ``/`` (``/rig0: {motor_sim:
+    ...}`` is ``/rig0/motor_sim``); a key is ``/``-separated ROS name tokens, ``*`` or ``**``
+    (a key that starts with ``ros__parameters`` is the parameters).  A section applies when
+    its name, given a leading ``/`` and with ``/*`` read as "one more name" (so ``/**`` is
+    "any namespace"), matches the node's fully qualified name: ``pid_controller`` and
+    ``/pid_controller`` apply only to the root namespace, ``/**/pid_controller`` to any,
+    ``/rig0/pid_controller`` to ``/rig0``.  Sections spelled identically are merged; the
+    matching sections then apply in the order of their first appearance, later over earlier
+    (the order in the file, not how specific a name is).
 
     """
     path = os.fspath(path)
+    fqn = _fqn(node, namespace)
     try:
         with open(path, encoding='utf-8') as fh:
-            doc = yaml.load(fh, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+            loader = _Loader(fh)
+            try:
+                doc = loader.get_single_node()
+            finally:
+                loader.dispose()
     except OSError as exc:
         raise ConfigError(f'{path}: cannot read: {exc.strerror}') from None
     except yaml.YAMLError as exc:
         raise ConfigError(f'{path}: not valid YAML: {exc}') from None
-    if doc is None:
+    if doc is None or (isinstance(doc, yaml.ScalarNode) and doc.value in ('', '~', 'null')):
         return {}
-    if not isinstance(doc, dict):
+    if not isinstance(doc, yaml.MappingNode):
         raise ConfigError(f'{path}: expected a mapping of node names to ros__parameters')
+    sections: dict[str, dict[str, Any]] = {}
+    try:
+        _sections(loader, doc, '', path, sections)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'{path}: not valid YAML: {exc}') from None
     merged: dict[str, Any] = {}
-    sections = sorted(doc.items(), key=lambda kv: kv[0] != '/**')
-    namespaces = {}
-    for name, body in sections:
-        if not isinstance(name, str):
-            raise ConfigError(f'{path}: node name {name!r} is not a string')
-        if name != '/**' and name.lstrip('/').split('/')[-1] != node:
-            continue
-        if name != '/**':
-            namespaces.setdefault(name.strip('/').rpartition('/')[0], name)
-        if len(namespaces) > 1:
-            raise ConfigError(f'{path}: sections {" and ".join(map(repr, namespaces.values()))} '
-                              f'both name node {node!r}; keep one')
-        if not isinstance(body, dict) or set(body) != {'ros__parameters'} or \
-                not isinstance(body['ros__parameters'], dict):
-            raise ConfigError(f'{path}: section {name!r} must hold exactly one mapping '
-                              "'ros__parameters'")
-        merged.update(body['ros__parameters'])
+    for name, params in sections.items():
+        if section_pattern(name).fullmatch(fqn):
+            merged.update(params)
     if schemas:
         for key, value in merged.items():
-            if key in ROS_KEYS:
+            if key in ROS_KEYS or key.startswith('qos_overrides.'):
                 continue
             owner = next((s for s in schemas if key in field_specs(s)), None)
             if owner is None:

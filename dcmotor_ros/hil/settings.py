@@ -204,7 +204,7 @@ def rig_topic(rig: str, topic: str) -> str:
 def params_yaml() -> str:
     """Render ``config/ga_tuner.yaml`` (every parameter with its default and description)."""
     lines = ['# ga_tuner parameters. Load with `ros2 run dcmotor_ros ga_tuner --ros-args '
-             '--params-file config/ga_tuner.yaml`.', 'ga_tuner:', '  ros__parameters:']
+             '--params-file config/ga_tuner.yaml`.', "'/**/ga_tuner':", '  ros__parameters:']
     for name, (default, unit, doc) in PARAMETERS.items():
         unit = f' [{unit}]' if unit else ''
         indent = '    '

@@ -40,7 +40,7 @@ from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.core.problem import TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
-from dcmotor_ros.outputs.files import tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_params_file
 
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
@@ -378,6 +378,8 @@ class TuningJob:
                   'pid_controller.yaml`.']
         record['files']['pid_controller.yaml'] = write_params_file(
             os.path.join(s.output_dir, 'pid_controller.yaml'), tuned, header)
+        record['files'][LOAD_SAFE] = write_params_file(
+            os.path.join(s.output_dir, LOAD_SAFE), tuned, header[:2], load_safe=True)
         record['files']['results.json'] = os.path.join(s.output_dir, 'results.json')
         record['files']['checkpoint'] = s.checkpoint
         write_json(record['files']['results.json'], record)

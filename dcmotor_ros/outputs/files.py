@@ -5,8 +5,13 @@ Files a tuning run leaves behind: the controller's ROS parameter file and a JSON
 
 ``pid_controller.yaml`` is a ``ros__parameters`` file for the ``pid_controller`` node that holds
 the tuned gains together with the rest of the controller they were tuned with (current PI,
-limits, anti-windup), so ``ros2 run dcmotor_ros pid_controller --ros-args --params-file
-pid_controller.yaml`` runs exactly the controller that was scored.  :func:`tune_record` shapes a
+limits, anti-windup, rate), so ``ros2 run dcmotor_ros pid_controller --ros-args --params-file
+pid_controller.yaml`` runs exactly the controller that was scored.  Its section is
+``/**/pid_controller:``, which applies to the controller in any namespace (``-r __ns:=/rig0``);
+``pid_controller:`` alone would apply to ``/pid_controller`` only.  ``pid_controller.load.yaml``
+(:data:`LOAD_SAFE`) is the same without the parameters a running controller cannot change
+(``rate_hz``, read-only), so ``ros2 param load /rig0/pid_controller pid_controller.load.yaml``
+sets every one of them.  :func:`tune_record` shapes a
 :class:`~dcmotor_ros.core.ga.GAResult` as the JSON of ``dcmotor tune --json``; the ``ga_tuner``
 node writes the same two files.
 """
@@ -24,9 +29,15 @@ import numpy as np
 from dcmotor_ros.core.config import ControllerParams, field_specs
 from dcmotor_ros.core.controller import GAIN_NAMES
 
-__all__ = ['jsonable', 'write_json', 'params_yaml', 'write_params_file', 'tune_record']
+__all__ = ['jsonable', 'write_json', 'params_yaml', 'write_params_file', 'tune_record',
+           'SECTION', 'READ_ONLY', 'LOAD_SAFE']
 
-NODE = 'pid_controller'
+#: Section name of the controller's files: the pid_controller node in any namespace.
+SECTION = '/**/pid_controller'
+#: The controller's read-only parameters (start-up only): left out of the load-safe file.
+READ_ONLY = ('rate_hz',)
+#: File name of the load-safe variant beside ``pid_controller.yaml``.
+LOAD_SAFE = 'pid_controller.load.yaml'
 
 
 def jsonable(obj: Any) -> Any:
@@ -68,16 +79,20 @@ def _yaml_value(v: Any) -> str:
     return str(v)
 
 
-def params_yaml(controller: ControllerParams, header: Sequence[str] = ()) -> str:
+def params_yaml(controller: ControllerParams, header: Sequence[str] = (),
+                load_safe: bool = False) -> str:
     """
-    Render a controller as a ``pid_controller`` ``ros__parameters`` file.
+    Render a controller as a ``/**/pid_controller`` ``ros__parameters`` file.
 
     Parameters
     ----------
     controller : ControllerParams
-        All fields are written, each under a comment with its description and unit.
+        Its fields are written, each under a comment with its description and unit.
     header : sequence of str
         Comment lines for the top of the file.
+    load_safe : bool
+        Leave out :data:`READ_ONLY` (for ``ros2 param load`` on a running controller, which
+        refuses to set them) and say so in the header.
 
     Returns
     -------
@@ -86,8 +101,16 @@ def params_yaml(controller: ControllerParams, header: Sequence[str] = ()) -> str
 
     """
     lines = [f'# {h}' for h in header]
-    lines += [f'{NODE}:', '  ros__parameters:']
+    skipped = READ_ONLY if load_safe else ()
+    if load_safe:
+        kept = ', '.join(f'{n} = {_yaml_value(getattr(controller, n))}' for n in READ_ONLY)
+        lines += ['# Load-safe: without the read-only parameters, which a running controller '
+                  'keeps', f'# (tuned with {kept}). Load onto a running controller with',
+                  '# `ros2 param load /<namespace>/pid_controller pid_controller.load.yaml`.']
+    lines += [f"'{SECTION}':", '  ros__parameters:']
     for name, spec in field_specs(ControllerParams).items():
+        if name in skipped:
+            continue
         unit = f' [{spec["unit"]}]' if spec['unit'] else ''
         lines.append(f'    # {spec["doc"]}{unit}')
         lines.append(f'    {name}: {_yaml_value(getattr(controller, name))}')
@@ -95,13 +118,13 @@ def params_yaml(controller: ControllerParams, header: Sequence[str] = ()) -> str
 
 
 def write_params_file(path: str | os.PathLike, controller: ControllerParams,
-                      header: Sequence[str] = ()) -> str:
+                      header: Sequence[str] = (), load_safe: bool = False) -> str:
     """Write :func:`params_yaml` to ``path``, creating the directory; return the path."""
     path = os.fspath(path)
     if os.path.dirname(path):
         os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, 'w', encoding='utf-8') as fh:
-        fh.write(params_yaml(controller, header))
+        fh.write(params_yaml(controller, header, load_safe))
     return path
 
 

@@ -136,7 +136,9 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     L += ['## Files', '',
           '- `results.json`: everything above, with the per-generation history',
           '- `pid_controller.yaml`: the picked gains with the rest of the controller, for '
-          '`--ros-args --params-file`',
+          '`--ros-args --params-file` (section `/**/pid_controller`: any namespace)',
+          '- `pid_controller.load.yaml`: the same without the read-only `rate_hz`, for '
+          '`ros2 param load` onto a running controller',
           '- `checkpoint.json`: the GA state after the last generation (`resume`)']
     for bag in doc['bags']:
         L.append(f'- `{os.path.basename(bag)}/`: rosbag2 ({s["storage"]}, version 9)')
