@@ -14,7 +14,9 @@ of the batch simulator, over one period with the voltage command held:
   late timer call runs the ticks it owes (up to ``MAX_CATCH_UP``, beyond that an overrun);
 - ``lockstep``: tick k's samples and ``/clock`` (k / rate_hz) are published, and the plant
   advances only when the command for tick k has arrived; the loop then equals
-  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.
+  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.  Tick 0 waits until a
+  controller can receive it (:class:`~dcmotor_ros.ros.lockstep.TickGate`), as does the pending
+  tick when a controller went away and another one comes.
 
 Reset (``~/reset``): the state goes back to rest and the command held to 0 V; in lockstep the
 command answering the last tick published before the reset (computed from the old motion) is
@@ -45,8 +47,9 @@ from dcmotor_ros.core.config import PlantParams, SimNodeParams
 from dcmotor_ros.core.plant import DiscretePlant, N_STATES, plant_output, plant_step
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
+from dcmotor_ros.ros.lockstep import TickGate
 from dcmotor_ros.ros.qos import (CLOCK_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
-                                 MEASUREMENT_QOS)
+                                 MEASUREMENT_QOS, OVERRIDABLE)
 from dcmotor_ros.ros.runtime import run
 
 __all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD']
@@ -88,18 +91,25 @@ class MotorSim(ScreenedParameters, Node):
         self._wait_reported = False
         self._overruns = 0
 
-        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS)
-        self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS)
+        # Lockstep: the pending tick waits for a controller that can receive it (ros/lockstep).
+        self._gate = TickGate(self, self._publish_tick) if self._lockstep else None
+        events = {'event_callbacks': self._gate.publisher_events} if self._gate else {}
+        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS,
+                                                   **events, **OVERRIDABLE)
+        self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS,
+                                                  **events, **OVERRIDABLE)
         self._pub_joint = self.create_publisher(JointState, 'motor/joint_states',
-                                                MEASUREMENT_QOS)
+                                                MEASUREMENT_QOS, **OVERRIDABLE)
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
-        self.create_subscription(Float64, 'motor/voltage_command', self._on_command,
-                                 COMMAND_SUB_QOS)
+        commands = self.create_subscription(
+            Float64, 'motor/voltage_command', self._on_command, COMMAND_SUB_QOS,
+            **({'event_callbacks': self._gate.command_events} if self._gate else {}),
+            **OVERRIDABLE)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
-                                 COMMAND_SUB_QOS)
+                                 COMMAND_SUB_QOS, **OVERRIDABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._msg_velocity, self._msg_current = Float64(), Float64()
@@ -110,7 +120,7 @@ class MotorSim(ScreenedParameters, Node):
         if self._lockstep:
             self.create_timer(max(sim.watchdog_timeout, 0.05), self._check_wait,
                               clock=self._steady)
-            self._publish_tick()
+            self._gate.watch((self._pub_velocity, self._pub_current), commands)
         else:
             self.create_timer(1.0 / plant.rate_hz, self._on_tick, clock=self._steady)
         self.get_logger().info(
@@ -153,6 +163,7 @@ class MotorSim(ScreenedParameters, Node):
         if not self._drive_enabled:
             self._set_drive(True, 'voltage commands resumed: drive enabled')
         if self._lockstep:
+            self._gate.running()
             self._waiting_since = None
             if self._wait_reported:
                 self._wait_reported = False
@@ -224,6 +235,7 @@ class MotorSim(ScreenedParameters, Node):
         self._publish_diagnostics()
 
     def _check_wait(self) -> None:
+        self._gate.check()
         timeout = self._params[SimNodeParams].watchdog_timeout
         if self._waiting_since is None or timeout <= 0 or self._wait_reported:
             return

@@ -20,7 +20,7 @@ CONFIG = os.path.join(REPO, 'config')
 
 def _section(name):
     with open(os.path.join(CONFIG, f'{name}.yaml'), encoding='utf-8') as fh:
-        return yaml.safe_load(fh)[name]['ros__parameters']
+        return yaml.safe_load(fh)[f'/**/{name}']['ros__parameters']
 
 
 def test_params_files_load_and_sigterm_ends_cleanly(ros_env, tmp_path):

@@ -9,9 +9,17 @@ its gaps repaired; the nodes' own readers keep one sample (``KEEP_LAST`` 1), the
 is the only useful one in real time and the only one in flight in lockstep.
 
 - Measurements (``motor/velocity``, ``motor/current``, ``motor/joint_states``) and ``/clock``
-  are ``TRANSIENT_LOCAL``: an endpoint that matches late still receives the pending sample, so a
-  lockstep loop starts whatever the order of discovery.  Volatile subscribers
-  (``ros2 topic echo``, bag recorders) are compatible.
+  are published ``TRANSIENT_LOCAL``: a transient-local reader that matches late (a recorder)
+  still receives the samples it missed; volatile readers (``ros2 topic echo``) are compatible.
+- The controller reads them ``VOLATILE`` (``MEASUREMENT_SUB_QOS``), so that any reliable
+  publisher feeds it, volatile (``ros2 topic pub``, ``ros2 bag play``) or transient-local (the
+  simulator); a transient-local reader would not match a volatile writer.  A lockstep loop
+  still starts whatever the order of discovery: the simulator holds its pending tick until the
+  controller's readers are matched (:class:`~dcmotor_ros.ros.lockstep.TickGate`).
+- ``OVERRIDABLE``: the nodes create their topic endpoints with
+  ``QoSOverridingOptions.with_default_policies()``, so that ROS 2's standard overrides apply at
+  start-up, e.g. ``-p qos_overrides./motor/velocity.subscription.reliability:=best_effort``
+  for a best-effort (sensor-data) publisher; the override names the fully qualified topic.
 - Commands (``motor/voltage_command``, ``motor/load_torque``, ``setpoint``) are ``VOLATILE``:
   a stale command is never replayed into a new tick, and any reliable publisher matches.
 - The step-test runner's ``setpoint`` publisher (``STEP_SETPOINT_QOS``) keeps its one pending
@@ -24,10 +32,11 @@ is the only useful one in real time and the only one in flight in lockstep.
 from typing import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
            'COMMAND_SUB_QOS', 'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS',
-           'PROGRESS_QOS', 'recorder_qos', 'matching_qos']
+           'PROGRESS_QOS', 'OVERRIDABLE', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
@@ -41,13 +50,17 @@ def _profile(depth: int, latched: bool) -> QoSProfile:
 
 
 MEASUREMENT_QOS = _profile(WRITER_DEPTH, latched=True)
-MEASUREMENT_SUB_QOS = _profile(1, latched=True)
+MEASUREMENT_SUB_QOS = _profile(1, latched=False)
 COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
 STEP_SETPOINT_QOS = _profile(1, latched=True)
 PROGRESS_QOS = _profile(10, latched=True)
+
+#: Keyword arguments of ``create_publisher``/``create_subscription`` that let the standard
+#: ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters change a profile.
+OVERRIDABLE = {'qos_overriding_options': QoSOverridingOptions.with_default_policies()}
 
 
 def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:

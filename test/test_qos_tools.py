@@ -1,0 +1,135 @@
+# Copyright 2026 The dcmotor_ros authors.
+# Licensed under the Apache License, Version 2.0.
+"""
+Standard tools can drive the controller: QoS that matches them, and a recorded bag replayed.
+
+- A volatile reliable publisher (what ``ros2 topic pub`` and ``ros2 bag play`` create) feeds
+  the controller's measurements; the controller answers with the command the core computes.
+- A best-effort (sensor-data) publisher does not match by default, and does once the user says
+  so with ROS 2's standard override ``qos_overrides.<topic>.subscription.reliability``.
+- Replay: the measurements of a bag the tuner recorded, published tick by tick into a fresh
+  controller with the recorded gains, give back the recorded commands bit for bit.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_check_compatible,
+                       QoSCompatibility, QoSProfile, ReliabilityPolicy)
+from rosutil import dcmotor, NodeProcess, Probe, START_TIMEOUT, TIMEOUT, wait_until
+from std_msgs.msg import Float64
+
+from dcmotor_ros.core.config import ControllerParams, from_mapping, replace
+from dcmotor_ros.core.controller import controller_step, N_CTRL_STATES, pack
+from dcmotor_ros.hil import bag
+from dcmotor_ros.outputs.files import write_params_file
+from dcmotor_ros.ros.qos import MEASUREMENT_SUB_QOS, recorder_qos
+
+pytestmark = pytest.mark.ros
+
+SETPOINT, VELOCITY, CURRENT = 20.0, 1.5, 3.0
+
+
+def profile(reliability: ReliabilityPolicy) -> QoSProfile:
+    """Return a volatile KEEP_LAST 10 profile of ``reliability`` (``ros2 topic pub``'s kind)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=reliability,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def first_command(controller: ControllerParams = ControllerParams()) -> float:
+    """Return the core's answer of a fresh controller to the test's one tick."""
+    state = np.zeros((1, N_CTRL_STATES))
+    return float(controller_step(state, pack(controller), SETPOINT, VELOCITY, CURRENT)[0])
+
+
+def drive(ns: str, reliability: ReliabilityPolicy, env: dict, ros_args=()) -> list:
+    """Start a controller in ``ns``, feed it from ``reliability`` publishers; return commands."""
+    node = NodeProcess('pid_controller', env, ['-r', f'__ns:={ns}', *ros_args])
+    try:
+        with Probe('qos_probe', namespace=ns) as probe:
+            commands = probe.record(Float64, 'motor/voltage_command', recorder_qos(latched=False))
+            qos = profile(reliability)
+            pubs = [probe.node.create_publisher(Float64, t, qos)
+                    for t in ('setpoint', 'motor/velocity', 'motor/current')]
+            probe.wait(lambda: all(p.get_subscription_count() > 0 for p in pubs),
+                       'the controller matching the publishers', START_TIMEOUT, alive=node)
+            # The sensor topics' subscriptions, as the graph shows them, say what they accept.
+            for topic in ('motor/velocity', 'motor/current'):
+                sub, = probe.node.get_subscriptions_info_by_topic(f'{ns}/{topic}')
+                assert sub.qos_profile.durability == DurabilityPolicy.VOLATILE
+                assert sub.qos_profile.reliability == reliability
+
+            def tick() -> None:  # best effort may lose a sample: send the tick again
+                for pub, value in zip(pubs, (SETPOINT, VELOCITY, CURRENT)):
+                    pub.publish(Float64(data=value))
+                probe.spin(0.05)
+
+            wait_until(lambda: any(c != 0.0 for c in commands), TIMEOUT, 'a command', tick,
+                       alive=node)
+            return commands
+    finally:
+        node.close()
+
+
+def test_a_volatile_reliable_publisher_drives_the_controller(ros_env):
+    commands = drive('/qos_volatile', ReliabilityPolicy.RELIABLE, ros_env)
+    # The first computed answer is the core's, bit for bit (a watchdog 0 V is not an answer).
+    assert first_command() in commands
+
+
+def test_a_best_effort_publisher_needs_the_standard_override(ros_env):
+    # By default a best-effort writer and the controller's reliable reader do not match.
+    check = qos_check_compatible(profile(ReliabilityPolicy.BEST_EFFORT), MEASUREMENT_SUB_QOS)
+    assert check[0] == QoSCompatibility.ERROR and 'reliab' in check[1].lower()
+    ns = '/qos_sensor'
+    overrides = []
+    for topic in ('setpoint', 'motor/velocity', 'motor/current'):
+        overrides += ['-p', f'qos_overrides.{ns}/{topic}.subscription.reliability:=best_effort']
+    commands = drive(ns, ReliabilityPolicy.BEST_EFFORT, ros_env, overrides)
+    assert first_command() in commands
+
+
+# -- replay of a recorded bag -----------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    """Run a short lockstep tuning (``dcmotor hil``); return its bag, a recording, controller."""
+    out = tmp_path_factory.mktemp('hil')
+    done = dcmotor('hil', '--rigs', '1', '--generations', '1', '--population', '4',
+                   '--horizon', '0.3', '--out', str(out), '--quiet', timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    path = out / 'bag'
+    ev = next(e for e in bag.read_evaluations(path) if e.status == 'valid')
+    custom = json.loads(bag.read_custom_data(path)[bag.CONTROLLER_KEY])
+    ctrl = replace(from_mapping(ControllerParams, custom), **dict(zip(('kp', 'ki', 'kd', 'wd'),
+                                                                      ev.gains)))
+    return path, bag.read_recording(path, ev), ctrl
+
+
+def test_replayed_measurements_give_back_the_recorded_commands(recorded, tmp_path, ros_env):
+    path, rec, ctrl = recorded
+    assert rec.voltage.size > 100 and np.any(rec.voltage != 0.0)
+    params = write_params_file(tmp_path / 'pid_controller.yaml', ctrl)
+    ns = '/replay'
+    node = NodeProcess('pid_controller', ros_env, ['-r', f'__ns:={ns}', '--params-file', params,
+                                                   '-p', 'watchdog_timeout:=0.0'])
+    try:
+        with Probe('replay_probe', namespace=ns) as probe:
+            commands = probe.record(Float64, 'motor/voltage_command', recorder_qos(latched=False))
+            qos = profile(ReliabilityPolicy.RELIABLE)  # what ros2 bag play offers
+            setpoint, velocity, current = (probe.node.create_publisher(Float64, t, qos) for t in
+                                           ('setpoint', 'motor/velocity', 'motor/current'))
+            probe.wait(lambda: all(p.get_subscription_count() > 0
+                                   for p in (setpoint, velocity, current)),
+                       'the controller matching the replay', START_TIMEOUT, alive=node)
+            setpoint.publish(Float64(data=float(rec.setpoint[0])))
+            assert np.all(rec.setpoint == rec.setpoint[0])
+            for k in range(rec.velocity.size):  # lockstep: one tick, then its answer
+                current.publish(Float64(data=float(rec.current[k])))
+                velocity.publish(Float64(data=float(rec.velocity[k])))
+                probe.wait(lambda: len(commands) > k, f'the command of tick {k}', alive=node)
+            assert len(commands) == rec.voltage.size
+            np.testing.assert_array_equal(np.array(commands), rec.voltage)
+    finally:
+        node.close()
