@@ -15,8 +15,8 @@ of the batch simulator, over one period with the voltage command held:
 - ``lockstep``: tick k's samples and ``/clock`` (k / rate_hz) are published, and the plant
   advances only when the command for tick k has arrived; the loop then equals
   :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.  Tick 0 waits until a
-  controller can receive it (:class:`~dcmotor_ros.ros.lockstep.TickGate`), as does the pending
-  tick when a controller went away and another one comes.
+  controller can receive it (:class:`~dcmotor_ros.ros.lockstep.TickGate`), and the pending tick
+  is published again for a controller that joins later (a restarted one).
 
 Reset (``~/reset``): the state goes back to rest and the command held to 0 V; in lockstep the
 command answering the last tick published before the reset (computed from the old motion) is
@@ -163,7 +163,6 @@ class MotorSim(ScreenedParameters, Node):
         if not self._drive_enabled:
             self._set_drive(True, 'voltage commands resumed: drive enabled')
         if self._lockstep:
-            self._gate.running()
             self._waiting_since = None
             if self._wait_reported:
                 self._wait_reported = False

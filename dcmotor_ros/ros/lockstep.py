@@ -9,15 +9,18 @@ can feed it, see :mod:`dcmotor_ros.ros.qos`): a sample published before the cont
 readers matched the simulator's writers never reaches them.  :class:`TickGate` therefore holds
 the pending tick until
 
-- a controller is there: the ``motor/voltage_command`` subscription is matched to a publisher,
-- and every measurement writer is matched to every subscription the ROS graph shows on its
-  topic (at least one),
+- a controller is there that has not been served yet: the ROS graph shows a
+  ``motor/voltage_command`` publisher of a participant (process) the gate has not published a
+  tick for, and subscriptions of that participant on both measurement topics,
+- and every measurement writer is matched to every subscription the graph shows on its topic,
 
-and then has it published, once.  The gate opens again (the same tick published once more, when
-the condition holds) only when the last command publisher went away: a restarted controller
-never saw the tick its predecessor left unanswered, and nobody else would answer it.  A tick is
-thus never published twice to a controller that may already have it, so the controller never
-integrates one tick twice and the loop stays equal to the batch simulation.
+and then has it published, once.  The gate closes again when a command publisher matches the
+simulator after that (a controller restarted after its predecessor died; its discovery may
+overlap the dead one's, whose readers stay matched until their lease ends): the pending tick,
+which the newcomer never saw, is published once more when the condition holds for it.  One
+controller per rig: a second controller joining a running loop would make the first receive a
+tick twice; a tick is otherwise never published twice to a controller that may already have it,
+so no tick is integrated twice and the loop stays equal to the batch simulation.
 
 The condition is checked on every matched event of those endpoints and on :meth:`check` (the
 simulator's steady timer: the graph may learn of a reader after the writer matched it).
@@ -32,6 +35,11 @@ from rclpy.event_handler import (PublisherEventCallbacks, QoSPublisherMatchedInf
 from rclpy.node import Node
 
 __all__ = ['TickGate']
+
+
+def _participant(info) -> bytes:
+    """Return the participant part (GUID prefix) of an endpoint's gid."""
+    return bytes(info.endpoint_gid[:12])
 
 
 class TickGate:
@@ -62,6 +70,7 @@ class TickGate:
         self._writers: Sequence = ()
         self._commands = None
         self.held = True
+        self._served: set[bytes] = set()
         self.publisher_events = PublisherEventCallbacks(matched=self._on_writer_matched)
         self.command_events = SubscriptionEventCallbacks(matched=self._on_command_matched)
 
@@ -70,17 +79,24 @@ class TickGate:
         self._writers, self._commands = tuple(writers), commands
         self.check()
 
-    def running(self) -> None:
-        """Say that a command arrived: the simulator publishes the next tick itself."""
-        self.held = False
-
     def ready(self) -> bool:
-        """Return whether a controller is there and every known reader is matched."""
-        if self._commands is None or self._commands.get_publisher_count() < 1:
+        """
+        Return whether a controller that has not seen the pending tick can receive it now.
+
+        A newcomer is a command publisher of a participant not served yet (a DDS GUID's first
+        12 bytes name its participant); it must read both measurement topics, and every
+        measurement writer must be matched to every subscription the graph shows on its topic.
+        """
+        if self._commands is None:
+            return False
+        pubs = self._node.get_publishers_info_by_topic(self._commands.topic_name)
+        newcomers = {_participant(i) for i in pubs} - self._served
+        if not newcomers:
             return False
         for w in self._writers:
-            known = len(self._node.get_subscriptions_info_by_topic(w.topic_name))
-            if w.get_subscription_count() < max(known, 1):
+            subs = self._node.get_subscriptions_info_by_topic(w.topic_name)
+            if not any(_participant(i) in newcomers for i in subs) or \
+                    w.get_subscription_count() < len(subs):
                 return False
         return True
 
@@ -88,12 +104,16 @@ class TickGate:
         """Publish the held tick if the condition holds now."""
         if self.held and self.ready():
             self.held = False
+            pubs = self._node.get_publishers_info_by_topic(self._commands.topic_name)
+            self._served |= {_participant(i) for i in pubs}
             self._publish()
+            self._node.get_logger().info('lockstep: the controller\'s readers are matched; '
+                                         'pending tick published')
 
     def _on_writer_matched(self, info: QoSPublisherMatchedInfo) -> None:
         self.check()
 
     def _on_command_matched(self, info: QoSSubscriptionMatchedInfo) -> None:
-        if info.current_count == 0 and info.current_count_change < 0:
-            self.held = True  # the controller went away: its successor needs the tick again
+        if info.current_count_change > 0:
+            self.held = True  # a controller (re)joins: it has not seen the pending tick
         self.check()
