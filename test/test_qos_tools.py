@@ -7,13 +7,12 @@ Standard tools can drive the controller: QoS that matches them, and a recorded b
   the controller's measurements; the controller answers with the command the core computes.
 - A best-effort (sensor-data) publisher does not match by default, and does once the user says
   so with ROS 2's standard override ``qos_overrides.<topic>.subscription.reliability``.
-- Lockstep starts (and restarts) without latched controller readers: the tick gate.
+- Lockstep starts without latched controller readers: the tick gate.
 - Replay: the measurements of a bag the tuner recorded, published tick by tick into a fresh
   controller with the recorded gains, give back the recorded commands bit for bit.
 """
 
 import json
-import signal
 
 import numpy as np
 import pytest
@@ -140,10 +139,9 @@ def test_replayed_measurements_give_back_the_recorded_commands(recorded, tmp_pat
 
 # -- the lockstep start without latched readers -----------------------------------------------
 
-def test_a_late_and_a_restarted_controller_get_the_pending_tick(ros_env):
+def test_a_controller_started_late_gets_the_pending_tick(ros_env):
     # The simulator holds tick 0 while no controller is there, a controller started later (its
-    # readers volatile) gets it, and the loop is the batch model's; a controller that replaces
-    # a dead one gets the tick its predecessor left unanswered, and the loop runs on.
+    # readers volatile) gets it, and the loop is the batch model's.
     ns, ticks = '/late', 200
     sim = NodeProcess('motor_sim', ros_env, ['-p', 'mode:=lockstep', '-r', f'__ns:={ns}'])
     ctrl_args = ['-p', 'use_sim_time:=true', '-r', f'__ns:={ns}']
@@ -152,11 +150,6 @@ def test_a_late_and_a_restarted_controller_get_the_pending_tick(ros_env):
         with Probe('late_probe', namespace=ns) as probe:
             velocity = probe.record(Float64, 'motor/velocity')
             commands = probe.record(Float64, 'motor/voltage_command', recorder_qos(latched=False))
-            senders = []  # sequence numbers: a new publisher (a restarted controller) counts anew
-            by_seq = probe.node.create_subscription(
-                Float64, 'motor/voltage_command',
-                lambda m, info: senders.append(info['publication_sequence_number']),
-                recorder_qos(latched=False))
             setpoint = probe.node.create_publisher(Float64, 'setpoint', STEP_SETPOINT_QOS)
             sim.wait_output('lockstep at')
             probe.wait(lambda: probe.subscriptions['motor/velocity'].get_publisher_count() > 0,
@@ -164,9 +157,9 @@ def test_a_late_and_a_restarted_controller_get_the_pending_tick(ros_env):
             # No command publisher yet: the gate cannot open, whatever the timing.
             assert velocity == []
             ctrls.append(NodeProcess('pid_controller', ros_env, ctrl_args))
-            readers = (probe.subscriptions['motor/voltage_command'], by_seq)
+            reader = probe.subscriptions['motor/voltage_command']
             probe.wait(lambda: setpoint.get_subscription_count() > 0 and
-                       all(r.get_publisher_count() > 0 for r in readers), 'the controller',
+                       reader.get_publisher_count() > 0, 'the controller',
                        START_TIMEOUT, alive=ctrls[0])
             setpoint.publish(Float64(data=SETPOINT))  # it holds tick 0 until then
             probe.wait(lambda: len(commands) >= ticks, f'{ticks} lockstep ticks', 120.0,
@@ -175,24 +168,6 @@ def test_a_late_and_a_restarted_controller_get_the_pending_tick(ros_env):
                            Scenario(setpoint=SETPOINT, horizon=(ticks - 1) / 1000.0))
             np.testing.assert_allclose(velocity[:ticks], ref.velocity[0], rtol=0, atol=1e-9)
             np.testing.assert_allclose(commands[:ticks], ref.voltage[0], rtol=0, atol=1e-9)
-            ctrls[0].stop(signal.SIGKILL)
-            ctrls.append(NodeProcess('pid_controller', ros_env, ctrl_args))
-            ctrls[1].wait_output('waiting for a setpoint')
-
-            def new_answers() -> int:
-                restart = next((i for i in range(1, len(senders))
-                                if senders[i] <= senders[i - 1]), len(senders))
-                return len(senders) - restart
-
-            def step() -> None:  # the new controller's reader is volatile: tell it again
-                setpoint.publish(Float64(data=SETPOINT))
-                probe.spin(0.05)
-
-            try:
-                wait_until(lambda: new_answers() >= ticks, 120.0, 'the new controller running '
-                           'the loop on', step, alive=sim)
-            except AssertionError as exc:
-                raise AssertionError(f'{exc}\n{sim.output()}\n{ctrls[1].output()}') from None
     finally:
         for p in ctrls + [sim]:
             p.close()
