@@ -15,7 +15,9 @@ of the batch simulator, over one period with the voltage command held:
   late timer call runs the ticks it owes (up to ``MAX_CATCH_UP``, beyond that an overrun);
 - ``lockstep``: tick k's samples and ``/clock`` (k / rate_hz) are published, and the plant
   advances only when the command for tick k has arrived; the loop then equals
-  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.
+  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.  Tick 0 waits until a
+  controller can receive it (:class:`~dcmotor_ros.ros.lockstep.TickGate`), and the pending tick
+  is published again for a controller that joins later (a restarted one).
 
 The step carries every effect of the rig (friction, ``command_delay``, dead zone, winding
 heating, overcurrent trip; docs/rigs.md) and the measurements every sensor effect (seeded noise,
@@ -79,7 +81,8 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step, SensorNoise
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
-from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS,
+from dcmotor_ros.ros.lockstep import TickGate
+from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS, OVERRIDABLE,
                                  SIM_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
@@ -140,21 +143,28 @@ class MotorSim(ScreenedParameters, Node):
         self._ticks_without_command = 0
         self._watchdog_trips = 0
 
-        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS)
-        self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS)
+        # Lockstep: the pending tick waits for a controller that can receive it (ros/lockstep).
+        self._gate = TickGate(self, self._publish_tick) if self._lockstep else None
+        events = {'event_callbacks': self._gate.publisher_events} if self._gate else {}
+        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS,
+                                                   **events, **OVERRIDABLE)
+        self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS,
+                                                  **events, **OVERRIDABLE)
         self._pub_joint = self.create_publisher(JointState, 'motor/joint_states',
-                                                MEASUREMENT_QOS)
+                                                MEASUREMENT_QOS, **OVERRIDABLE)
         self._pub_temperature = self.create_publisher(Temperature, 'motor/temperature',
-                                                      MEASUREMENT_QOS)
+                                                      MEASUREMENT_QOS, **OVERRIDABLE)
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
         # Room for what arrives while a lost command is repaired (dcmotor_ros.ros.qos: floods).
-        self.create_subscription(Float64, 'motor/voltage_command', self._on_command,
-                                 SIM_COMMAND_SUB_QOS)
+        commands = self.create_subscription(
+            Float64, 'motor/voltage_command', self._on_command, SIM_COMMAND_SUB_QOS,
+            **({'event_callbacks': self._gate.command_events} if self._gate else {}),
+            **OVERRIDABLE)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
-                                 SIM_COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS, **OVERRIDABLE)
         if sim.reset_service:
             self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
@@ -169,7 +179,7 @@ class MotorSim(ScreenedParameters, Node):
         if self._lockstep:
             self.create_timer(max(sim.watchdog_timeout, 0.05), self._check_wait,
                               clock=self._steady)
-            self._publish_tick()
+            self._gate.watch((self._pub_velocity, self._pub_current), commands)
         else:
             self.create_timer(1.0 / plant.rate_hz, self._on_tick, clock=self._steady)
         self.get_logger().info(
@@ -362,6 +372,7 @@ class MotorSim(ScreenedParameters, Node):
         self._publish_diagnostics()
 
     def _check_wait(self) -> None:
+        self._gate.check()
         timeout = self._params[SimNodeParams].watchdog_timeout
         if self._waiting_since is None or timeout <= 0 or self._wait_reported:
             return
