@@ -101,12 +101,12 @@ def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> Par
                                description=spec['doc'] + unit, read_only=read_only,
                                additional_constraints=spec.get('rule') or rule(spec))
     if spec['type'] is float and (spec.get('gt') is not None or spec.get('ge') is not None):
-        low = spec['gt'] if spec['gt'] is not None else spec['ge']
-        high = spec['le'] if spec['le'] is not None else math.inf
+        low = spec['gt'] if spec.get('gt') is not None else spec['ge']
+        high = spec['le'] if spec.get('le') is not None else math.inf
         desc.floating_point_range = [FloatingPointRange(from_value=float(low),
                                                         to_value=float(high), step=0.0)]
-    elif spec['type'] is int and spec['ge'] is not None:
-        high = spec['le'] if spec['le'] is not None else 2**63 - 1
+    elif spec['type'] is int and spec.get('ge') is not None:
+        high = spec['le'] if spec.get('le') is not None else 2**63 - 1
         desc.integer_range = [IntegerRange(from_value=int(spec['ge']), to_value=int(high),
                                            step=1)]
     return desc
