@@ -196,7 +196,8 @@ def test_cli_identifies_a_bag_and_writes_the_three_files(tmp_path, capsys):
     (tmp_path / 'one.json').write_text(json.dumps(doc))
     out = tmp_path / 'out'
     rc = main(['identify', str(tmp_path / 'bag'), str(tmp_path / 'one.json'), '--out',
-               str(out), '--json', str(tmp_path / 'copy.json'), '--quiet'])
+               str(out), '--json', str(tmp_path / 'copy.json'), '--free', ','.join(FREE),
+               '--quiet'])
     assert rc == 0
     assert {p.name for p in out.iterdir()} == {'identified.yaml', 'identify.json',
                                                'identify.png'}

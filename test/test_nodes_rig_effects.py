@@ -138,6 +138,10 @@ def test_tripped_rig_is_an_error_until_clear_fault(ros_env):
                                   field=lambda m: (m.velocity[0], m.effort[0]))
             diag = probe.record(DiagnosticArray, '/diagnostics', recorder_qos(latched=False),
                                 field=lambda m: m.status[0])
+            # A controller reads both measurements: the simulator's lockstep tick gate publishes
+            # the first tick once such a reader and a command publisher are in the graph.
+            probe.record(Float64, 'motor/velocity')
+            probe.record(Float64, 'motor/current')
             command = probe.node.create_publisher(Float64, 'motor/voltage_command', COMMAND_QOS)
             probe.wait(lambda: joints, 'the latched tick 0', START_TIMEOUT, alive=sim)
             probe.wait(lambda: command.get_subscription_count() > 0, 'the simulator')
