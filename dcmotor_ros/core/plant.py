@@ -275,6 +275,12 @@ def check_discrete(Ad: np.ndarray, Bd: np.ndarray) -> str | None:
     return None
 
 
+@functools.lru_cache(maxsize=64)
+def _defect(p: PlantParams) -> str | None:
+    """:func:`check_discrete` of ``p``'s discretization, once per distinct parameter set."""
+    return check_discrete(*_discretize(p))
+
+
 @dataclasses.dataclass(frozen=True)
 class DiscretePlant:
     """
@@ -320,11 +326,11 @@ class DiscretePlant:
         rates = {p.rate_hz for p in params}
         if len(rates) != 1:
             raise ValueError(f'plant variants must share rate_hz, got {sorted(rates)}')
-        mats = [discretize(p) for p in params]
-        for p, (Ad, Bd) in zip(params, mats):
-            why = check_discrete(Ad, Bd)
+        for p in params:
+            why = _defect(p)
             if why is not None:
                 raise ConfigError(f'plant discretized at {p.rate_hz:g} Hz is {why}: {p}')
+        mats = [_discretize(p) for p in params]  # stacked into new arrays below: no copies
         extra = [_discretize_effects(p) for p in params]
         Bd = np.ascontiguousarray([m[1] for m in mats])
         return cls(Ad=np.ascontiguousarray([m[0] for m in mats]), Bd=Bd,
