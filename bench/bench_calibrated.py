@@ -3,7 +3,7 @@
 """
 Benchmark of the ga_tuner's calibrated mode on rigs it is not told about.
 
-    python bench/bench_calibrated.py [--json] [--rig FILE ...]
+    python bench/bench_calibrated.py [--json] [--rig FILE ...] [--domain-id ID]
 
 Default rigs ``config/rigs/{paper,sticky,laggy}.yaml``; lockstep, 1 s horizon, ITAE.  Per rig:
 
@@ -15,14 +15,27 @@ Default rigs ``config/rigs/{paper,sticky,laggy}.yaml``; lockstep, 1 s horizon, I
   re-scored on the live rig;
 
 each with its live evaluations (retries included), wall time (the tuning job's, the rig
-already up), the true cost of the picked gains (scored on the rig's own noiseless model) and
-its gap to the true optimum.  The rig processes are started once per rig (a motor_sim with the
-rig's params file, a pid_controller at its defaults: the paper's gains are the safe gains) and
-the three jobs run in this process through the tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
+already up), the true cost of the picked gains (scored on the rig's own noiseless model), its
+gap to the true optimum, and the live runs that went wrong on the rig:
+
+- ``tripped``: live runs during which the rig's overcurrent protection tripped, and
+  ``aborted``: live runs the safety supervisor stopped at an abort limit, both as the tuner
+  counted them (``evaluation_counts`` of the job's results document: in ``calibrated`` mode
+  every live run, identification experiments and verifications alike);
+- ``rig_trips``: the trips the rig itself counted during the job, the increase of the
+  simulator's ``trips`` (its status on ``/diagnostics``, read from the first status published
+  after the job; None when none came within :data:`STATUS_TIMEOUT`).  The simulator keeps the
+  count over resets, so a trip the tuner did not attribute to a run (one seen only after its
+  run ended and cleared before the next) shows here.
+
+The rig processes are started once per rig (a motor_sim with the rig's params file, a
+pid_controller at its defaults: the paper's gains are the safe gains) in the domain
+``--domain-id`` (default: a free one) and the three jobs run in this process through the
+tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 
 ``--json`` prints ``{"rigs": {NAME: {"true_optimum": C, "methods": {"calibrated" | "hil" |
-"hybrid_nominal": {"live_evaluations", "wall_s", "true_cost", "gap"}}}}}``.  Times are
-printed, never asserted.
+"hybrid_nominal": {"live_evaluations", "wall_s", "true_cost", "gap", "tripped", "aborted",
+"rig_trips"}}}}}``.  Times are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -34,6 +47,7 @@ import os
 import sys
 import tempfile
 import threading
+import time
 
 import numpy as np
 
@@ -54,11 +68,14 @@ from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402
 from dcmotor_ros.hil import supervisor as sv  # noqa: E402
+from dcmotor_ros.hil.records import STATUSES  # noqa: E402
 
 RIGS = [os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
 HORIZON = 1.0
 #: The GA of the calibrated and hybrid jobs (on a model: cheap).
 MODEL_GA = {'population_size': 20, 'max_generations': 30}
+#: Longest wait for the simulator's next status on /diagnostics, s (it publishes one a second).
+STATUS_TIMEOUT = 10.0
 
 
 def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
@@ -82,6 +99,61 @@ def pool_of(session: Session, ns: str, stop: threading.Event):
     return RigPool([runner], max_retries=3, stop=stop, log=lambda t: None)
 
 
+class RigTrips:
+    """
+    The trip counter of one simulator, as it publishes it on ``/diagnostics``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        A node of a session that is spun (the subscription's callbacks run there).
+    simulator : str
+        Full name of the simulator node (``/bc_trip/motor_sim``): its statuses carry it as
+        their value ``node``.
+
+    """
+
+    def __init__(self, node, simulator: str) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from dcmotor_ros.ros import diagnostics
+        from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
+        self.node = node
+        self.simulator = simulator
+        self._changed = threading.Condition()
+        self._values: dict[str, str] = {}
+        self._sub = node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_status,
+                                             DIAGNOSTICS_QOS)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get('node') == self.simulator:
+                with self._changed:
+                    self._values = values
+                    self._changed.notify_all()
+
+    def read(self, timeout: float = STATUS_TIMEOUT) -> int | None:
+        """
+        Return the ``trips`` of the first status the simulator publishes from now on.
+
+        A status is from now on when its ``steady_time`` (the simulator's monotonic clock, the
+        same as this process's on one machine) is not before the call.  None when no such
+        status came within ``timeout`` s.
+        """
+        since = time.monotonic()
+
+        def fresh() -> bool:
+            return float(self._values.get('steady_time', '-inf')) >= since
+
+        with self._changed:
+            if not self._changed.wait_for(fresh, timeout):
+                return None
+            return int(self._values['trips'])
+
+    def close(self) -> None:
+        self.node.destroy_subscription(self._sub)
+
+
 def run_job(pool, out: str, plant: cfg.PlantParams | None, ctrl: cfg.ControllerParams,
             **values) -> dict:
     """Run one tuning job on the live pool; return its results document."""
@@ -95,7 +167,7 @@ def live_count(doc: dict) -> int:
     if doc['mode'] == 'calibrated':
         return int(doc['live_evaluations']['total'])
     c = doc['evaluation_counts']
-    return int(c['valid'] + c['rejected'] + c['failed'] + c['retries'])
+    return int(sum(c[s] for s in STATUSES) + c['retries'])
 
 
 def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> dict:
@@ -109,28 +181,42 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> di
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
+    trips = RigTrips(session.node, f'{ns}/motor_sim')
     methods = {}
+    rig_trips = {}
     try:
         pool = pool_of(session, ns, stop)
-        docs = {'calibrated': run_job(pool, os.path.join(work, name, 'calibrated'), None, ctrl,
-                                      mode='calibrated', **MODEL_GA)}
+        docs = {}
+        before = trips.read()
+
+        def job(method: str, doc: dict) -> None:
+            nonlocal before
+            docs[method] = doc
+            after = trips.read()
+            rig_trips[method] = None if None in (before, after) else after - before
+            before = after
+
+        job('calibrated', run_job(pool, os.path.join(work, name, 'calibrated'), None, ctrl,
+                                  mode='calibrated', **MODEL_GA))
         n = live_count(docs['calibrated'])
         population = 4 if n < 16 else 8
-        docs['hil'] = run_job(pool, os.path.join(work, name, 'hil'), None, ctrl, mode='hil',
-                              population_size=population,
-                              max_generations=max(1, n // population))
-        docs['hybrid_nominal'] = run_job(pool, os.path.join(work, name, 'hybrid'),
-                                         cfg.PlantParams(), ctrl, mode='hybrid', **MODEL_GA)
+        job('hil', run_job(pool, os.path.join(work, name, 'hil'), None, ctrl, mode='hil',
+                           population_size=population, max_generations=max(1, n // population)))
+        job('hybrid_nominal', run_job(pool, os.path.join(work, name, 'hybrid'),
+                                      cfg.PlantParams(), ctrl, mode='hybrid', **MODEL_GA))
     finally:
+        trips.close()
         if pool is not None:
             pool.close()
         system.stop()
     for method, doc in docs.items():
         gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
         cost = float(problem.evaluate(gains[None])[0])
+        counts = doc['evaluation_counts']
         methods[method] = {'live_evaluations': live_count(doc), 'wall_s': doc['job_wall_time_s'],
                            'true_cost': cost, 'gap': cost / best.cost - 1.0,
-                           'gains': doc['gains']}
+                           'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
+                           'rig_trips': rig_trips[method], 'gains': doc['gains']}
     return {'true_optimum': float(best.cost),
             'true_optimum_gains': dict(zip(GAIN_NAMES, best.x.tolist())), 'methods': methods,
             'identified': docs['calibrated'].get('identified')}
@@ -142,8 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--json', action='store_true', help='print one JSON object')
     p.add_argument('--rig', action='append', metavar='FILE',
                    help='a motor_sim params file (repeatable; default: paper, sticky, laggy)')
+    p.add_argument('--domain-id', type=int, metavar='ID',
+                   help='ROS domain of the rigs and this process (default: a free one)')
     args = p.parse_args(argv)
-    env = pr.isolated_env()
+    env = pr.isolated_env(args.domain_id)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
         os.environ[key] = env[key]
     os.environ.pop('ROS_STATIC_PEERS', None)
@@ -167,15 +255,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(figures, indent=1))
         return 0
-    print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % |')
-    print('|---|---|---|---|---|---|---|')
+    print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % | '
+          'tripped | aborted | rig trips |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         if 'error' in res:
-            print(f'| {name} | | failed: {res["error"]} | | | | |')
+            print(f'| {name} | | failed: {res["error"]} | | | | | | | |')
             continue
         for method, m in res['methods'].items():
+            rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
             print(f'| {name} | {res["true_optimum"]:.6g} | {method} | {m["live_evaluations"]} | '
-                  f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} |')
+                  f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
+                  f'{m["tripped"]} | {m["aborted"]} | {rig} |')
     return 0
 
 
