@@ -18,15 +18,16 @@ each with its live evaluations (retries included), wall time (the tuning job's, 
 already up), the true cost of the picked gains (scored on the rig's own noiseless model), its
 gap to the true optimum, and the live runs that went wrong on the rig:
 
-- ``tripped``: live runs during which the rig's overcurrent protection tripped, and
-  ``aborted``: live runs the safety supervisor stopped at an abort limit, both as the tuner
-  counted them (``evaluation_counts`` of the job's results document: in ``calibrated`` mode
-  every live run, identification experiments and verifications alike);
+- ``tripped``: live runs that tripped the rig's overcurrent protection (its trip counter
+  moved between the run's gains being set and the end of its step), and ``aborted``: live runs
+  the safety supervisor stopped at an abort limit, both as the tuner counted them
+  (``evaluation_counts`` of the job's results document: in ``calibrated`` mode every live run,
+  identification experiments and verifications alike);
 - ``rig_trips``: the trips the rig itself counted during the job, the increase of the
   simulator's ``trips`` (its status on ``/diagnostics``, read from the first status published
   after the job; None when none came within :data:`STATUS_TIMEOUT`).  The simulator keeps the
-  count over resets, so a trip the tuner did not attribute to a run (one seen only after its
-  run ended and cleared before the next) shows here.
+  count over resets, so the trips of no run (between runs, after a ``~/clear_fault``) show
+  here, and so do runs that tripped twice.
 
 The rig processes are started once per rig (a motor_sim with the rig's params file, a
 pid_controller at its defaults: the paper's gains are the safe gains) in the domain

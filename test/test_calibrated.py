@@ -29,6 +29,7 @@ from dcmotor_ros.hil import settings as st
 from dcmotor_ros.core.identify import StepTest
 from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATION,
                                          adc_resolution, experiments, sensor_noise)
+from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
 from rosutil import NodeProcess
 
@@ -158,6 +159,10 @@ def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_ri
     assert live['verifications'] == sum(len(r['candidates']) for r in doc['calibration_rounds'])
     counts = doc['evaluation_counts']
     assert counts['valid'] == live['evaluations'] and counts['failed'] == 0
+    # evaluation_counts counts the same live runs by status, experiments and verifications.
+    assert {s: counts[s] for s in STATUSES} == \
+        {s: sum(r['status'] == s for r in live['runs']) for s in STATUSES}
+    assert counts['retries'] == live['retries']
     evs = bag.read_evaluations(doc['bags'][0])
     assert [e.generation for e in evs[:5]] == [EXPERIMENT_GENERATION] * 5
     assert {e.generation for e in evs[5:]} == {VERIFY_GENERATION}
