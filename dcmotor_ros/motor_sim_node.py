@@ -9,9 +9,11 @@ k / rate_hz in lockstep, in real time the ROS time of the first tick plus k / ra
 then advances x_k to x_{k+1} with :func:`~dcmotor_ros.core.plant.plant_step`, the compiled step
 of the batch simulator, over one period with the voltage command held:
 
-- ``realtime``: a steady-clock timer at ``rate_hz``; the command held over period k is the
-  latest one received before tick k, i.e. the controller's answer to tick k - 1 (one period of
-  computation delay, as in a real digital drive).  Simulated time follows the steady clock: a
+- ``realtime``: a steady-clock timer at ``rate_hz``; each tick first reads the commands received
+  since the previous one (itself, not through the executor: a flood cannot queue work ahead of
+  the tick, see :mod:`dcmotor_ros.ros.qos`), and the command held over period k is the latest
+  of them, i.e. the controller's answer to tick k - 1 (one period of computation delay, as in a
+  real digital drive).  Simulated time follows the steady clock: a
   late timer call runs the ticks it owes (up to ``MAX_CATCH_UP``, beyond that an overrun);
 - ``lockstep``: tick k's samples and ``/clock`` (k / rate_hz) are published, and the plant
   advances only when the command for tick k has arrived; the loop then equals
@@ -42,8 +44,9 @@ while a command is awaited, so no command is ever late; a wait longer than ``wat
 of wall time is reported once.
 
 Commands per tick (``/diagnostics``): the commands read since the previous tick are counted at
-each tick; ``commands_per_tick_max`` is the largest count since the last status and
-``excess_commands`` adds up every command beyond the first of its tick: one controller answers
+each tick (in real time at most ``SIM_REALTIME_COMMAND_DEPTH``, the latest the reader keeps);
+``commands_per_tick_max`` is the largest count since the last status and ``excess_commands``
+adds up every command beyond the first of its tick: one controller answers
 each tick once, so an excess is a command of another publisher or one that came faster than one
 per tick (also a real-time catch-up, whose ticks run back to back).  rclpy does not say which
 publisher sent a sample, so the publishers are told apart by the graph: every publisher of
@@ -81,9 +84,10 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step, SensorNoise
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
+from dcmotor_ros.ros.polled import PolledSubscriptions
 from dcmotor_ros.ros.lockstep import TickGate
 from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS, OVERRIDABLE,
-                                 SIM_COMMAND_SUB_QOS)
+                                 SIM_COMMAND_SUB_QOS, SIM_REALTIME_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
 __all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'TEMPERATURE_EVERY', 'MAX_LOAD_TORQUE']
@@ -101,7 +105,7 @@ MAX_LOAD_TORQUE = 1e4
 _POS, _VEL = 3, 2
 
 
-class MotorSim(ScreenedParameters, Node):
+class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
     """The drive simulator; see the module docstring for the tick and its timing."""
 
     def __init__(self) -> None:
@@ -158,11 +162,15 @@ class MotorSim(ScreenedParameters, Node):
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
-        # Room for what arrives while a lost command is repaired (dcmotor_ros.ros.qos: floods).
-        commands = self.create_subscription(
-            Float64, 'motor/voltage_command', self._on_command, SIM_COMMAND_SUB_QOS,
-            **({'event_callbacks': self._gate.command_events} if self._gate else {}),
-            **OVERRIDABLE)
+        # Commands (dcmotor_ros.ros.qos: Floods): in lockstep each one advances the plant, so
+        # they are callbacks of a reliable reader; in real time the tick reads the latest ones.
+        if self._lockstep:
+            commands = self.create_subscription(
+                Float64, 'motor/voltage_command', self._on_command, SIM_COMMAND_SUB_QOS,
+                event_callbacks=self._gate.command_events, **OVERRIDABLE)
+        else:
+            self._commands_reader = self.create_polled_subscription(
+                Float64, 'motor/voltage_command', SIM_REALTIME_COMMAND_SUB_QOS, **OVERRIDABLE)
         self.create_subscription(Float64, 'motor/load_torque', self._on_load,
                                  SIM_COMMAND_SUB_QOS, **OVERRIDABLE)
         if sim.reset_service:
@@ -191,7 +199,9 @@ class MotorSim(ScreenedParameters, Node):
     # -- callbacks: translate messages to floats, one core call, floats to messages --------
 
     def _on_tick(self) -> None:
-        """Real-time tick(s): publish x_k, then advance with the command in effect."""
+        """Real-time tick(s): read the commands, publish x_k, advance with the latest command."""
+        for msg in self._commands_reader.take():
+            self._on_command(msg)
         timeout = self._params[SimNodeParams].watchdog_timeout
         now = time.monotonic()
         if timeout > 0 and now - self._last_command > timeout:

@@ -119,6 +119,42 @@ class NodeProcess:
         os.unlink(self._log.name)
 
 
+# A foreign publisher of Float64 (reliable, volatile, keep last 5000: the controller's writer
+# QoS) that sends -5.0 as fast as it can for a while: it prints when a subscriber matched and
+# when it has sent its last message.
+FLOODER = '''
+import sys, time
+import rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+topic, seconds, name = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+rclpy.init()
+node = rclpy.create_node(name)
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+pub = node.create_publisher(Float64, topic, qos)
+deadline = time.monotonic() + 60.0
+while pub.get_subscription_count() == 0:  # discovery has no event here: a bounded poll
+    if time.monotonic() > deadline:
+        sys.exit(f'{name}: no subscriber of {topic} matched within 60 s')
+    time.sleep(0.01)
+print('flooding', flush=True)
+msg, n, end = Float64(data=-5.0), 0, time.monotonic() + seconds
+while time.monotonic() < end:
+    pub.publish(msg)
+    n += 1
+print(f'sent {n}', flush=True)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+def flooders(topic: str, seconds: float, count: int, env: dict) -> list[NodeProcess]:
+    """Start ``count`` foreign publishers flooding ``topic`` (nodes ``flooder_<i>``)."""
+    return [NodeProcess([sys.executable, '-c', FLOODER, topic, str(seconds), f'flooder_{i}'],
+                        env) for i in range(count)]
+
+
 def wait_until(predicate: Callable[[], bool], timeout: float, what: str,
                step: Callable[[], None] | None = None, alive: NodeProcess | None = None) -> None:
     """

@@ -5,19 +5,18 @@ Fault injection into the live nodes: a flood of foreign commands, absurd values 
 
 Real processes, real DDS.  The flood: a real-time ``motor_sim`` + ``pid_controller`` rig in its
 own namespace, settled on the setpoint, then three foreign publishers of
-``motor/voltage_command`` (each a small rclpy process, the flooder below) sending as fast as
+``motor/voltage_command`` (each a small rclpy process, ``rosutil.FLOODER``) sending as fast as
 they can; the simulator must count them and, once they are gone, the loop must be back to normal
 within 1 s.  Absurd values: a ``pid_controller`` alone, the test playing the simulator.
 """
 
 import math
 import re
-import sys
 import time
 from xml.etree import ElementTree
 
 import pytest
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from rosutil import flooders, NodeProcess, Probe, START_TIMEOUT
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
@@ -28,7 +27,7 @@ from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 from dcmotor_ros.motor_sim_node import MAX_LOAD_TORQUE
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.qos import (COMMAND_QOS, HEARTBEAT_PERIOD_MS, MEASUREMENT_QOS,
-                                 PROFILES_FILE, recorder_qos)
+                                 PROFILES_FILE, recorder_qos, SIM_REALTIME_COMMAND_DEPTH)
 
 NS = '/flood'
 SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
@@ -39,34 +38,6 @@ RECOVERY = 1.0
 #: ... and stays so over a window longer than Fast DDS's 3 s heartbeat period, which paced the
 #: bursts of commands of the broken rig.
 WINDOW = 4.0
-
-# A foreign publisher with the writer QoS the command topic used to have (reliable, volatile,
-# keep last 5000): it prints when it starts and when it has sent its last command.
-FLOODER = '''
-import sys, time
-import rclpy
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64
-topic, seconds, name = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-rclpy.init()
-node = rclpy.create_node(name)
-qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
-                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-pub = node.create_publisher(Float64, topic, qos)
-deadline = time.monotonic() + 60.0
-while pub.get_subscription_count() == 0:  # discovery has no event here: a bounded poll
-    if time.monotonic() > deadline:
-        sys.exit(f'{name}: no subscriber of {topic} matched within 60 s')
-    time.sleep(0.01)
-print('flooding', flush=True)
-msg, n, end = Float64(data=-5.0), 0, time.monotonic() + seconds
-while time.monotonic() < end:
-    pub.publish(msg)
-    n += 1
-print(f'sent {n}', flush=True)
-node.destroy_node()
-rclpy.shutdown()
-'''
 
 
 @pytest.fixture(scope='module')
@@ -122,17 +93,12 @@ def _settle(probe):
 
 
 @pytest.mark.ros
-@pytest.mark.xfail(strict=False, reason='issue 11, left open: after a flood the loop is back '
-                   'within 1 s in most runs, not all (8 of 11 measured); the test runs and '
-                   'reports XPASS when it recovers')
 def test_command_flood_counted_and_recovered(rig):
     _settle(rig)
     n = len(_statuses(rig, SIM))
     rig.wait(lambda: len(_statuses(rig, SIM)) > n, 'a simulator status', alive=rig.sim)
     before = _statuses(rig, SIM)[-1]
-    floods = [NodeProcess([sys.executable, '-c', FLOODER, f'{NS}/motor/voltage_command',
-                           str(FLOOD_SECONDS), f'flooder_{i}'], rig.env)
-              for i in range(FLOODERS)]
+    floods = flooders(f'{NS}/motor/voltage_command', FLOOD_SECONDS, FLOODERS, rig.env)
     try:
         for f in floods:
             rig.wait(lambda: 'flooding' in f.output() or f.proc.poll() is not None,
@@ -156,9 +122,13 @@ def test_command_flood_counted_and_recovered(rig):
     after = [s for s in statuses if float(s['steady_time']) >= end + RECOVERY]
     assert during and len(after) >= 3
 
-    # During the flood: the foreign commands were counted and their publishers named.
+    # During the flood: the simulator's clock ran (its statuses show the tick advancing), the
+    # foreign commands were counted, at most the depth of the real-time command reader per tick,
+    # and their publishers named.
+    ticks = [int(s['tick']) for s in [before, *during]]
+    assert ticks == sorted(ticks) and ticks[-1] > ticks[0], ticks
     assert int(after[0]['excess_commands']) > int(before['excess_commands'])
-    assert max(int(s['commands_per_tick_max']) for s in during) > 1
+    assert 1 < max(int(s['commands_per_tick_max']) for s in during) <= SIM_REALTIME_COMMAND_DEPTH
     flooded = [s for s in during if 'flooder_' in s['foreign_command_publishers']]
     assert flooded and any(s['_level'] == diagnostics.WARN and 'foreign' in s['_message']
                            for s in flooded)

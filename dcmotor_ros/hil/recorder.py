@@ -51,6 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from dcmotor_ros.core.errors import DcMotorError
+from dcmotor_ros.ros.polled import take_samples
 from dcmotor_ros.ros.qos import matching_qos
 
 from .settings import rig_topic
@@ -244,15 +245,14 @@ class Recorder:
             subs = list(self._subs.items())
         for name, sub in subs:
             stream = self._streams[name]
+            samples = take_samples(sub)
             while True:
                 try:
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, True)
+                    raw, info = next(samples)
+                except StopIteration:
+                    break
                 except Exception:  # noqa: BLE001 - node destroyed under us at shutdown
                     return n
-                if got is None:
-                    break
-                raw, info = got
                 n += 1
                 if name == 'motor/joint_states':
                     self._last_js = time.monotonic()

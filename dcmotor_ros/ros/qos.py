@@ -3,11 +3,11 @@
 """
 QoS profiles of the HIL topics, shared by both nodes and by any tool that listens.
 
-Every control-path topic is ``RELIABLE``: a lockstep tick must never be lost.  Writers keep
+Every control-path writer is ``RELIABLE``: a lockstep tick must never be lost.  Writers keep
 ``WRITER_DEPTH`` samples so a reader that falls behind (a recorder on a loaded machine) gets
 its gaps repaired; the controller's readers keep one sample (``KEEP_LAST`` 1), the latest,
 which is the only useful one in real time and the only one in flight in lockstep (the
-simulator's command readers keep more: see Floods below).
+simulator's command readers differ: see Floods below).
 
 - Measurements (``motor/velocity``, ``motor/current``, ``motor/joint_states``) and ``/clock``
   are published ``TRANSIENT_LOCAL``: a transient-local reader that matches late (a recorder)
@@ -29,23 +29,34 @@ simulator's command readers keep more: see Floods below).
 - The bag recorder subscribes with the reliability of the publishers it finds
   (:func:`matching_qos`), so that a best-effort publisher is recorded too.
 
-Floods (issue 11).  A reliable reader delivers each writer's samples in order, so after a lost
-sample the later ones wait for the repair, and a Fast DDS reader whose history is full rejects
-what it cannot store: the writer must send it again.  With a one-sample reader, a flood of
-foreign commands made the simulator reject and lose the controller's commands; the controller's
-writer, which keeps ``WRITER_DEPTH`` samples, re-sent its backlog only when its periodic
-heartbeat (3 s by default) or a full history (5000 samples, 5 s) asked the reader what it
-missed, and each re-sent backlog overflowed the reader again: commands came through in bursts
-every few seconds, for as long as watched, after a 5 s flood.  Two changes make that circle rare
-(not impossible: docs/faults.md has the figures):
+Floods (issue 11).  Two mechanisms kept the simulator's command path broken after a flood of
+foreign commands (three publishers as fast as they can for a few seconds):
 
-- the simulator's command readers keep ``SIM_COMMAND_DEPTH`` samples (``SIM_COMMAND_SUB_QOS``),
-  room for what arrives while a hole is repaired, so nothing is rejected; the node applies them
-  in order and the last one read before a tick is the one in force;
-- the node processes' writers send a heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS
-  profile ``fastdds_profiles.xml`` of this package, loaded by
-  :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless ``FASTRTPS_DEFAULT_PROFILES_FILE``
-  names another): a hole is repaired within a few ticks, in a small batch.
+- reliable delivery into a short reader: a reliable reader delivers each writer's samples in
+  order, so after a sample it could not store the later ones wait for the repair, which the
+  writer sends when its heartbeat asks what the reader missed.  With a one-sample reader and
+  Fast DDS's 3 s heartbeat the controller's commands came through in bursts every few seconds,
+  for as long as watched; with ``SIM_COMMAND_DEPTH`` samples and a ``HEARTBEAT_PERIOD_MS``
+  heartbeat, the simulator was still left without commands for seconds in 3 of 11 floods;
+- the executor: rclpy's ``EventsExecutor`` queues one event per sample received, without bound;
+  with a best-effort reader served by it, the simulator's tick stopped for over a minute after
+  a 3 s flood, behind the queue.
+
+So in real time the simulator reads its commands itself, once per tick
+(:mod:`~dcmotor_ros.ros.polled`), from a ``BEST_EFFORT`` reader that keeps the latest
+``SIM_REALTIME_COMMAND_DEPTH`` (``SIM_REALTIME_COMMAND_SUB_QOS``): nothing is repaired or waited
+for, what a flood sends beyond the depth is overwritten in the reader by the middleware, and a
+tick's work is bounded by the depth.  A command lost on the way (best effort; not seen on one
+host) leaves the previous one in force for one more tick, as in a drive's command register.
+Any publisher matches a best-effort reader, reliable (the controller) or not.
+
+In lockstep every command advances the plant, so the simulator's reader stays reliable, with
+``SIM_COMMAND_DEPTH`` samples, served by the executor; the node processes' writers send a
+heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS profile ``fastdds_profiles.xml`` of this
+package, loaded by :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless
+``FASTRTPS_DEFAULT_PROFILES_FILE`` names another), so a hole is repaired within a few ticks.
+A lockstep loop has one command source by design: a foreign publisher advances the plant with
+its commands (counted and named on ``/diagnostics``).
 
 Writers keep their depth, so recorders still get every command repaired.
 """
@@ -57,7 +68,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QOS',
-           'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS', 'CLOCK_QOS',
+           'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS',
+           'SIM_REALTIME_COMMAND_DEPTH', 'SIM_REALTIME_COMMAND_SUB_QOS', 'CLOCK_QOS',
            'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS', 'PROGRESS_QOS', 'HEARTBEAT_PERIOD_MS',
            'PROFILES_FILE', 'OVERRIDABLE', 'recorder_qos', 'matching_qos']
 
@@ -65,6 +77,8 @@ __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QO
 WRITER_DEPTH = 5000
 #: Samples the simulator's command readers keep (see the module docstring).
 SIM_COMMAND_DEPTH = 100
+#: Commands the real-time simulator's command reader keeps, the most one tick reads.
+SIM_REALTIME_COMMAND_DEPTH = 20
 #: Heartbeat period of the node processes' reliable writers, ms (in ``PROFILES_FILE``).
 HEARTBEAT_PERIOD_MS = 50
 #: The Fast DDS XML profile that sets it.
@@ -83,6 +97,9 @@ MEASUREMENT_SUB_QOS = _profile(1, latched=False)
 COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
 SIM_COMMAND_SUB_QOS = _profile(SIM_COMMAND_DEPTH, latched=False)
+SIM_REALTIME_COMMAND_SUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=SIM_REALTIME_COMMAND_DEPTH,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
 STEP_SETPOINT_QOS = _profile(1, latched=True)
