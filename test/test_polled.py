@@ -83,13 +83,14 @@ def _command_reader_qos(ros_env, mode):
             infos = []
 
             def found():
+                # The endpoint may be seen before the node that owns it (the graph's node names
+                # come on a topic of their own): wait for both.
                 infos[:] = node.get_subscriptions_info_by_topic(topic)
-                return bool(infos)
+                return bool(infos) and all(i.node_name == 'motor_sim' for i in infos)
 
             wait_until(found, START_TIMEOUT, f'the simulator subscribing to {topic}',
                        step=session.spin_once, alive=sim)
             (info,) = infos
-            assert info.node_name == 'motor_sim'
             return info.qos_profile
     finally:
         sim.close()
