@@ -20,6 +20,7 @@ import time
 from typing import Any, Callable, Iterator
 
 from dcmotor_ros.ros.client import NodeClient
+from dcmotor_ros.ros.lifetime import PARENT_ENV
 from dcmotor_ros.ros.session import Session
 
 #: Generous timeouts: a loaded 2-core CI machine, numba caches possibly cold.
@@ -62,6 +63,10 @@ class NodeProcess:
         self.cmd = cmd
         env = dict(env)
         env['PYTHONPATH'] = os.pathsep.join(p for p in (REPO, env.get('PYTHONPATH')) if p)
+        # A node of the package dies with this test process, as with its supervisor
+        # (dcmotor_ros.ros.lifetime): a test run killed by a signal leaves no node behind to
+        # disturb the next one.
+        env.setdefault(PARENT_ENV, str(os.getpid()))
         self._log = tempfile.NamedTemporaryFile('w+', prefix='node-', suffix='.log',
                                                 delete=False)
         self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
