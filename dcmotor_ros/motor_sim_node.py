@@ -171,8 +171,10 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         else:
             self._commands_reader = self.create_polled_subscription(
                 Float64, 'motor/voltage_command', SIM_REALTIME_COMMAND_SUB_QOS, **OVERRIDABLE)
-        self.create_subscription(Float64, 'motor/load_torque', self._on_load,
-                                 SIM_COMMAND_SUB_QOS, **OVERRIDABLE)
+        # The load does not drive the clock: each advance reads it (reliable: one step of load
+        # is one message), so that no flood of it queues work ahead of the tick either.
+        self._loads_reader = self.create_polled_subscription(
+            Float64, 'motor/load_torque', SIM_COMMAND_SUB_QOS, **OVERRIDABLE)
         if sim.reset_service:
             self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
@@ -323,6 +325,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
 
     def _advance(self) -> None:
         """Advance the plant over one period with the command and load held: x_k -> x_k+1."""
+        for msg in self._loads_reader.take():
+            self._on_load(msg)
         plant_step(self._plant, self._x, self._u, self._load, self._variant)
         self._k += 1
         if self._plant.params[0].overcurrent_trip > 0.0 and \

@@ -74,36 +74,41 @@ def test_polled_subscription_is_read_by_its_node_only(executor):
         assert [m.data for m in reader.polled.take()] == [8.0]
 
 
-def _command_reader_qos(ros_env, mode):
-    sim = NodeProcess('motor_sim', ros_env, ['-r', f'__ns:=/polled_{mode}', '-p', f'mode:={mode}'])
+def _reader_qos(ros_env, mode):
+    """Start a ``motor_sim`` in ``mode``; return its input readers' QoS as the graph shows them."""
+    ns = f'/polled_{mode}'
+    sim = NodeProcess('motor_sim', ros_env, ['-r', f'__ns:={ns}', '-p', f'mode:={mode}'])
     try:
         with Session() as session:
             node = session.add_node('polled_probe')
-            topic = f'/polled_{mode}/motor/voltage_command'
-            infos = []
+            found = {}
 
-            def found():
+            def seen():
                 # The endpoint may be seen before the node that owns it (the graph's node names
                 # come on a topic of their own): wait for both.
-                infos[:] = node.get_subscriptions_info_by_topic(topic)
-                return bool(infos) and all(i.node_name == 'motor_sim' for i in infos)
+                for name in ('voltage_command', 'load_torque'):
+                    infos = node.get_subscriptions_info_by_topic(f'{ns}/motor/{name}')
+                    if len(infos) == 1 and infos[0].node_name == 'motor_sim':
+                        found[name] = infos[0].qos_profile
+                return len(found) == 2
 
-            wait_until(found, START_TIMEOUT, f'the simulator subscribing to {topic}',
+            wait_until(seen, START_TIMEOUT, f'the simulator subscribing to its inputs in {ns}',
                        step=session.spin_once, alive=sim)
-            (info,) = infos
-            return info.qos_profile
+            return found
     finally:
         sim.close()
 
 
 @pytest.mark.ros
-def test_simulator_command_reader_per_mode(ros_env):
+def test_simulator_input_readers_per_mode(ros_env):
     # The graph carries reliability and durability, not the depth (test_faults_nodes sees the
     # real-time depth bound the commands read per tick).  Real time: best effort, read by the tick.
-    qos = _command_reader_qos(ros_env, 'realtime')
-    assert qos.reliability == ReliabilityPolicy.BEST_EFFORT == \
+    realtime, lockstep = _reader_qos(ros_env, 'realtime'), _reader_qos(ros_env, 'lockstep')
+    assert realtime['voltage_command'].reliability == ReliabilityPolicy.BEST_EFFORT == \
         SIM_REALTIME_COMMAND_SUB_QOS.reliability
-    assert qos.durability == DurabilityPolicy.VOLATILE
+    assert realtime['voltage_command'].durability == DurabilityPolicy.VOLATILE
     # Lockstep: every command advances the plant, so reliable.
-    qos = _command_reader_qos(ros_env, 'lockstep')
-    assert qos.reliability == ReliabilityPolicy.RELIABLE
+    assert lockstep['voltage_command'].reliability == ReliabilityPolicy.RELIABLE
+    # The load, read by each advance in both modes: reliable (a load step is one message).
+    assert realtime['load_torque'].reliability == lockstep['load_torque'].reliability == \
+        ReliabilityPolicy.RELIABLE
