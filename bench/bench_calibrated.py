@@ -25,7 +25,8 @@ gap to the true optimum, and the live runs that went wrong on the rig:
   identification experiments and verifications alike);
 - ``rig_trips``: the trips the rig itself counted during the job, the increase of the
   simulator's ``trips`` (its status on ``/diagnostics``, read from the first status published
-  after the job; None when none came within :data:`STATUS_TIMEOUT`).  The simulator keeps the
+  after the job; None when none came within
+  :data:`~dcmotor_ros.ros.trip_counter.STATUS_TIMEOUT`).  The simulator keeps the
   count over resets, so the trips of no run (between runs, after a ``~/clear_fault``) show
   here, and so do runs that tripped twice.
 
@@ -48,7 +49,6 @@ import os
 import sys
 import tempfile
 import threading
-import time
 
 import numpy as np
 
@@ -70,13 +70,12 @@ from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402
 from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 from dcmotor_ros.hil.records import STATUSES  # noqa: E402
+from dcmotor_ros.ros.trip_counter import TripCounter  # noqa: E402
 
 RIGS = [os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
 HORIZON = 1.0
 #: The GA of the calibrated and hybrid jobs (on a model: cheap).
 MODEL_GA = {'population_size': 20, 'max_generations': 30}
-#: Longest wait for the simulator's next status on /diagnostics, s (it publishes one a second).
-STATUS_TIMEOUT = 10.0
 
 
 def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
@@ -98,61 +97,6 @@ def pool_of(session: Session, ns: str, stop: threading.Event):
                        stop=stop, log=lambda t: None)
     runner.wait_ready()
     return RigPool([runner], max_retries=3, stop=stop, log=lambda t: None)
-
-
-class RigTrips:
-    """
-    The trip counter of one simulator, as it publishes it on ``/diagnostics``.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        A node of a session that is spun (the subscription's callbacks run there).
-    simulator : str
-        Full name of the simulator node (``/bc_trip/motor_sim``): its statuses carry it as
-        their value ``node``.
-
-    """
-
-    def __init__(self, node, simulator: str) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from dcmotor_ros.ros import diagnostics
-        from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS
-        self.node = node
-        self.simulator = simulator
-        self._changed = threading.Condition()
-        self._values: dict[str, str] = {}
-        self._sub = node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_status,
-                                             DIAGNOSTICS_QOS)
-
-    def _on_status(self, msg) -> None:
-        for status in msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            if values.get('node') == self.simulator:
-                with self._changed:
-                    self._values = values
-                    self._changed.notify_all()
-
-    def read(self, timeout: float = STATUS_TIMEOUT) -> int | None:
-        """
-        Return the ``trips`` of the first status the simulator publishes from now on.
-
-        A status is from now on when its ``steady_time`` (the simulator's monotonic clock, the
-        same as this process's on one machine) is not before the call.  None when no such
-        status came within ``timeout`` s.
-        """
-        since = time.monotonic()
-
-        def fresh() -> bool:
-            return float(self._values.get('steady_time', '-inf')) >= since
-
-        with self._changed:
-            if not self._changed.wait_for(fresh, timeout):
-                return None
-            return int(self._values['trips'])
-
-    def close(self) -> None:
-        self.node.destroy_subscription(self._sub)
 
 
 def run_job(pool, out: str, plant: cfg.PlantParams | None, ctrl: cfg.ControllerParams,
@@ -182,7 +126,7 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> di
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
-    trips = RigTrips(session.node, f'{ns}/motor_sim')
+    trips = TripCounter(session.node, f'{ns}/motor_sim')
     methods = {}
     rig_trips = {}
     try:

@@ -11,6 +11,7 @@ the reason, on a motor_sim that lacks them.
 """
 
 import json
+import pathlib
 import sys
 
 import numpy as np
@@ -20,16 +21,18 @@ from test_tuner_hil import Live, PAPER, evaluate, model, start_rig, stop_all
 
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.objective import PENALTY, Objective
-from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
+from dcmotor_ros.ros.trip_counter import TripCounter
 from rosutil import NodeProcess
 
 #: Overshoots to 56.6 rad/s on the paper's drive (the model), far beyond 45 rad/s.
 DIVERGING = (2.0, 100.0, 0.0, 1.0)
 ABORT_VELOCITY = 45.0
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 SIM_FIELDS = set(cfg.field_specs(cfg.SimNodeParams)) | set(cfg.field_specs(cfg.PlantParams))
 
 
@@ -224,3 +227,54 @@ def test_safety_settings_are_checked():
         st.from_mapping({'safe_gains': '1, 2, 3'})
     with pytest.raises(ConfigError, match='rest_velocity_tolerance: must be > 0'):
         st.from_mapping({'rest_velocity_tolerance': 0.0})
+
+
+def steps_that_trip(plant, gains, horizon):
+    """Return, per gain set, whether its step trips ``plant`` within ``horizon`` (the model)."""
+    g = np.array(gains)
+    scenario = Scenario(horizon=horizon)
+    tripping = simulate(plant, cfg.ControllerParams(), g, scenario)
+    untripped = simulate(cfg.replace(plant, overcurrent_trip=0.0), cfg.ControllerParams(), g,
+                         scenario)
+    # A trip puts 0 V on the motor from the tick it latches: the shaft's motion departs there.
+    return [bool(v) for v in (tripping.velocity_true != untripped.velocity_true).any(axis=1)]
+
+
+@needs('overcurrent_trip')
+def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, live, tmp_path):
+    # The trip rig's protection (550 A for 5 ms): the paper's gains stay below it, about half
+    # of this seed's population does not.
+    trip = yaml.safe_load((ROOT / 'config' / 'rigs' / 'trip.yaml').read_text())[
+        '/**/motor_sim']['ros__parameters']
+    procs = start_sim('/s3', ros_env, **trip)
+    counter = TripCounter(live.node, '/s3/motor_sim')
+    out = tmp_path / 'out'
+    params = tmp_path / 'trips.yaml'
+    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'population_size': 8, 'max_generations': 1, 'horizon': 0.2,
+        'seed': 2, 'wait_timeout': 60.0, 'rigs': ['/s3'], 'output_dir': str(out)}}}))
+    proc = None
+    try:
+        before = counter.read()
+        proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                            '--params-file', str(params)], ros_env)
+        assert proc.wait_exit(timeout=120) == 0, proc.output()
+        after = counter.read()
+    finally:
+        counter.close()
+        if proc is not None:
+            proc.close()
+        stop_all(procs)
+    doc = json.loads((out / 'results.json').read_text())
+    evs = bag.read_evaluations(doc['bags'][0])
+    counts = doc['evaluation_counts']
+    outside = doc['outside_trips']['/s3']
+    assert None not in (before, after)
+    assert counts['failed'] == 0 and len(evs) == 8, counts
+    # Lockstep: a run is tripped exactly when its step trips the rig's model.
+    plant = cfg.replace(cfg.PlantParams(), **trip)
+    truth = steps_that_trip(plant, [e.gains for e in evs], 0.2)
+    assert [e.status == 'tripped' for e in evs] == truth, [(e.status, e.reason) for e in evs]
+    assert sum(truth) >= 2, truth  # the check above can fail
+    assert counts['tripped'] + outside == counts['outside_trips'] + counts['tripped'] \
+        == after - before, (counts, outside, before, after)

@@ -190,6 +190,14 @@ class RigPool:
             finish(i, ev, rec, runner)
         return True
 
+    def take_outside_trips(self) -> dict[str, int]:
+        """
+        Return rig -> its trips outside any run's step since the last call (between populations).
+
+        See :meth:`~dcmotor_ros.hil.runner.RigRunner.take_outside_trips`.
+        """
+        return {r.rig: r.take_outside_trips() for r in self.runners}
+
     def apply(self, gains: Sequence[float]) -> list[str]:
         """Set ``gains`` on every rig's controller (one atomic call each); return problems."""
         problems = []

@@ -292,6 +292,11 @@ class Recorder:
         """Return the messages of ``topic`` kept since :meth:`arm`."""
         return len(self._streams[topic])
 
+    def last_stamp(self) -> int | None:
+        """Return the stamp of the newest joint state kept since :meth:`arm`, ns (or None)."""
+        raw = self._streams['motor/joint_states'].tail(-1)
+        return int(header_stamps(raw)[0]) if raw else None
+
     def commands(self, start: int = 0) -> np.ndarray:
         """Return the voltage commands kept since :meth:`arm`, from position ``start`` on."""
         return self.samples('motor/voltage_command', start)

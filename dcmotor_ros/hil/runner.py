@@ -166,7 +166,12 @@ class RigRunner:
                               services=('reset', 'clear_fault'), lazy_parameters=not read_plant)
         self._status_lock = threading.Lock()
         self._status: dict = {}  # the simulator's latest /diagnostics status
-        self._errors = 0  # ERROR statuses of the simulator received
+        self._trips: int | None = None  # the simulator's trip count last seen
+        self._trip_events: list[tuple[int, int, str]] = []  # (stamp ns, trips, message)
+        #: Trips of the rig outside any run's step, not yet taken (:meth:`take_outside_trips`).
+        self.outside_trips = 0
+        self._step_from: int | None = None  # raw stamp of the last tick before the step
+        self._step_span = (0, 0)  # raw stamps of the first and last tick of the last step
         node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
                                  DIAGNOSTICS_QOS)
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
@@ -396,37 +401,82 @@ class RigRunner:
             with self._status_lock:
                 self._status = {'level': status.level, 'message': status.message,
                                 'values': values}
-                if status.level == diagnostics.ERROR:
-                    self._errors += 1
+                if 'trips' not in values:
+                    continue
+                trips = int(values['trips'])
+                if self._trips is not None and trips > self._trips:
+                    # When it latched, in the clock of the rig's samples: tick k's stamp is
+                    # k / rate_hz in lockstep, the ROS time of the tick in real time.
+                    stamp = int(round(float(values['sim_time']) * 1e9)) \
+                        if values.get('mode') == 'lockstep' else \
+                        msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    self._trip_events.append((stamp, trips - self._trips, status.message))
+                self._trips = trips  # a restarted simulator counts from 0 again
 
     def status(self) -> dict:
         """Return the simulator's latest status: ``level``, ``message``, ``values`` (or {})."""
         with self._status_lock:
             return dict(self._status)
 
-    def _trip_mark(self) -> tuple[int, str | None]:
-        with self._status_lock:
-            return self._errors, self._status.get('values', {}).get('trips')
+    def _settle_trips(self, first_ns: float = math.inf, last_ns: float = math.inf) -> str:
+        """
+        Account for the trips reported so far: in the step ``(first_ns, last_ns]`` or outside.
 
-    def _tripped_since(self, mark: tuple[int, str | None]) -> str:
-        """Return the simulator's ERROR message if it reported one since ``mark``, else ''."""
-        errors, trips = mark
+        A trip latched on a tick after the step's first tick, up to its last, is the step's: its
+        message is returned ('' when none).  Every other trip (between runs, between a run's
+        gains and its step, after its step) is counted in :attr:`outside_trips` and logged,
+        blamed on no run.  Without a step (the default) every trip reported is outside.
+        """
         with self._status_lock:
-            now = self._status.get('values', {}).get('trips')
-            if (now is not None and now != trips) or (now is None and self._errors > errors):
-                return self._status.get('message') or 'level ERROR'
-        return ''
+            events, self._trip_events = self._trip_events, []
+        why = ''
+        for stamp, n, message in events:
+            if first_ns < stamp <= last_ns:
+                why = message or 'level ERROR'
+                continue
+            self.outside_trips += n
+            self.log(f'rig {self.rig}: {self.simulator} tripped outside any run\'s step (at '
+                     f'{stamp * 1e-9:.3f} s of the rig: {message}); counted outside the runs')
+        return why
+
+    def take_outside_trips(self) -> int:
+        """
+        Return the trips of the rig outside any run's step since the last call, and reset.
+
+        Call it between evaluations (none in flight on this rig): every trip reported until
+        then that no step claimed is outside.
+        """
+        self._settle_trips()
+        n, self.outside_trips = self.outside_trips, 0
+        return n
 
     def _clear_fault(self, why: str) -> None:
-        """Call the simulator's ``~/clear_fault``; RigFault when it has none or refuses."""
+        """
+        Clear a trip with the loop at rest: safe gains, setpoint 0, controller reset, clear.
+
+        The safe gains (one atomic call) and the setpoint 0 come first, then the controller's
+        ``~/reset`` (its integrators wound up during the 0 V of the trip), and only then the
+        simulator's ``~/clear_fault``: the re-enabled bridge meets a controller at rest, not
+        the gains under test and the step.  RigFault when the simulator has no
+        ``~/clear_fault`` or a call is refused.
+        """
         if not self.sim.service_ready('clear_fault', wait=2.0):
             self.healthy = False
             raise RigFault(f'{self.simulator} tripped ({why}) and offers no ~/clear_fault')
+        res = self._call(self.params.set_parameters_atomically, self._safe_parameters(),
+                         what='set_parameters_atomically (safe gains)', interruptible=False)
+        if not res.successful:
+            self.healthy = False
+            raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
+        self._publish_setpoint(0.0)
+        if self.params.reset_ready():
+            self._trigger(self.params, 'reset')
         self._trigger(self.sim, 'clear_fault')
         with self._status_lock:  # cleared: a stale ERROR status is no longer the state
             if self._status.get('level') == diagnostics.ERROR:
                 self._status['level'] = diagnostics.OK
-        self.log(f'rig {self.rig}: {self.simulator} tripped ({why}); fault cleared')
+        self.log(f'rig {self.rig}: {self.simulator} tripped ({why}); fault cleared at rest '
+                 '(safe gains, setpoint 0, controller reset)')
 
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
@@ -477,8 +527,10 @@ class RigRunner:
         gains = tuple(float(v) for v in gains)
         scenario = scenario or self.scenario
         self._horizon = scenario.horizon
+        self._step_from = None
         if self.status().get('level') == diagnostics.ERROR:  # a trip seen after the last one
             self._clear_fault(self.status().get('message') or 'level ERROR')
+        self._settle_trips()  # every trip so far is outside this run's step
         if not self.has_reset:
             self._rest_by_control()
         ok, reason = self.set_gains(gains)
@@ -488,7 +540,6 @@ class RigRunner:
                               attempts=attempt, start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        mark = self._trip_mark()
         try:
             rec, breach = self._record_step(gains, scenario)
         except Diverged as exc:
@@ -499,7 +550,8 @@ class RigRunner:
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
         except RigFault as exc:
-            why = self._tripped_since(mark)
+            # No window: a trip after the last tick seen before the step is the step's.
+            why = self._settle_trips(self._step_from) if self._step_from is not None else ''
             if not why:
                 raise
             self._clear_fault(why)
@@ -508,9 +560,9 @@ class RigRunner:
                               start_ns=self._bag_stamp(self.last_stamp),
                               end_ns=self._bag_stamp(self.last_stamp),
                               wall_s=time.monotonic() - t_wall), None
-        why = self._tripped_since(mark)
-        if why:
-            self._clear_fault(why)
+        why = self._settle_trips(*self._step_span)
+        if why or self.status().get('level') == diagnostics.ERROR:
+            self._clear_fault(why or self.status().get('message') or 'level ERROR')
         resp = rec.response(gains)
         ev = Evaluation(generation, individual, gains, PENALTY, rig=self.rig, attempts=attempt,
                         metrics=metrics_of(resp), start_ns=int(rec.stamps[0]),
@@ -550,6 +602,7 @@ class RigRunner:
                 self._rest()
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
+            self._step_from = rec.last_stamp()
             current_limit = self.controller_params.current_limit
             self.supervisor.arm(*abort_limits(self.safety.abort_current,
                                               self.safety.abort_velocity, current_limit, r))
@@ -595,6 +648,7 @@ class RigRunner:
         if defect:
             raise RigFault(defect)
         self.last_stamp = int(cut['stamps'][-1])
+        self._step_span = (int(cut['stamps'][0]), int(cut['stamps'][-1]))
         return out, breach
 
     # -- the safety supervisor ---------------------------------------------------------------

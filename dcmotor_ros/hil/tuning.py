@@ -74,6 +74,9 @@ class LiveScorer(Protocol):
     def apply(self, gains: Sequence[float]) -> list[str]:
         """Set gains on every rig's controller; return the problems (empty when all took)."""
 
+    def take_outside_trips(self) -> dict[str, int]:
+        """Return rig -> its trips outside any run's step since the last call."""
+
 
 def top_k(result: ga.GAResult, k: int) -> np.ndarray:
     """Return the ``k`` best distinct points of a GA result (its best point first), (<= k, 4)."""
@@ -173,8 +176,10 @@ class TuningJob:
         self.config = ga.make_config(settings.profile, population=settings.population_size,
                                      max_generations=settings.max_generations,
                                      stall_generations=settings.stall_generations)
-        self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model')}
+        self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model', 'outside_trips')}
         self.counts.update(self.meta.get('counts', {}))
+        #: Rig -> its trips outside any run's step (between runs, before a step, after one).
+        self.outside_trips: dict[str, int] = dict(self.meta.get('outside_trips', {}))
         self.bags: list[str] = list(self.meta.get('bags', []))
         self.best_live: tuple[float, Evaluation, Recording] | None = None
         self.bag: BagWriter | None = None
@@ -219,7 +224,8 @@ class TuningJob:
         return {'command': 'ga_tuner', 'settings': self.settings.to_dict(),
                 'plant': dataclasses.asdict(self.plant),
                 'controller': dataclasses.asdict(self.controller),
-                'counts': dict(self.counts), 'bags': list(self.bags),
+                'counts': dict(self.counts), 'outside_trips': dict(self.outside_trips),
+                'bags': list(self.bags),
                 'virtual_ns': self._virtual_ns}
 
     # -- scoring ------------------------------------------------------------------------------
@@ -252,6 +258,7 @@ class TuningJob:
         kw = {} if scenario is None else {'scenario': scenario}
         out = self.live.evaluate(X, generation, self.bag, **kw)
         self._check_stop()
+        self._take_outside_trips()
         costs = np.array([ev.cost for ev, _ in out], dtype=float)
         for ev, rec in out:
             self.counts[ev.status] += 1
@@ -265,6 +272,12 @@ class TuningJob:
                                                           ev.cost < self.best_live[0]):
                 self.best_live = (ev.cost, ev, rec)
         return costs, out
+
+    def _take_outside_trips(self) -> None:
+        """Count the rigs' trips outside any run's step (blamed on no evaluation)."""
+        for rig, n in self.live.take_outside_trips().items():
+            self.outside_trips[rig] = self.outside_trips.get(rig, 0) + n
+            self.counts['outside_trips'] += n
 
     # -- the loop -----------------------------------------------------------------------------
 
@@ -344,7 +357,8 @@ class TuningJob:
         kp, ki, kd, wd = e['best_gains']
         c = e['counts']
         live = f' valid {c["valid"]} rejected {c["rejected"]} failed {c["failed"]} aborted ' \
-            f'{c["aborted"]} tripped {c["tripped"]} retries {c["retries"]}' \
+            f'{c["aborted"]} tripped {c["tripped"]} retries {c["retries"]} trips outside runs ' \
+            f'{c.get("outside_trips", 0)}' \
             if self.settings.mode == 'hil' else ''
         return (f'generation {e["generation"]} ({e["phase"]}): {e["evaluations"]}/'
                 f'{e["expected_evaluations"]} evaluations, best {e["best"]:.6g} at kp={kp:.4g} '
@@ -398,6 +412,8 @@ class TuningJob:
             cost, source, rec = self.best_live[0], 'hil', self.best_live[2]
         else:
             gains, cost, source, rec = result.x, result.cost, 'model', None
+        if self.live is not None:
+            self._take_outside_trips()  # those after the last run
         model_resp = self.problem.simulate(gains[None, :])
         model_cost = float(self.objective.score_response(model_resp)[0])
         model_metrics = metrics_of(model_resp)
@@ -416,6 +432,7 @@ class TuningJob:
                         'scored_on': 'live loop' if s.mode == 'hil' else 'model'},
             'rigs': list(self.live.rigs) if self.live else [],
             'bags': list(self.bags), 'evaluation_counts': dict(self.counts),
+            'outside_trips': dict(self.outside_trips),
             'hybrid': [{k: v for k, v in r.items() if not k.startswith('_')} for r in hybrid]
             if cal is None else [],
             'job_wall_time_s': wall, 'applied': None,

@@ -138,6 +138,8 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
               f'{c["failed"]} failed after retries (penalized), {c.get("aborted", 0)} '
               'aborted by the safety supervisor (penalized), '
               f'{c.get("tripped", 0)} tripped the rig (penalized, fault cleared), '
+              f'{c.get("outside_trips", 0)} trips of a rig outside any run\'s step (blamed '
+              'on no run, cleared), '
               f'{c["retries"]} retries '
               '(recordings with gaps or lost samples, or a rig that went away).', '']
     L += ['## Files', '',
