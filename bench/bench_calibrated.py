@@ -22,7 +22,8 @@ gap to the true optimum, and the live runs that went wrong on the rig:
   moved between the run's gains being set and the end of its step), and ``aborted``: live runs
   the safety supervisor stopped at an abort limit, both as the tuner counted them
   (``evaluation_counts`` of the job's results document: in ``calibrated`` mode every live run,
-  identification experiments and verifications alike);
+  identification experiments and verifications alike); ``outside_trips``: the trips the tuner
+  counted outside any run's step (``evaluation_counts['outside_trips']``);
 - ``rig_trips``: the trips the rig itself counted during the job, the increase of the
   simulator's ``trips`` (its status on ``/diagnostics``, read from the first status published
   after the job; None when none came within
@@ -37,7 +38,7 @@ tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 
 ``--json`` prints ``{"rigs": {NAME: {"true_optimum": C, "methods": {"calibrated" | "hil" |
 "hybrid_nominal": {"live_evaluations", "wall_s", "true_cost", "gap", "tripped", "aborted",
-"rig_trips"}}}}}``.  Times are printed, never asserted.
+"outside_trips", "rig_trips"}}}}}``.  Times are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -161,6 +162,7 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> di
         methods[method] = {'live_evaluations': live_count(doc), 'wall_s': doc['job_wall_time_s'],
                            'true_cost': cost, 'gap': cost / best.cost - 1.0,
                            'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
+                           'outside_trips': int(counts.get('outside_trips', 0)),
                            'rig_trips': rig_trips[method], 'gains': doc['gains']}
     return {'true_optimum': float(best.cost),
             'true_optimum_gains': dict(zip(GAIN_NAMES, best.x.tolist())), 'methods': methods,
@@ -201,17 +203,17 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(figures, indent=1))
         return 0
     print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % | '
-          'tripped | aborted | rig trips |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
+          'tripped | aborted | trips outside runs | rig trips |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         if 'error' in res:
-            print(f'| {name} | | failed: {res["error"]} | | | | | | | |')
+            print(f'| {name} | | failed: {res["error"]} | | | | | | | | |')
             continue
         for method, m in res['methods'].items():
             rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
             print(f'| {name} | {res["true_optimum"]:.6g} | {method} | {m["live_evaluations"]} | '
                   f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
-                  f'{m["tripped"]} | {m["aborted"]} | {rig} |')
+                  f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
     return 0
 
 
