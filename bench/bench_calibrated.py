@@ -18,8 +18,8 @@ each with its live evaluations (retries included), wall time (the tuning job's, 
 already up), the true cost of the picked gains (scored on the rig's own noiseless model), its
 gap to the true optimum, and the live runs that went wrong on the rig:
 
-- ``tripped``: live runs that tripped the rig's overcurrent protection (its trip counter
-  moved between the run's gains being set and the end of its step), and ``aborted``: live runs
+- ``tripped``: live runs that tripped the rig's overcurrent protection (the trip latched on a
+  tick of the run's step), and ``aborted``: live runs
   the safety supervisor stopped at an abort limit, both as the tuner counted them
   (``evaluation_counts`` of the job's results document: in ``calibrated`` mode every live run,
   identification experiments and verifications alike); ``outside_trips``: the trips the tuner

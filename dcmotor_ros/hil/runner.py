@@ -39,9 +39,13 @@ within the tolerances.
 
 Outcomes besides *valid* and *rejected*: *aborted* (a sample beyond an abort limit: the safe
 gains and setpoint 0 are set at once from the recorder's thread, the recording is cut at the
-breach tick, penalized) and *tripped* (the simulator reported level ERROR on ``/diagnostics``
-during the evaluation, e.g. an overcurrent trip: its ``~/clear_fault`` is called, penalized).
-A trip reported only after the evaluation is cleared before the next one.
+breach tick, penalized) and *tripped* (the simulator's ``trips`` on ``/diagnostics`` went up
+with a trip that latched on a tick of the step, penalized, the simulator's message as reason).
+A trip is cleared with the loop at rest: the safe gains (one atomic call), setpoint 0, the
+controller's ``~/reset``, then the simulator's ``~/clear_fault`` (never with the gains under
+test and the step still on: the bridge would trip again at once).  A trip that latched outside
+any run's step (between runs, between a run's gains and its step, after a step) is blamed on no
+run: it is logged and counted in :attr:`RigRunner.outside_trips`.
 
 A recording with gaps or lost samples, a rig that stops ticking or does not answer, or a
 process of the rig that died (``dcmotor hil`` says so on the rig's
