@@ -26,8 +26,9 @@ from dcmotor_ros.core.plant import check_discrete, discretize, DiscretePlant
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 from dcmotor_ros.motor_sim_node import MAX_LOAD_TORQUE
 from dcmotor_ros.ros import diagnostics
-from dcmotor_ros.ros.qos import (COMMAND_QOS, HEARTBEAT_PERIOD_MS, MEASUREMENT_QOS,
-                                 PROFILES_FILE, recorder_qos, SIM_REALTIME_COMMAND_DEPTH)
+from dcmotor_ros.ros.qos import (COMMAND_QOS, HEARTBEAT_PERIOD_MS, LEASE_ANNOUNCEMENT_S,
+                                 LEASE_DURATION_S, MEASUREMENT_QOS, PROFILES_FILE,
+                                 recorder_qos, SIM_REALTIME_COMMAND_DEPTH)
 
 NS = '/flood'
 SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
@@ -147,13 +148,19 @@ def test_command_flood_counted_and_recovered(rig):
     _settle(rig)
 
 
-def test_heartbeat_profile_matches_the_constant():
+def test_fastdds_profile_matches_the_constants():
     # One fact, two forms: the XML profile Fast DDS reads and the constant the docs quote.
     root = ElementTree.parse(PROFILES_FILE).getroot()
     period = root.find('.//{*}data_writer[@is_default_profile="true"]/{*}times/'
                        '{*}heartbeatPeriod')
     ms = int(period.find('{*}sec').text) * 1000 + int(period.find('{*}nanosec').text) / 1e6
     assert ms == HEARTBEAT_PERIOD_MS
+    discovery = root.find('.//{*}participant[@is_default_profile="true"]/{*}rtps/{*}builtin/'
+                          '{*}discovery_config')
+    for tag, seconds in (('leaseDuration', LEASE_DURATION_S),
+                         ('leaseAnnouncement', LEASE_ANNOUNCEMENT_S)):
+        d = discovery.find(f'{{*}}{tag}')
+        assert int(d.find('{*}sec').text) + int(d.find('{*}nanosec').text) / 1e9 == seconds
 
 
 CTRL_NS = '/fault_ctrl'

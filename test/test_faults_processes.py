@@ -115,16 +115,18 @@ def test_sighup_stops_a_live_evaluation_with_code_129(tmp_path):
         proc.close()
 
 
-def test_a_killed_motor_sim_is_named_restarted_and_its_evaluation_retried(tmp_path):
+@pytest.mark.parametrize('node', ['motor_sim', 'pid_controller'])
+def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_path, node):
+    # A restarted controller picks the lockstep loop up where the dead one left it: the
+    # simulator's tick gate publishes the pending tick again for it (dcmotor_ros.ros.lockstep).
     out = tmp_path / 'run'
     proc = dcmotor('hil', '--population', '4', '--generations', '2', '--horizon', '0.2',
                    '--out', str(out))
     try:
         proc.wait_output(r'ga_tuner: generation \d', timeout=120)
-        sim = wait_children(proc, r'motor_sim_node', 1)
-        (pid,) = sim
+        (pid,) = wait_children(proc, rf'{node}_node', 1)
         os.kill(pid, signal.SIGKILL)
-        proc.wait_output(rf'motor_sim of /rig0 \(pid {pid}\) killed by SIGKILL; restarted',
+        proc.wait_output(rf'{node} of /rig0 \(pid {pid}\) killed by SIGKILL; restarted',
                          timeout=GONE)
         assert proc.wait_exit(timeout=180) == 0, proc.output()
     finally:
@@ -136,7 +138,7 @@ def test_a_killed_motor_sim_is_named_restarted_and_its_evaluation_retried(tmp_pa
     assert len(evs) == doc['evaluations'] and all(e.valid for e in evs)
     log = (out / 'logs' / 'ga_tuner.log').read_text()
     # The attempt in flight (if one was) is dropped, blaming the process that died.
-    assert counts['retries'] == 0 or 'motor_sim of /rig0' in log, log
+    assert counts['retries'] == 0 or f'{node} of /rig0' in log, log
 
 
 def test_bringup_sigterm_stops_every_node(tmp_path):

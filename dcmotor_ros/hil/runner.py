@@ -799,6 +799,7 @@ class RigRunner:
     def _publish_setpoint(self, value: float) -> None:
         self.setpoint_pub.publish(Float64(data=value))
         if not self.setpoint_pub.wait_for_all_acked(_duration(STALL)):
+            self._check_fault()  # a process of the rig died: blame it, not the setpoint
             self.healthy = False
             raise RigFault(f'{rig_topic(self.rig, "setpoint")}: not acknowledged by the '
                            f'controller within {STALL:g} s')

@@ -55,7 +55,8 @@ In lockstep every command advances the plant, so the simulator's reader stays re
 heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS profile ``fastdds_profiles.xml`` of this
 package, loaded by :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` names another), so a hole is repaired within a few ticks.
-A lockstep loop has one command source by design: a foreign publisher advances the plant with
+The same profile shortens the participants' lease (``LEASE_DURATION_S``), so that a killed
+node's readers are dropped within seconds.  A lockstep loop has one command source by design: a foreign publisher advances the plant with
 its commands (counted and named on ``/diagnostics``).
 
 Writers keep their depth, so recorders still get every command repaired.
@@ -71,6 +72,7 @@ __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QO
            'COMMAND_SUB_QOS', 'SIM_COMMAND_DEPTH', 'SIM_COMMAND_SUB_QOS',
            'SIM_REALTIME_COMMAND_DEPTH', 'SIM_REALTIME_COMMAND_SUB_QOS', 'CLOCK_QOS',
            'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS', 'PROGRESS_QOS', 'HEARTBEAT_PERIOD_MS',
+           'LEASE_DURATION_S', 'LEASE_ANNOUNCEMENT_S',
            'PROFILES_FILE', 'OVERRIDABLE', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
@@ -81,7 +83,13 @@ SIM_COMMAND_DEPTH = 100
 SIM_REALTIME_COMMAND_DEPTH = 20
 #: Heartbeat period of the node processes' reliable writers, ms (in ``PROFILES_FILE``).
 HEARTBEAT_PERIOD_MS = 50
-#: The Fast DDS XML profile that sets it.
+#: How long the other participants keep a participant they no longer hear from, s, and how
+#: often a participant announces itself (``PROFILES_FILE``; Fast DDS: 20 s and 3 s).  A killed
+#: node's readers stay matched until then, so a reliable writer waiting for every reader's
+#: acknowledgement (the tuner's ``setpoint``) waited up to 20 s for a dead controller.
+LEASE_DURATION_S = 5
+LEASE_ANNOUNCEMENT_S = 1
+#: The Fast DDS XML profile that sets them.
 PROFILES_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
 
 
