@@ -56,8 +56,9 @@ heartbeat every ``HEARTBEAT_PERIOD_MS`` (the Fast DDS profile ``fastdds_profiles
 package, loaded by :func:`~dcmotor_ros.ros.runtime.configure_middleware` unless
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` names another), so a hole is repaired within a few ticks.
 The same profile shortens the participants' lease (``LEASE_DURATION_S``), so that a killed
-node's readers are dropped within seconds.  A lockstep loop has one command source by design: a foreign publisher advances the plant with
-its commands (counted and named on ``/diagnostics``).
+node's readers are dropped within seconds.  A lockstep loop has one command source by design:
+a foreign publisher advances the plant with its commands (counted and named on
+``/diagnostics``).
 
 Writers keep their depth, so recorders still get every command repaired.
 """
