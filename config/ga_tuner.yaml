@@ -3,6 +3,8 @@
   ros__parameters:
     # Objective: a metric (abs_error, abs_error_paper, iae, ise, itae, itae_paper, itse, itse_paper, overshoot, peak, peak_overshoot, peak_overshoot_paper, peak_time, rise_time, settling_time, squared_error, squared_error_paper, steady_state_error, effort) or a weighted sum such as itae+10*overshoot, on the tacho-measured velocity
     fitness: 'itae'
+    # Standard deviation of the white noise of the measured velocity the objective scores: a sustained oscillation must swing more than 9 times it, so that noise is not taken for a limit cycle; calibrated mode: the velocity noise identified replaces it [rad/s]
+    measurement_noise_std: 0.0
     # GA profile: 'default' (tournament, SBX, polynomial mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)
     profile: 'default'
     # Individuals per generation

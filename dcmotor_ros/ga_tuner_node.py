@@ -213,7 +213,6 @@ class GaTuner(ScreenedParameters, Node):
                 getattr(self, f'destroy_{kind}')(entity)
 
     def _rigs(self, s: st.TunerSettings):
-        from dcmotor_ros.core.objective import Objective
         from dcmotor_ros.core.simulate import Scenario
         from dcmotor_ros.hil.pool import RigPool
         from dcmotor_ros.hil.runner import RigRunner
@@ -222,7 +221,7 @@ class GaTuner(ScreenedParameters, Node):
                                                start_parameter_services=False)
         scenario = Scenario(setpoint=s.setpoint, horizon=s.horizon)
         runners = [RigRunner(self, self.recorder_node, rig, s.simulator, s.controller, scenario,
-                             Objective.parse(s.fitness), wait_timeout=s.wait_timeout,
+                             s.objective(), wait_timeout=s.wait_timeout,
                              stop=self.stop, log=self._log, safety=Safety.from_settings(s),
                              read_plant=s.mode == 'hybrid') for rig in s.rigs]
         errors = []

@@ -32,6 +32,7 @@ from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
+from dcmotor_ros.core.objective import NOISE_BAND
 from dcmotor_ros.core.problem import parse_bounds
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import processes as pr
@@ -66,6 +67,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--fitness', default=d['fitness'], metavar='SPEC',
                         help='objective: a metric or a weighted sum such as itae+10*overshoot; '
                         f'metrics: {", ".join(metric_names())} (default: itae)')
+    parser.add_argument('--noise-std', type=number(float, 0), metavar='RAD_S',
+                        default=d['measurement_noise_std'],
+                        help='standard deviation of the measured velocity\'s noise: a '
+                        f'sustained oscillation must swing more than {NOISE_BAND:g} times it '
+                        '(calibrated mode: the identified noise instead) (default: 0)')
     parser.add_argument('--mode', choices=st.MODES, default='hil',
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
                         "model read from the simulator, top k re-scored live; 'calibrated': the "
@@ -221,7 +227,8 @@ def _adopt(env: dict) -> None:
 
 def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
     values = {
-        'fitness': args.fitness, 'profile': args.profile, 'population_size': args.population,
+        'fitness': args.fitness, 'measurement_noise_std': args.noise_std,
+        'profile': args.profile, 'population_size': args.population,
         'max_generations': args.generations, 'seed': args.seed, 'setpoint': args.setpoint,
         'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
         'calibration_tolerance': args.calibration_tolerance,
@@ -423,7 +430,8 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
             session.start()
             scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon)
             runner = RigRunner(node, rec_node, '/rig0', '/motor_sim', '/pid_controller',
-                               scenario, Objective.parse(args.fitness),
+                               scenario, Objective.parse(args.fitness,
+                                                         noise_std=args.noise_std),
                                wait_timeout=args.wait_timeout, stop=stop,
                                log=lambda t: print(t, file=sys.stderr),
                                safety=Safety(abort_current=args.abort_current,

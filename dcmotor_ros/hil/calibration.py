@@ -17,7 +17,9 @@ reads the simulator's.  It starts from the nominal paper drive
    (:func:`dcmotor_ros.core.identify.identify`, the nominal drive as the starting point).
 3. **GA on the identified model** (a :class:`~dcmotor_ros.core.problem.TuningProblem` of the
    identified plant with the sensor noise estimated from the residuals, :func:`sensor_noise`;
-   the run's GA settings and seed).
+   the run's GA settings and seed).  From here on the objective, on the model and live, knows
+   the velocity noise identified (its ``noise_std``): the noise of a stable response is not
+   taken for a sustained oscillation.
 4. **Verification**: the best ``hybrid_top_k`` distinct gain sets of that GA not verified before,
    live, with the run's setpoint (generation :data:`VERIFY_GENERATION`, individual: the row in
    the round's batch; ``live_evaluations`` names the round).
@@ -281,8 +283,10 @@ class Calibration:
         for round_ in range(s.calibration_rounds + 1):
             job._check_stop()
             self.identification = self._identify(round_)
-            self.result, self.problem = self._ga(self._model(self.identification),
-                                                 progress=True)
+            model = self._model(self.identification)
+            job.use_objective(dataclasses.replace(job.objective,
+                                                  noise_std=self.noise.get('velocity', 0.0)))
+            self.result, self.problem = self._ga(model, progress=True)
             pool = top_k(self.result, len(self.result.population) + 1)
             X = self._fresh(pool, s.hybrid_top_k)
             origins = ['identified'] * X.shape[0]

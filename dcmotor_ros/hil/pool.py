@@ -20,7 +20,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from dcmotor_ros.core.objective import PENALTY
+from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.ros.client import STOP_CHECK
 
@@ -198,6 +198,11 @@ class RigPool:
             if not ok:
                 problems.append(f'{r.controller}: {reason}')
         return problems
+
+    def use_objective(self, objective: Objective) -> None:
+        """Score every evaluation from now on with ``objective`` (every rig's runner)."""
+        for r in self.runners:
+            r.objective = objective
 
     def close(self) -> None:
         """Stop the recorders."""

@@ -21,7 +21,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metric_names
-from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.objective import NOISE_BAND, Objective
 from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
@@ -57,6 +57,12 @@ PARAMETERS: dict[str, Param] = {
     'fitness': Param('itae', '', 'Objective: a metric (' + ', '.join(metric_names()) + ') or a '
                      'weighted sum such as itae+10*overshoot, on the tacho-measured velocity',
                      'a metric or a weighted sum of metrics'),
+    'measurement_noise_std': Param(0.0, 'rad/s', 'Standard deviation of the white noise of '
+                                   'the measured velocity the objective scores: a sustained '
+                                   f'oscillation must swing more than {NOISE_BAND:g} times it, '
+                                   'so that noise is not taken for a limit cycle; calibrated '
+                                   'mode: the velocity noise identified replaces it',
+                                   'finite >= 0'),
     'profile': Param('default', '', "GA profile: 'default' (tournament, SBX, polynomial "
                      "mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)",
                      'one of ' + ', '.join(ga.PROFILES)),
@@ -145,6 +151,7 @@ class TunerSettings:
     """Validated settings of a tuning run (see :data:`PARAMETERS` for meanings and units)."""
 
     fitness: str = PARAMETERS['fitness'][0]
+    measurement_noise_std: float = PARAMETERS['measurement_noise_std'][0]
     profile: str = PARAMETERS['profile'][0]
     population_size: int = PARAMETERS['population_size'][0]
     max_generations: int = PARAMETERS['max_generations'][0]
@@ -186,6 +193,10 @@ class TunerSettings:
     def checkpoint(self) -> str:
         """Checkpoint written after every generation."""
         return os.path.join(self.output_dir, 'checkpoint.json')
+
+    def objective(self) -> Objective:
+        """Return the objective of the run: ``fitness`` with ``measurement_noise_std``."""
+        return Objective.parse(self.fitness, noise_std=self.measurement_noise_std)
 
     def to_dict(self) -> dict:
         """Return JSON-ready settings (bounds as ``{gene: [low, high]}``)."""
@@ -261,6 +272,8 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
         Objective.parse(s.fitness)
     except ValueError as exc:
         raise ConfigError(f'fitness: {exc}') from None
+    _check(s.measurement_noise_std >= 0.0, 'measurement_noise_std', '>= 0 rad/s',
+           s.measurement_noise_std)
     _check(s.profile in ga.PROFILES, 'profile', 'one of ' + ', '.join(ga.PROFILES), s.profile)
     _check(s.mode in MODES, 'mode', 'one of ' + ', '.join(MODES), s.mode)
     _check(s.storage in STORAGES, 'storage', 'one of ' + ', '.join(STORAGES), s.storage)

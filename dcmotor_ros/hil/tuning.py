@@ -58,8 +58,9 @@ from .records import STATUSES, Evaluation, Recording
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'top_k', 'resumed_settings']
 
 #: Settings a resumed run takes from its checkpoint (they define the problem and the GA).
-PROBLEM_KEYS = ('fitness', 'profile', 'population_size', 'max_generations', 'stall_generations',
-                'seed', 'bounds', 'setpoint', 'horizon', 'mode', 'hybrid_top_k')
+PROBLEM_KEYS = ('fitness', 'measurement_noise_std', 'profile', 'population_size',
+                'max_generations', 'stall_generations', 'seed', 'bounds', 'setpoint', 'horizon',
+                'mode', 'hybrid_top_k')
 
 
 class LiveScorer(Protocol):
@@ -73,6 +74,9 @@ class LiveScorer(Protocol):
 
     def apply(self, gains: Sequence[float]) -> list[str]:
         """Set gains on every rig's controller; return the problems (empty when all took)."""
+
+    def use_objective(self, objective: Objective) -> None:
+        """Score every evaluation from now on with ``objective``."""
 
 
 def top_k(result: ga.GAResult, k: int) -> np.ndarray:
@@ -109,6 +113,8 @@ def resumed_settings(s: st.TunerSettings) -> tuple:
     saved = meta['settings']
     changes = {}
     for key in PROBLEM_KEYS:
+        if key not in saved:  # a checkpoint older than the setting: the setting as given
+            continue
         value = saved[key]
         if key == 'bounds':
             value = tuple((n, *value[n]) for n in GAIN_NAMES)
@@ -166,7 +172,7 @@ class TuningJob:
         if settings.mode in ('hil', 'hybrid', 'calibrated') and live is None:
             raise ValueError(f'mode {settings.mode!r} needs live rigs')
         self.live = live
-        self.objective = Objective.parse(settings.fitness)
+        self.objective = settings.objective()
         self.scenario = Scenario(setpoint=settings.setpoint, horizon=settings.horizon)
         self.problem = TuningProblem(self.objective, self.plant, self.scenario, self.controller,
                                      settings.bounds_dict)
@@ -223,6 +229,12 @@ class TuningJob:
                 'virtual_ns': self._virtual_ns}
 
     # -- scoring ------------------------------------------------------------------------------
+
+    def use_objective(self, objective: Objective) -> None:
+        """Score with ``objective`` from now on, on the model and on the live rigs alike."""
+        self.objective = objective
+        if self.live is not None:
+            self.live.use_objective(objective)
 
     def _check_stop(self) -> None:
         if self.stop.is_set():
@@ -295,6 +307,7 @@ class TuningJob:
         run = self.resumed or ga.GA(self.problem.lower, self.problem.upper, self.config,
                                     np.random.default_rng(s.seed))
         ga_scorer = 'live' if s.mode == 'hil' else 'model'
+        self.use_objective(self.objective)  # the rigs may have scored another job before
         self.bag = self._open_bag()
         try:
             if s.mode == 'calibrated':
