@@ -10,7 +10,8 @@ import pytest
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PAPER_GAINS, PlantParams
-from dcmotor_ros.core.objective import CONSTRAINT_OFFSET, Constraint, Objective, PENALTY
+from dcmotor_ros.core.objective import (CONSTRAINT_OFFSET, Constraint, NOISE_BAND, Objective,
+                                        OSCILLATION_BAND, PENALTY)
 from dcmotor_ros.core.problem import (PAPER_BOUNDS, TuningProblem, bound_flags, make_variants,
                                       parse_bounds, parse_variation)
 from dcmotor_ros.core.simulate import Scenario, simulate
@@ -113,6 +114,76 @@ def test_a_steady_offset_or_a_slow_approach_is_not_called_unstable():
                    R * (1 - np.exp(-t / 1.5)),           # slow but stable
                    R * (1 - np.exp(-t / 0.2) * np.cos(20 * t))])  # decaying oscillation
     assert not Objective.parse('itae').unstable(t, y, r).any()
+
+
+#: The noise of the tests below: the laggy rig's tacho (config/rigs/laggy.yaml), 1 kHz, 1 s.
+SIGMA = 0.2
+NOISY_ROWS = 200
+
+
+@pytest.fixture(scope='module')
+def noisy():
+    """A stable first-order step, 1 s at 1 kHz, plus seeded white noise of SIGMA per row."""
+    t = np.arange(1001) * 1e-3
+    noise = np.random.default_rng(7).normal(0.0, SIGMA, (NOISY_ROWS, t.size))
+    return t, R * (1 - np.exp(-t / 0.05)), noise, np.full((NOISY_ROWS, t.size), R)
+
+
+def test_the_noise_of_a_stable_response_is_not_a_limit_cycle(noisy):
+    t, y, noise, r = noisy
+    # The swing of 250 noise samples (5.6 sigma on average) exceeds the 2 % band (3.7 sigma):
+    # without the noise band most of these stable responses are called unstable ...
+    flagged = Objective.parse('itae').unstable(t, y + noise, r)
+    assert flagged.mean() > 0.3
+    # ... and cost the penalty; with the noise known, none is.
+    noiseless = Objective.parse('itae', noise_std=SIGMA)
+    assert not noiseless.unstable(t, y + noise, r).any()
+    assert np.all(noiseless.score(t, y + noise, r) < PENALTY)
+    assert noiseless.penalty_reasons(t, y + noise, r) == [''] * NOISY_ROWS
+
+
+def test_a_limit_cycle_above_the_noise_is_still_flagged(noisy):
+    t, y, noise, r = noisy
+    obj = Objective.parse('itae', noise_std=SIGMA)
+    wave = np.sin(2 * np.pi * 23.0 * t)
+    cycle = y + 3 * NOISE_BAND * SIGMA * wave + noise  # peak to peak 6 bands
+    assert obj.unstable(t, cycle, r).all()
+    assert set(obj.penalty_reasons(t, cycle, r)) == \
+        {'oscillates without decaying after t = 0 s'}
+    # Swinging twice the band, a cycle is flagged with the band as without it: what misses
+    # some (12 %) is the decay rule, the noise making a quarter's swing 5 % smaller by chance.
+    cycle = y + NOISE_BAND * SIGMA * wave + noise
+    flagged = obj.unstable(t, cycle, r)
+    assert flagged.mean() > 0.8
+    np.testing.assert_array_equal(flagged, Objective.parse('itae').unstable(t, cycle, r))
+    # A decaying oscillation in the same noise is not.
+    decaying = R * (1 - np.exp(-t / 0.15) * np.cos(40 * t)) + noise
+    assert not obj.unstable(t, decaying, r).any()
+
+
+@pytest.mark.parametrize('sigma', [0.0, 0.05, 0.2, 1.0])
+def test_the_band_is_the_larger_of_the_setpoint_share_and_the_noise(sigma):
+    # A noiseless limit cycle swinging just above / just below max(2 % R, NOISE_BAND sigma).
+    band = max(OSCILLATION_BAND * R, NOISE_BAND * sigma)
+    t = np.arange(1001) * 1e-3
+    cycle = np.sin(2 * np.pi * 20.0 * t) / 2  # peak to peak 1 (a sample at every peak)
+    y = R + np.outer([1.01 * band, 0.99 * band], cycle)
+    obj = Objective.parse('itae', noise_std=sigma)
+    assert obj.unstable(t, y, np.full(y.shape, R)).tolist() == [True, False]
+    assert float(obj.oscillation_band(R)) == pytest.approx(band, rel=1e-12)
+
+
+def test_no_noise_is_the_check_without_a_band(paper_responses):
+    assert Objective.parse('itae', noise_std=0.0) == Objective.parse('itae')
+    r = paper_responses
+    np.testing.assert_array_equal(Objective.parse('itae', noise_std=0.0).score_response(r),
+                                  Objective.parse('itae').score_response(r))
+
+
+@pytest.mark.parametrize('value', [-0.1, math.nan, math.inf])
+def test_a_bad_noise_std_is_refused(value):
+    with pytest.raises(ValueError, match='noise_std: must be a finite number >= 0'):
+        Objective.parse('itae', noise_std=value)
 
 
 def test_gains_that_make_the_loop_unstable_are_penalized():

@@ -12,6 +12,7 @@ import pytest
 from pngs import assert_png, RESPONSE, WIDE
 
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
+from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Cancelled, Interrupted
@@ -41,11 +42,20 @@ def test_config_file_is_generated_from_the_parameter_table():
     ({'rigs': ['/a', '/a']}, 'rigs: must be distinct'),
     ({'storage': 'rosbag1'}, 'storage: must be one of mcap, sqlite3'),
     ({'horizon': -1.0}, 'horizon: must be > 0 s'),
+    ({'measurement_noise_std': -0.1}, 'measurement_noise_std: must be >= 0 rad/s'),
+    ({'measurement_noise_std': float('nan')}, 'measurement_noise_std: must be a finite'),
     ({'colour': 'red'}, 'colour: unknown ga_tuner parameter'),
 ])
 def test_bad_settings_name_the_parameter(values, match):
     with pytest.raises(ConfigError, match=match):
         st.from_mapping(values)
+
+
+def test_the_objective_of_the_settings_knows_the_measurement_noise(tmp_path):
+    s = _settings(tmp_path, fitness='itae+10*overshoot', measurement_noise_std=0.2)
+    assert s.objective() == Objective.parse('itae+10*overshoot', noise_std=0.2)
+    assert TuningJob(s).objective == s.objective()
+    assert st.TunerSettings().objective() == Objective.parse('itae')  # no band by default
 
 
 def test_rig_names():
