@@ -123,7 +123,7 @@ NOISY_ROWS = 200
 
 @pytest.fixture(scope='module')
 def noisy():
-    """A stable first-order step, 1 s at 1 kHz, plus seeded white noise of SIGMA per row."""
+    """Return a stable first-order step, 1 s at 1 kHz, and seeded white noise of SIGMA a row."""
     t = np.arange(1001) * 1e-3
     noise = np.random.default_rng(7).normal(0.0, SIGMA, (NOISY_ROWS, t.size))
     return t, R * (1 - np.exp(-t / 0.05)), noise, np.full((NOISY_ROWS, t.size), R)
