@@ -96,6 +96,16 @@ def test_the_adc_is_found_from_the_recorded_values(bits):
     assert adc_resolution(plant, _recordings(noise=(0.2, 2.0))[1]) is None
 
 
+@pytest.mark.parametrize('sigma', [0.1, 0.2, 0.4])
+def test_sensor_noise_before_an_adc_is_estimated(sigma):
+    # A 10-bit ADC over +-5 V: one code is 0.358 rad/s, 1.8 times the laggy rig's noise.
+    plant, tests = _recordings(noise=(sigma, 2.0), lsb=10.0 / 2 ** 10)
+    adc = adc_resolution(plant, tests)
+    assert adc == (10, 5.0)
+    assert sensor_noise(plant, tests, adc)['velocity'] == pytest.approx(sigma, rel=0.1)
+    assert sensor_noise(plant, tests, adc)['current'] == pytest.approx(2.0, rel=0.1)
+
+
 def start_rig(ns, env, hide_parameters):
     """Start a lockstep rig with RIG's plant, the simulator's parameter services hidden."""
     (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)

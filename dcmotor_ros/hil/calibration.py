@@ -248,10 +248,10 @@ class Calibration:
         the gap would never close.  The noise is estimated from the identification
         residuals (:func:`sensor_noise`), seeded like any other noise of the model.
         """
-        self.noise = sensor_noise(ident.params, self.tests)
         known = cfg.field_specs(cfg.PlantParams)
-        extra = {f'{k}_noise_std': v for k, v in self.noise.items() if f'{k}_noise_std' in known}
         self.adc = adc_resolution(ident.params, self.tests)
+        self.noise = sensor_noise(ident.params, self.tests, self.adc)
+        extra = {f'{k}_noise_std': v for k, v in self.noise.items() if f'{k}_noise_std' in known}
         if self.adc and {'adc_bits', 'sensor_full_scale'} <= set(known):
             extra.update(adc_bits=self.adc[0], sensor_full_scale=self.adc[1])
         return cfg.replace(ident.params, **extra) if extra else ident.params
@@ -398,7 +398,8 @@ def onset_of(test: StepTest, seconds: float) -> StepTest:
                     test.controller, sc, test.name)
 
 
-def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str, float]:
+def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest],
+                 adc: tuple[int, float] | None = None) -> dict[str, float]:
     """
     Estimate the white measurement noise of velocity and current from the model residuals.
 
@@ -408,6 +409,13 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str,
     deviation ignores the few ticks of a fast transient: ``sigma = 1.4826 MAD(diff(r)) /
     sqrt(2)``.  Values below 1e-9 of the signal's scale are 0 (a noiseless rig).
 
+    With an ADC (``adc``, as :func:`adc_resolution` finds it) the differences are multiples
+    of its step ``q`` and their MAD is one of a few lattice values (0.37 rad/s for the laggy
+    rig's 0.2 and 0.4 rad/s alike): the noise before the ADC (what the model adds before its
+    own ADC) is then ``sigma^2 = var(diff(r)) / 2 - q^2 / 12`` (the quantization error
+    uniform and white), the variance over the differences within 6 ``max(1.4826 MAD, q)`` of
+    their median (the transients left out).
+
     Returns
     -------
     dict
@@ -415,11 +423,18 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest]) -> dict[str,
 
     """
     sim = predict(plant, tests)
+    gains = {'velocity': plant.tacho_gain, 'current': plant.current_sensor_gain}
     out = {}
     for k, name in enumerate(('velocity', 'current')):
         d = np.concatenate([np.diff(getattr(t, name) - s[0, k]) for t, s in zip(tests, sim)])
         scale = max(float(np.max(np.abs(getattr(t, name)))) for t in tests)
-        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / np.sqrt(2.0)
+        mad = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        if adc is None:
+            sigma = mad / np.sqrt(2.0)
+        else:
+            q = 2.0 * adc[1] / 2 ** adc[0] / gains[name]
+            keep = np.abs(d - np.median(d)) <= 6.0 * max(mad, q)
+            sigma = math.sqrt(max(float(np.var(d[keep])) / 2.0 - q * q / 12.0, 0.0))
         out[name] = sigma if sigma > 1e-9 * max(scale, 1.0) else 0.0
     return out
 
