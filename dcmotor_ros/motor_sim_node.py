@@ -86,7 +86,7 @@ from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.polled import PolledSubscriptions
 from dcmotor_ros.ros.lockstep import TickGate
-from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS, OVERRIDABLE,
+from dcmotor_ros.ros.qos import (CLOCK_QOS, DIAGNOSTICS_QOS, MEASUREMENT_QOS, OVERRIDABLE, own,
                                  SIM_COMMAND_SUB_QOS, SIM_REALTIME_COMMAND_SUB_QOS)
 from dcmotor_ros.ros.runtime import run
 
@@ -150,14 +150,14 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         # Lockstep: the pending tick waits for a controller that can receive it (ros/lockstep).
         self._gate = TickGate(self, self._publish_tick) if self._lockstep else None
         events = {'event_callbacks': self._gate.publisher_events} if self._gate else {}
-        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', MEASUREMENT_QOS,
+        self._pub_velocity = self.create_publisher(Float64, 'motor/velocity', own(MEASUREMENT_QOS),
                                                    **events, **OVERRIDABLE)
-        self._pub_current = self.create_publisher(Float64, 'motor/current', MEASUREMENT_QOS,
+        self._pub_current = self.create_publisher(Float64, 'motor/current', own(MEASUREMENT_QOS),
                                                   **events, **OVERRIDABLE)
         self._pub_joint = self.create_publisher(JointState, 'motor/joint_states',
-                                                MEASUREMENT_QOS, **OVERRIDABLE)
+                                                own(MEASUREMENT_QOS), **OVERRIDABLE)
         self._pub_temperature = self.create_publisher(Temperature, 'motor/temperature',
-                                                      MEASUREMENT_QOS, **OVERRIDABLE)
+                                                      own(MEASUREMENT_QOS), **OVERRIDABLE)
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
@@ -166,15 +166,16 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         # they are callbacks of a reliable reader; in real time the tick reads the latest ones.
         if self._lockstep:
             commands = self.create_subscription(
-                Float64, 'motor/voltage_command', self._on_command, SIM_COMMAND_SUB_QOS,
+                Float64, 'motor/voltage_command', self._on_command, own(SIM_COMMAND_SUB_QOS),
                 event_callbacks=self._gate.command_events, **OVERRIDABLE)
         else:
             self._commands_reader = self.create_polled_subscription(
-                Float64, 'motor/voltage_command', SIM_REALTIME_COMMAND_SUB_QOS, **OVERRIDABLE)
+                Float64, 'motor/voltage_command', own(SIM_REALTIME_COMMAND_SUB_QOS),
+                **OVERRIDABLE)
         # The load does not drive the clock: each advance reads it (reliable: one step of load
         # is one message), so that no flood of it queues work ahead of the tick either.
         self._loads_reader = self.create_polled_subscription(
-            Float64, 'motor/load_torque', SIM_COMMAND_SUB_QOS, **OVERRIDABLE)
+            Float64, 'motor/load_torque', own(SIM_COMMAND_SUB_QOS), **OVERRIDABLE)
         if sim.reset_service:
             self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)

@@ -51,7 +51,7 @@ from dcmotor_ros.core.controller import N_CTRL_STATES, controller_step, pack
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import (COMMAND_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
-                                 MEASUREMENT_SUB_QOS, OVERRIDABLE)
+                                 MEASUREMENT_SUB_QOS, OVERRIDABLE, own)
 from dcmotor_ros.ros.runtime import run
 
 __all__ = ['PidController', 'main']
@@ -81,16 +81,16 @@ class PidController(ScreenedParameters, Node):
         self._faults = 0
 
         self._pub_command = self.create_publisher(Float64, 'motor/voltage_command',
-                                                  COMMAND_QOS, **OVERRIDABLE)
-        self._pub_setpoint = self.create_publisher(Float64, 'controller/setpoint', COMMAND_QOS,
-                                                   **OVERRIDABLE)
+                                                  own(COMMAND_QOS), **OVERRIDABLE)
+        self._pub_setpoint = self.create_publisher(Float64, 'controller/setpoint',
+                                                   own(COMMAND_QOS), **OVERRIDABLE)
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
         self.create_subscription(Float64, 'motor/velocity', self._on_velocity,
-                                 MEASUREMENT_SUB_QOS, **OVERRIDABLE)
+                                 own(MEASUREMENT_SUB_QOS), **OVERRIDABLE)
         self.create_subscription(Float64, 'motor/current', self._on_current,
-                                 MEASUREMENT_SUB_QOS, **OVERRIDABLE)
-        self.create_subscription(Float64, 'setpoint', self._on_setpoint, COMMAND_SUB_QOS,
+                                 own(MEASUREMENT_SUB_QOS), **OVERRIDABLE)
+        self.create_subscription(Float64, 'setpoint', self._on_setpoint, own(COMMAND_SUB_QOS),
                                  **OVERRIDABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._msg_command = Float64()

@@ -171,3 +171,40 @@ def test_a_controller_started_late_gets_the_pending_tick(ros_env):
     finally:
         for p in ctrls + [sim]:
             p.close()
+
+
+def test_an_override_changes_its_own_topic_only(ros_env):
+    # rclpy applies an override to the profile object it is given, in place; the nodes give
+    # every endpoint its own copy (dcmotor_ros.ros.qos.own), so the override of one topic does
+    # not leak into the endpoints created after it from the same profile.
+    ns = '/qos_own'
+    sim = NodeProcess('motor_sim', ros_env, ['-r', f'__ns:={ns}', '-p',
+                                             f'qos_overrides.{ns}/motor/velocity.publisher.'
+                                             'reliability:=best_effort'])
+    ctrl = NodeProcess('pid_controller', ros_env, ['-r', f'__ns:={ns}', '-p',
+                                                   f'qos_overrides.{ns}/motor/velocity.'
+                                                   'subscription.reliability:=best_effort'])
+    try:
+        with Probe('probe_qos_own') as probe:
+            seen = {}
+
+            def endpoints():
+                for topic in ('velocity', 'current', 'joint_states', 'temperature'):
+                    infos = probe.node.get_publishers_info_by_topic(f'{ns}/motor/{topic}')
+                    if len(infos) == 1 and infos[0].node_name == 'motor_sim':
+                        seen[('pub', topic)] = infos[0].qos_profile.reliability
+                for topic in ('velocity', 'current'):
+                    infos = probe.node.get_subscriptions_info_by_topic(f'{ns}/motor/{topic}')
+                    if len(infos) == 1 and infos[0].node_name == 'pid_controller':
+                        seen[('sub', topic)] = infos[0].qos_profile.reliability
+                return len(seen) == 6
+
+            probe.wait(endpoints, 'the rig\'s measurement endpoints in the graph', START_TIMEOUT,
+                       alive=sim)
+    finally:
+        sim.close()
+        ctrl.close()
+    best, reliable = ReliabilityPolicy.BEST_EFFORT, ReliabilityPolicy.RELIABLE
+    assert seen == {('pub', 'velocity'): best, ('pub', 'current'): reliable,
+                    ('pub', 'joint_states'): reliable, ('pub', 'temperature'): reliable,
+                    ('sub', 'velocity'): best, ('sub', 'current'): reliable}

@@ -63,6 +63,7 @@ a foreign publisher advances the plant with its commands (counted and named on
 Writers keep their depth, so recorders still get every command repaired.
 """
 
+import copy
 import os
 from typing import Iterable
 
@@ -74,7 +75,7 @@ __all__ = ['WRITER_DEPTH', 'MEASUREMENT_QOS', 'MEASUREMENT_SUB_QOS', 'COMMAND_QO
            'SIM_REALTIME_COMMAND_DEPTH', 'SIM_REALTIME_COMMAND_SUB_QOS', 'CLOCK_QOS',
            'DIAGNOSTICS_QOS', 'STEP_SETPOINT_QOS', 'PROGRESS_QOS', 'HEARTBEAT_PERIOD_MS',
            'LEASE_DURATION_S', 'LEASE_ANNOUNCEMENT_S',
-           'PROFILES_FILE', 'OVERRIDABLE', 'recorder_qos', 'matching_qos']
+           'PROFILES_FILE', 'OVERRIDABLE', 'own', 'recorder_qos', 'matching_qos']
 
 #: Samples a writer keeps for repairs (and, for latched topics, replays to a late reader).
 WRITER_DEPTH = 5000
@@ -116,7 +117,15 @@ PROGRESS_QOS = _profile(10, latched=True)
 
 #: Keyword arguments of ``create_publisher``/``create_subscription`` that let the standard
 #: ``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters change a profile.
+#: rclpy applies an override to the profile object it is given, in place: pass each endpoint
+#: its own copy (:func:`own`), or an override of one topic leaks into every endpoint created
+#: from the same profile after it.
 OVERRIDABLE = {'qos_overriding_options': QoSOverridingOptions.with_default_policies()}
+
+
+def own(qos: QoSProfile) -> QoSProfile:
+    """Return a copy of ``qos`` for one endpoint created with :data:`OVERRIDABLE`."""
+    return copy.copy(qos)
 
 
 def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
