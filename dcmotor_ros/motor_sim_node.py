@@ -419,6 +419,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         else:
             level, message = diagnostics.OK, f'{sim.mode}: running'
         values = {'mode': sim.mode, 'tick': self._k, 'sim_time': self._k * self._period_ns / 1e9,
+                  'tick_stamp': self._stamp0 + self._k * self._period_ns,
                   'steady_time': time.monotonic(),
                   'drive_enabled': self._drive_enabled, 'voltage_command': float(self._u[0]),
                   'load_torque': float(self._load[0]),

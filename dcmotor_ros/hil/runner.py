@@ -409,11 +409,12 @@ class RigRunner:
                     continue
                 trips = int(values['trips'])
                 if self._trips is not None and trips > self._trips:
-                    # When it latched, in the clock of the rig's samples: tick k's stamp is
-                    # k / rate_hz in lockstep, the ROS time of the tick in real time.
-                    stamp = int(round(float(values['sim_time']) * 1e9)) \
-                        if values.get('mode') == 'lockstep' else \
-                        msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    # When it latched, in the clock of the rig's samples: the stamp of the
+                    # tick the status was published at, as on motor/joint_states (k / rate_hz
+                    # in lockstep; in real time the first tick's ROS time plus k / rate_hz,
+                    # which overruns set apart from the status's own stamp).
+                    stamp = int(values['tick_stamp']) if 'tick_stamp' in values else \
+                        int(round(float(values['sim_time']) * 1e9))
                     self._trip_events.append((stamp, trips - self._trips, status.message))
                 self._trips = trips  # a restarted simulator counts from 0 again
 
