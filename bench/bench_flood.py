@@ -29,8 +29,9 @@ probe that counts ``motor/velocity``:
 
 The peer, in the same run: the same rig with the simulator's command reader made reliable by
 the standard QoS override (``qos_overrides.<ns>/motor/voltage_command.subscription.
-reliability:=reliable``), i.e. the reliable delivery that broke the rig before issue 11, still
-read by the tick.  ``--json`` prints ``{"readers": {"best_effort" | "reliable": [flood, ...]}}``.
+reliability:=reliable``): reliable delivery, the first mechanism that broke the rig before issue
+11, alone (still 20 samples, still read by the tick, so without the executor's queue).
+``--json`` prints ``{"readers": {"best_effort" | "reliable": [flood, ...]}}``.
 """
 
 from __future__ import annotations
