@@ -602,9 +602,10 @@ class RigRunner:
         breach = None
         rec.arm()
         try:
-            self._publish_setpoint(0.0)
             if self.has_reset:
-                self._rest()
+                self._rest()  # the setpoint 0 inside the current loop's hold: no braking
+            else:
+                self._publish_setpoint(0.0)
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
             self._step_from = rec.last_stamp()
@@ -811,11 +812,15 @@ class RigRunner:
 
         The current PI gains are held at 0 meanwhile: after a controller reset its command is
         then exactly 0 V whatever it measures, so the simulator's reset is not undone by a
-        command computed from the motion before it.  Restored before returning (or raising).
+        command computed from the motion before it.  The setpoint 0 comes inside the hold: the
+        gains under test, already set, never brake the motion of the previous run (a
+        current spike that tripped the bridge before the step).  Restored before returning (or
+        raising).
         """
         rec = self.recorder
         try:
             self._hold(True)
+            self._publish_setpoint(0.0)
             self._trigger(self.params, 'reset')
             self._wait_zero_commands()
             self._trigger(self.sim, 'reset')
