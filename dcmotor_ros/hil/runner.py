@@ -67,6 +67,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterType
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile
 from rosbags.typesys import Stores, get_typestore
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64
@@ -79,6 +80,7 @@ from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
+from dcmotor_ros.ros.polled import take_samples
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
 
 from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
@@ -99,6 +101,8 @@ HEARTBEAT_PERIOD = 3.0
 REPAIR_WAIT = HEARTBEAT_PERIOD + 2.0
 #: Seconds without any tick before a rig counts as stopped.
 STALL = HEARTBEAT_PERIOD + 3.0
+#: Statuses of /diagnostics the runner's reader keeps between two reads (every node's).
+DIAGNOSTICS_READ_DEPTH = 5000
 #: Seconds of waiting after which a wait says what it is waiting for (then again as often).
 NOTICE = 5.0
 #: Bound of each parameter or Trigger call to a rig's node, s.
@@ -176,8 +180,17 @@ class RigRunner:
         self.outside_trips = 0
         self._step_from: int | None = None  # raw stamp of the last tick before the step
         self._step_span = (0, 0)  # raw stamps of the first and last tick of the last step
-        node.create_subscription(DiagnosticArray, diagnostics.TOPIC, self._on_diagnostics,
-                                 DIAGNOSTICS_QOS)
+        # The simulator's statuses are taken by this runner when it reads them (status(),
+        # trips settled after a step), not by the executor: a trip's status, sent before the
+        # next tick's samples, is then read before a step whose samples came is judged, never
+        # left behind in an executor callback not yet run.  Room for minutes of statuses of
+        # every node between two reads.
+        self._diag = recorder_node.create_subscription(
+            DiagnosticArray, diagnostics.TOPIC, lambda _: None,
+            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DIAGNOSTICS_READ_DEPTH,
+                       reliability=DIAGNOSTICS_QOS.reliability,
+                       durability=DIAGNOSTICS_QOS.durability))
+        self._diag_lock = threading.Lock()
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
                                                   STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)
@@ -397,6 +410,15 @@ class RigRunner:
 
     # -- the simulator's status, trips -----------------------------------------------------
 
+    def _read_diagnostics(self) -> None:
+        """Take the statuses received since the last read (thread-safe)."""
+        with self._diag_lock:
+            try:
+                for msg, _ in take_samples(self._diag):
+                    self._on_diagnostics(msg)
+            except Exception:  # noqa: BLE001 - node destroyed under us at shutdown
+                return
+
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
@@ -420,6 +442,7 @@ class RigRunner:
 
     def status(self) -> dict:
         """Return the simulator's latest status: ``level``, ``message``, ``values`` (or {})."""
+        self._read_diagnostics()
         with self._status_lock:
             return dict(self._status)
 
@@ -432,6 +455,7 @@ class RigRunner:
         gains and its step, after its step) is counted in :attr:`outside_trips` and logged,
         blamed on no run.  Without a step (the default) every trip reported is outside.
         """
+        self._read_diagnostics()
         with self._status_lock:
             events, self._trip_events = self._trip_events, []
         why = ''
