@@ -67,7 +67,6 @@ import numpy as np
 from rcl_interfaces.msg import ParameterType
 from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rosbags.typesys import Stores, get_typestore
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64
@@ -81,7 +80,7 @@ from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
 from dcmotor_ros.ros.polled import take_samples
-from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, STEP_SETPOINT_QOS
+from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, recorder_qos, STEP_SETPOINT_QOS
 
 from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
@@ -187,9 +186,7 @@ class RigRunner:
         # every node between two reads.
         self._diag = recorder_node.create_subscription(
             DiagnosticArray, diagnostics.TOPIC, lambda _: None,
-            QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DIAGNOSTICS_READ_DEPTH,
-                       reliability=DIAGNOSTICS_QOS.reliability,
-                       durability=DIAGNOSTICS_QOS.durability))
+            recorder_qos(DIAGNOSTICS_READ_DEPTH, latched=False))
         self._diag_lock = threading.Lock()
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
                                                   STEP_SETPOINT_QOS)
@@ -435,8 +432,7 @@ class RigRunner:
                     # tick the status was published at, as on motor/joint_states (k / rate_hz
                     # in lockstep; in real time the first tick's ROS time plus k / rate_hz,
                     # which overruns set apart from the status's own stamp).
-                    stamp = int(values['tick_stamp']) if 'tick_stamp' in values else \
-                        int(round(float(values['sim_time']) * 1e9))
+                    stamp = int(values['tick_stamp'])
                     self._trip_events.append((stamp, trips - self._trips, status.message))
                 self._trips = trips  # a restarted simulator counts from 0 again
 

@@ -95,9 +95,10 @@ LEASE_ANNOUNCEMENT_S = 1
 PROFILES_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
 
 
-def _profile(depth: int, latched: bool) -> QoSProfile:
+def _profile(depth: int, latched: bool, best_effort: bool = False) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
+                      reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                                   else ReliabilityPolicy.RELIABLE),
                       durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                                   else DurabilityPolicy.VOLATILE))
 
@@ -107,9 +108,8 @@ MEASUREMENT_SUB_QOS = _profile(1, latched=False)
 COMMAND_QOS = _profile(WRITER_DEPTH, latched=False)
 COMMAND_SUB_QOS = _profile(1, latched=False)
 SIM_COMMAND_SUB_QOS = _profile(SIM_COMMAND_DEPTH, latched=False)
-SIM_REALTIME_COMMAND_SUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=SIM_REALTIME_COMMAND_DEPTH,
-    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+SIM_REALTIME_COMMAND_SUB_QOS = _profile(SIM_REALTIME_COMMAND_DEPTH, latched=False,
+                                        best_effort=True)
 CLOCK_QOS = _profile(WRITER_DEPTH, latched=True)
 DIAGNOSTICS_QOS = _profile(10, latched=False)
 STEP_SETPOINT_QOS = _profile(1, latched=True)
