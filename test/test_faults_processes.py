@@ -137,8 +137,13 @@ def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_
     evs = bag.read_evaluations(doc['bags'][0])
     assert len(evs) == doc['evaluations'] and all(e.valid for e in evs)
     log = (out / 'logs' / 'ga_tuner.log').read_text()
-    # The attempt in flight (if one was) is dropped, blaming the process that died.
-    assert counts['retries'] == 0 or f'{node} of /rig0' in log, log
+    death = f'{node} of /rig0 (pid {pid}) killed by SIGKILL'
+    # The tuner is told of the death, and every attempt it drops blames it: never a timeout
+    # of a call to the dead process, nor a wait for ticks it no longer answers.
+    assert f'rig /rig0: {death}' in log, log
+    retries = [line for line in log.splitlines() if 'retrying' in line]
+    assert len(retries) == counts['retries'], log
+    assert all(death in line for line in retries), retries
 
 
 def test_bringup_sigterm_stops_every_node(tmp_path):

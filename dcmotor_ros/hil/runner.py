@@ -50,7 +50,9 @@ run: it is logged and counted in :attr:`RigRunner.outside_trips`.
 A recording with gaps or lost samples, a rig that stops ticking or does not answer, or a
 process of the rig that died (``dcmotor hil`` says so on the rig's
 :data:`~dcmotor_ros.hil.supervisor.EXIT_TOPIC`, or calls :meth:`RigRunner.fault`) raise
-:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  Every wait is bounded and says
+:class:`~dcmotor_ros.hil.errors.RigFault` for the pool to retry.  A known death is the cause
+given for every failure until the rig is waited for again, and a pending call is abandoned the
+moment it is known (:meth:`RigRunner.fault`).  Every wait is bounded and says
 what it waits for when it lasts more than :data:`NOTICE` s.  Works with the simulator in
 lockstep (the default for tuning: deterministic, as fast as the middleware allows) and in real
 time (the recording then takes the horizon in wall time).
@@ -58,6 +60,7 @@ time (the recording then takes the horizon in wall time).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -65,8 +68,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import ParameterType
-from rclpy._rclpy_pybind11 import NodeNameNonExistentError
-from rclpy.node import Node
+from rclpy.node import Node, NodeNameNonExistentError
 from rosbags.typesys import Stores, get_typestore
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from std_msgs.msg import Float64
@@ -106,6 +108,9 @@ DIAGNOSTICS_READ_DEPTH = 5000
 NOTICE = 5.0
 #: Bound of each parameter or Trigger call to a rig's node, s.
 CALL_TIMEOUT = 5.0
+#: Seconds a failed call or wait waits for the notice of a death of the rig's process (sent by
+#: ``dcmotor hil`` within milliseconds of the death) before the failure is its own reason.
+FAULT_GRACE = 0.5
 #: Seconds a simulator node may be seen without its ``motor/velocity`` publisher before it is
 #: refused as not a motor_sim (the graph learns a new node's endpoints one by one).
 SIM_GRACE = 2 * HEARTBEAT_PERIOD
@@ -166,11 +171,16 @@ class RigRunner:
         self.safety = safety or Safety()
         self.read_plant = read_plant
         self.rest = rest
-        self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop)
+        # A pending call is abandoned when a process of the rig dies (fault()), not left to
+        # time out: the death is the cause given.
+        self._fault_event = threading.Event()
+        self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop,
+                                 abort=self._fault_event)
         # The simulator's ~/reset and ~/clear_fault; its parameter services only with
         # read_plant (a lazy client creates none until a parameter call, which never comes).
         self.sim = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop,
-                              services=('reset', 'clear_fault'), lazy_parameters=not read_plant)
+                              abort=self._fault_event, services=('reset', 'clear_fault'),
+                              lazy_parameters=not read_plant)
         self._status_lock = threading.Lock()
         self._status: dict = {}  # the simulator's latest /diagnostics status
         self._trips: int | None = None  # the simulator's trip count last seen
@@ -209,6 +219,7 @@ class RigRunner:
         self._bag_last = -1
         self._horizon = scenario.horizon  # of the evaluation in progress (bounds the waits)
         self._fault: str | None = None
+        self._fault_lock = threading.Lock()
         self._exits = node.create_subscription(
             DiagnosticStatus, rig_topic(rig, EXIT_TOPIC),
             lambda msg: self.fault(msg.message), DIAGNOSTICS_QOS)
@@ -217,17 +228,42 @@ class RigRunner:
         """
         Drop the attempt in flight: a process of the rig died (``reason`` names it).
 
-        Thread-safe.  The wait in progress (or the next one) raises
-        :class:`~dcmotor_ros.hil.errors.RigFault` with ``reason``, and the rig is waited for
-        again before its next evaluation.
+        Thread-safe.  From now until the rig is waited for again (:meth:`wait_ready`), every
+        call and wait of the runner that fails, times out or is still pending fails at once
+        with :class:`~dcmotor_ros.hil.errors.RigFault` and ``reason``: the death is the cause
+        given, whichever timeout would have fired first.
         """
-        self._fault = reason
-        self.healthy = False
+        with self._fault_lock:
+            first = self._fault is None
+            self._fault = reason
+            self.healthy = False
+            self._fault_event.set()
+        if first:
+            self.log(f'rig {self.rig}: {reason}; the attempt in flight is dropped')
 
     def _check_fault(self) -> None:
-        reason, self._fault = self._fault, None
+        """Raise RigFault naming the process of the rig that died, if one did."""
+        reason = self._fault
         if reason is not None:
             raise RigFault(reason)
+
+    def _failure(self, message: str) -> RigFault:
+        """
+        Return the RigFault of a failed call or wait: a death of the rig's process first.
+
+        A failure with no death known yet waits :data:`FAULT_GRACE` s for one (its notice
+        may be on its way) before ``message`` is the reason.
+        """
+        self.healthy = False
+        if self._fault is None:
+            self._fault_event.wait(FAULT_GRACE)
+        return RigFault(self._fault or message)
+
+    def _clear_faults(self) -> None:
+        """Forget the deaths seen so far: the rig is being waited for again."""
+        with self._fault_lock:
+            self._fault = None
+            self._fault_event.clear()
 
     # -- presence -------------------------------------------------------------------------------
 
@@ -270,6 +306,8 @@ class RigRunner:
 
         """
         stop = stop or self.stop
+        # A death seen before now is the past of the processes waited for: those that answer.
+        self._clear_faults()
         t0 = time.monotonic()
         said = -math.inf
         while True:
@@ -280,6 +318,7 @@ class RigRunner:
                     break
                 except RigFault as exc:  # a node seen but gone (killed, not yet forgotten)
                     missing = [str(exc)]
+                    self._clear_faults()  # known now: wait for the processes that answer
             waited = time.monotonic() - t0
             if waited >= self.wait_timeout:
                 raise RigMissing(f'rig {self.rig}: gave up after {self.wait_timeout:g} s waiting '
@@ -290,8 +329,8 @@ class RigRunner:
                 said = waited
             if stop.wait(0.1):
                 raise Interrupted('stopped')
-        self._fault = None  # a death before now is the past of the processes that answer
-        self.healthy = True
+        # A death during the wait stays known: the next evaluation fails at once, naming it.
+        self.healthy = self._fault is None
 
     def _check_rig(self, stop: threading.Event) -> None:
         """Verify the controller, read the rig's parameters, make sure the loop ticks."""
@@ -337,9 +376,7 @@ class RigRunner:
         try:
             return call(*args, **kwargs)
         except (NoAnswer, CallFailed) as exc:
-            self._check_fault()  # a process of the rig died: blame it, not the call
-            self.healthy = False
-            raise RigFault(str(exc)) from None
+            raise self._failure(str(exc)) from None
 
     def _get(self, client: NodeClient, names: Sequence[str]) -> dict:
         listed = self._call(client.list_parameters)
@@ -548,6 +585,7 @@ class RigRunner:
             When ``stop`` is set.
 
         """
+        self._check_fault()  # a death since the rig was last waited for: this attempt is lost
         t_wall = time.monotonic()
         gains = tuple(float(v) for v in gains)
         scenario = scenario or self.scenario
@@ -701,9 +739,9 @@ class RigRunner:
         if not res.successful:
             self.healthy = False
             raise RigFault(f'{self.controller}: safe gains refused: {res.reason}')
-        if not self.setpoint_pub.wait_for_all_acked(_duration(STALL)):
-            self.healthy = False
-            raise RigFault(f'{rig_topic(self.rig, "setpoint")}: setpoint 0 not acknowledged')
+        if not self._acked(STALL):
+            raise self._failure(f'{rig_topic(self.rig, "setpoint")}: setpoint 0 not '
+                                'acknowledged')
         # Let the commands computed with setpoint 0 come in (the measured intervention).
         self._wait_commands(self.recorder.count('motor/voltage_command') + 2)
 
@@ -820,11 +858,24 @@ class RigRunner:
 
     def _publish_setpoint(self, value: float) -> None:
         self.setpoint_pub.publish(Float64(data=value))
-        if not self.setpoint_pub.wait_for_all_acked(_duration(STALL)):
-            self._check_fault()  # a process of the rig died: blame it, not the setpoint
-            self.healthy = False
-            raise RigFault(f'{rig_topic(self.rig, "setpoint")}: not acknowledged by the '
-                           f'controller within {STALL:g} s')
+        if not self._acked(STALL):
+            raise self._failure(f'{rig_topic(self.rig, "setpoint")}: not acknowledged by the '
+                                f'controller within {STALL:g} s')
+
+    def _acked(self, timeout: float) -> bool:
+        """
+        Wait until the setpoint's readers acknowledged it, at most ``timeout`` s.
+
+        False at once when a process of the rig died meanwhile (its reader never will).
+        """
+        deadline = time.monotonic() + timeout
+        while not self._fault_event.is_set():
+            left = deadline - time.monotonic()
+            if self.setpoint_pub.wait_for_all_acked(_duration(min(max(left, 0.0), 0.1))):
+                return True
+            if left <= 0:
+                return False
+        return False
 
     def _rest(self) -> None:
         """
@@ -846,8 +897,12 @@ class RigRunner:
             self._trigger(self.sim, 'reset')
             self._wait_commands(rec.count('motor/voltage_command') + 2)
             self._trigger(self.params, 'reset')
-        finally:
-            self._hold(False)
+        except BaseException:
+            # Released all the same; the first failure is the cause, not the release's.
+            with contextlib.suppress(RigFault):
+                self._hold(False)
+            raise
+        self._hold(False)
 
     def _hold(self, on: bool) -> None:
         values = (0.0, 0.0) if on else self._current_gains
@@ -940,23 +995,21 @@ class RigRunner:
         t0 = time.monotonic()
         last, since, said = -1, t0, t0
         while not predicate():
+            self._check_fault()
             n = rec.count('motor/joint_states') + rec.count('motor/voltage_command')
             now = time.monotonic()
             if n != last:
                 last, since = n, now
             elif now - since > stall:
-                self.healthy = False
-                raise RigFault(f'no tick from {self.rig} for {stall:g} s while waiting for '
-                               f'{what}')
+                raise self._failure(f'no tick from {self.rig} for {stall:g} s while waiting '
+                                    f'for {what}')
             if now - t0 > timeout:
-                self.healthy = False
-                raise RigFault(f'gave up waiting for {what} after {timeout:g} s ({n} messages '
-                               'of the rig seen)')
+                raise self._failure(f'gave up waiting for {what} after {timeout:g} s ({n} '
+                                    'messages of the rig seen)')
             if now - said >= NOTICE:
                 said = now
                 self.log(f'rig {self.rig}: waiting for {what} ({now - t0:.0f} s of '
                          f'{timeout:g} s; {n} messages of the rig so far)')
-            self._check_fault()
             if self.stop.wait(0.001):
                 raise Interrupted('stopped')
 
@@ -974,10 +1027,10 @@ class RigRunner:
             try:
                 return cut(ticks)
             except Incomplete as exc:
+                self._check_fault()
                 if time.monotonic() > deadline:
-                    raise RigFault(f'{exc} (still after waiting {REPAIR_WAIT:g} s for repairs)'
-                                   ) from None
-            self._check_fault()
+                    raise self._failure(f'{exc} (still after waiting {REPAIR_WAIT:g} s for '
+                                        'repairs)') from None
             if self.stop.wait(0.05):
                 raise Interrupted('stopped')
 

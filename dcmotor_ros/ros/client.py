@@ -64,6 +64,10 @@ class NodeClient:
         Seconds to wait for the services and for each answer.
     stop : threading.Event, optional
         Set from outside to abandon a pending call (it raises :class:`Interrupted`).
+    abort : threading.Event, optional
+        Set from outside when the remote node is known to be gone: a pending interruptible
+        call is abandoned at once (it raises :class:`CallFailed`), and so is every later one
+        while it stays set.
     services : sequence of str
         The remote node's ``std_srvs/Trigger`` services to call (``~/reset``,
         ``~/clear_fault``), their clients created now.
@@ -83,12 +87,14 @@ class NodeClient:
 
     def __init__(self, node: Node, target: str, executor: Executor | None = None,
                  timeout: float = 10.0, stop: threading.Event | None = None, *,
-                 services: Sequence[str] = ('reset',), lazy_parameters: bool = False) -> None:
+                 abort: threading.Event | None = None, services: Sequence[str] = ('reset',),
+                 lazy_parameters: bool = False) -> None:
         self.target = target
         self.timeout = timeout
         self._node = node
         self._executor = executor
         self._stop = stop
+        self._abort = abort
         self._lock = threading.Lock()
         self._param_client = None if lazy_parameters else AsyncParameterClient(node, target)
         self._triggers = {name: node.create_client(Trigger, f'{target}/{name}')
@@ -135,8 +141,8 @@ class NodeClient:
         """
         Wait for ``future`` at most ``timeout`` s (default: the client's); return its result.
 
-        ``what`` names the call in the errors; ``interruptible=False`` ignores the stop flag (a
-        call that must go through, such as releasing a hold).
+        ``what`` names the call in the errors; ``interruptible=False`` ignores the stop and the
+        abort flags (a call that must go through, such as releasing a hold).
         """
         timeout = self.timeout if timeout is None else timeout
         if self._executor is not None:
@@ -146,14 +152,19 @@ class NodeClient:
             future.add_done_callback(lambda _: done.set())
             deadline = time.monotonic() + timeout
             stop = self._stop if interruptible else None
+            abort = self._abort if interruptible else None
+            polled = stop is not None or abort is not None
             while not future.done():
                 if stop is not None and stop.is_set():
                     future.cancel()
                     raise Interrupted('stopped')
+                if abort is not None and abort.is_set():
+                    future.cancel()
+                    raise CallFailed(f'{what}: abandoned ({self.target} gone)')
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
-                done.wait(min(left, STOP_CHECK) if stop is not None else left)
+                done.wait(min(left, STOP_CHECK) if polled else left)
         if not future.done():
             future.cancel()
             raise NoAnswer(f'{what}: no answer within {timeout:g} s')
