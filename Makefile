@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint docs clean clean-cache
+.PHONY: demo test check bench lint docs clean clean-cache
 
 $(STAMP): requirements.txt requirements-test.txt setup.py package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest test
+
+# The fast tier: everything that starts no ROS node process and is not marked slow (the core,
+# CLI parsing, docs sync, linters).
+check: $(STAMP)
+	$(BIN)/python -m pytest test -m "not ros and not slow"
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py

@@ -30,6 +30,8 @@ from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.ros.session import Session
 from rosutil import NodeProcess, Probe
 
+pytestmark = pytest.mark.ros
+
 PAPER = (9.917, 7.689, 3.804, 2.019)
 SMALL = {'mode': 'hil', 'population_size': 4, 'max_generations': 2, 'horizon': 0.3,
          'seed': 3, 'wait_timeout': 60.0}

@@ -29,6 +29,8 @@ from dcmotor_ros.hil.safety import Safety, abort_limits
 from dcmotor_ros.ros.trip_counter import TripCounter
 from rosutil import NodeProcess
 
+pytestmark = pytest.mark.ros
+
 #: Overshoots to 56.6 rad/s on the paper's drive (the model), far beyond 45 rad/s.
 DIVERGING = (2.0, 100.0, 0.0, 1.0)
 ABORT_VELOCITY = 45.0

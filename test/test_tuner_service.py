@@ -25,6 +25,8 @@ from dcmotor_ros.ros.client import NodeClient
 from dcmotor_ros.ros.qos import recorder_qos
 from rosutil import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
 
+pytestmark = pytest.mark.ros
+
 STATUS = 'ga_tuner: tuning'
 IDLE = {'mode': 'model', 'autostart': False, 'population_size': 4, 'max_generations': 2,
         'horizon': 0.3, 'seed': 1}
