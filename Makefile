@@ -17,7 +17,7 @@ $(STAMP): requirements.txt requirements-test.txt setup.py package.xml
 # experiments, tunes the identified model, verifies live (docs/calibrated.md).
 demo: $(STAMP)
 	rm -rf out/demo
-	$(BIN)/dcmotor hil --mode calibrated --sim-params config/rigs/sticky.yaml --population 20 --generations 30 --out out/demo
+	$(BIN)/dcmotor hil --mode calibrated --sim-params config/rigs/sticky.yaml --out out/demo
 	@echo "results in out/demo/: report.md (nominal vs identified parameters, fit %, model-vs-live gap per round, what the nominal model's gains cost), response.png, model_vs_hil.png, results.json, pid_controller.yaml, bag/"
 
 test: $(STAMP)

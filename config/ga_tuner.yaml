@@ -7,10 +7,14 @@
     measurement_noise_std: 0.0
     # GA profile: 'default' (tournament, SBX, polynomial mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)
     profile: 'default'
-    # Individuals per generation
-    population_size: 20
-    # Maximum generations (default profile: the budget is population_size x max_generations evaluations)
-    max_generations: 10
+    # The live GA (mode hil, every individual scored on the live loop): individuals per generation
+    population_size: 10
+    # The live GA: maximum generations (default profile: the budget is population_size x max_generations live runs)
+    max_generations: 5
+    # The GA on a model (modes model, hybrid, calibrated): individuals per generation; a model evaluation costs about a millisecond, not a live run
+    model_population_size: 50
+    # The GA on a model: maximum generations (the budget of dcmotor tune: 50 x 150 model evaluations)
+    model_generations: 150
     # Stall window: when the best cost changed by <= 1e-6 (relative, averaged) over this many generations, the matlab profile stops and the default profile starts its polish
     stall_generations: 50
     # Seed of the GA random generator

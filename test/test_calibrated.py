@@ -37,7 +37,7 @@ PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
 #: The rig: 1.5 x the paper's inertia, viscous and Coulomb friction (the paper's drive has none).
 RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3, 'coulomb_friction': 10.0}
 HORIZON = 0.5
-GA = {'population_size': 20, 'max_generations': 30, 'seed': 0}
+GA = {'model_population_size': 20, 'model_generations': 30, 'seed': 0}
 #: Every parameter service of a node (rclpy's ParameterService).
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters',
                   'list_parameters', 'set_parameters', 'set_parameters_atomically')
@@ -195,8 +195,8 @@ def test_hybrid_mode_reads_the_simulator_and_fails_on_the_hidden_rig(hidden_rig,
     # The control of the test above: a mode that asks the simulator's parameter services
     # finds none on this rig and gives up, naming them.
     proc = tuner(tmp_path, ros_env, 'hybrid', mode='hybrid', rigs=['/c0'], horizon=HORIZON,
-                 output_dir=str(tmp_path / 'out'), wait_timeout=8.0, population_size=4,
-                 max_generations=1)
+                 output_dir=str(tmp_path / 'out'), wait_timeout=8.0, model_population_size=4,
+                 model_generations=1)
     try:
         assert proc.wait_exit(timeout=120) == 1, proc.output()
         assert '/c0/motor_sim parameter services' in proc.output() or \

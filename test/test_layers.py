@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Imports run only downward: core <- outputs <- ros <- nodes/hil <- commands <- cli.
+Imports run only downward: core <- outputs <- ros <- nodes/hil <- commands <- cli, and no circle.
 
 Every import of every module of the package is read with :mod:`ast`, those inside functions
 too (a lazy import upward is still an import upward), relative ones resolved.
@@ -99,3 +99,69 @@ def test_the_check_sees_lazy_and_relative_imports(tmp_path):
     found = [name for _, name in imports('dcmotor_ros.core.bad', bad)]
     assert found == ['dcmotor_ros.hil', 'dcmotor_ros.cli']
     assert room(found[0]) not in ALLOWED['core']
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """
+    Return module -> the package's modules it imports.
+
+    A name imported from a module is that module; from a package, the submodule of that name
+    when there is one.
+    """
+    known = {m for m, _ in MODULES}
+    graph = {}
+    for module, path in MODULES:
+        targets = set()
+        for _, name in imports(module, path):
+            while name not in known and '.' in name:
+                name = name.rsplit('.', 1)[0]
+            if name != module and name != 'dcmotor_ros':
+                targets.add(name)
+        graph[module] = targets
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Return the strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle():
+    circles = _cycles(_module_graph())
+    assert not circles, 'modules that import each other (lazily too): ' + '; '.join(
+        ' <-> '.join(c) for c in circles)
+
+
+def test_the_circle_check_can_fail():
+    assert _cycles({'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'a'}}) == [['a', 'b', 'c']]
+    assert _cycles({'a': {'b'}, 'b': set()}) == []

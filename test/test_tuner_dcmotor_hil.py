@@ -53,8 +53,8 @@ def test_dcmotor_hil_gains_in_real_time_records_every_tick(tmp_path):
 
 def test_dcmotor_hil_hybrid_on_two_rigs(tmp_path):
     out = tmp_path / 'demo'
-    res = dcmotor('hil', '--mode', 'hybrid', '--rigs', '2', '--population', '6',
-                  '--generations', '2', '--horizon', '0.3', '--top-k', '2', '--apply-best',
+    res = dcmotor('hil', '--mode', 'hybrid', '--rigs', '2', '--model-population-size', '6',
+                  '--model-generations', '2', '--horizon', '0.3', '--top-k', '2', '--apply-best',
                   '--out', str(out))
     assert res.returncode == 0, res.stdout + res.stderr
     assert f'results in   {out}/' in res.stdout

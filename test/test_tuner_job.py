@@ -16,7 +16,8 @@ from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import Cancelled, Interrupted
-from dcmotor_ros.hil.tuning import TuningJob, top_k
+from dcmotor_ros.core.ga import top_k
+from dcmotor_ros.hil.tuning import TuningJob
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -66,8 +67,8 @@ def test_rig_names():
 
 
 def _settings(tmp_path, **kw):
-    base = {'mode': 'model', 'population_size': 8, 'max_generations': 4, 'horizon': 0.5,
-            'output_dir': str(tmp_path / 'out')}
+    base = {'mode': 'model', 'model_population_size': 8, 'model_generations': 4,
+            'horizon': 0.5, 'output_dir': str(tmp_path / 'out')}
     base.update(kw)
     return st.from_mapping(base)
 
@@ -163,3 +164,22 @@ def test_top_k_is_distinct_and_best_first():
                                [0.7, 2, 3, 4]])
     got = top_k(R, 3)
     assert got.tolist() == [[1, 2, 3, 4], [0.5, 2, 3, 4], [0.7, 2, 3, 4]]
+
+
+@pytest.mark.parametrize('mode', ['model', 'hil', 'hybrid', 'calibrated'])
+def test_the_ga_budget_follows_the_cost_of_an_evaluation(tmp_path, mode):
+    # Live runs in mode hil, a batch simulation of a model in the others: separate budgets.
+    s = _settings(tmp_path, mode=mode, population_size=6, max_generations=3,
+                  model_population_size=40, model_generations=90)
+    job = TuningJob(s, live=None if mode == 'model' else object())
+    expected = (6, 3) if mode == 'hil' else (40, 90)
+    assert (job.config.population, job.config.max_generations) == expected
+
+
+def test_the_model_budget_defaults_to_that_of_dcmotor_tune():
+    from dcmotor_ros.commands.tune import DEFAULTS
+    s = st.TunerSettings()
+    assert (s.model_population_size, s.model_generations) == (DEFAULTS['population'],
+                                                              DEFAULTS['generations'])
+    # The live budget: 50 live runs of the horizon, the defaults of dcmotor hil and the node.
+    assert (s.population_size, s.max_generations) == (10, 5)

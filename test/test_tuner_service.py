@@ -28,8 +28,8 @@ from rosutil import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
 pytestmark = pytest.mark.ros
 
 STATUS = 'ga_tuner: tuning'
-IDLE = {'mode': 'model', 'autostart': False, 'population_size': 4, 'max_generations': 2,
-        'horizon': 0.3, 'seed': 1}
+IDLE = {'mode': 'model', 'autostart': False, 'model_population_size': 4,
+        'model_generations': 2, 'horizon': 0.3, 'seed': 1}
 
 
 class Tuner:
@@ -110,8 +110,8 @@ def test_two_tunings_through_the_services(tuner, tmp_path):
     # Reconfigured while idle: a long run this time, into another directory.
     second = tmp_path / 'second'
     result = tuner.params.set_parameters_atomically(
-        {'output_dir': str(second), 'max_generations': 100000, 'stall_generations': 100000,
-         'population_size': 6, 'seed': 2})
+        {'output_dir': str(second), 'model_generations': 100000, 'stall_generations': 100000,
+         'model_population_size': 6, 'seed': 2})
     assert result.successful, result.reason
     answer = tuner.call('start')
     assert answer.success, answer.message
@@ -132,7 +132,7 @@ def test_two_tunings_through_the_services(tuner, tmp_path):
     # The cancelled run's outputs: what was done, its checkpoint, its bag closed and readable.
     doc = json.loads((second / 'results.json').read_text())
     assert doc['stop_reason'] == 'cancelled'
-    assert doc['settings']['population_size'] == 6 and doc['settings']['seed'] == 2
+    assert doc['settings']['model_population_size'] == 6 and doc['settings']['seed'] == 2
     assert 6 * 3 <= doc['evaluations'] < 6 * 100000
     assert doc['evaluations'] % 6 == 0  # whole generations only
     assert (second / 'checkpoint.json').is_file() and (second / 'pid_controller.yaml').is_file()

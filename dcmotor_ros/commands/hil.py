@@ -42,11 +42,10 @@ from dcmotor_ros.outputs.files import write_json
 
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
 
-#: Defaults of ``dcmotor hil`` (what ``make demo`` runs): a run of about a minute on a 2-core
-#: machine: 50 live evaluations of 1 s on one rig (the node's own defaults are larger).  One
-#: rig, because a lockstep rig keeps about a core busy: on 2 cores a second one made the demo
-#: slower (measured 58.6 s with one rig, 67.8 s with two).
-DEMO = {'rigs': 1, 'population': 10, 'generations': 5, 'horizon': 1.0}
+#: Defaults of ``dcmotor hil`` that differ from the node's: one rig (a lockstep rig keeps about
+#: a core busy: on 2 cores a second one made a run slower, measured 58.6 s with one rig, 67.8 s
+#: with two) and a 1 s horizon.
+DEMO = {'rigs': 1, 'horizon': 1.0}
 #: Restarts of a rig's processes (simulator or controller) before the rig is left down.
 MAX_RESTARTS = 3
 #: Seconds the ga_tuner has to stop after a signal (the rigs' loops restored, the bag closed).
@@ -80,12 +79,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'model only (default: hil)')
     parser.add_argument('--rigs', type=number(int, 1), default=DEMO['rigs'], metavar='N',
                         help='simulator + controller pairs, evaluated concurrently (default: 2)')
-    parser.add_argument('--generations', type=number(int, 1), default=DEMO['generations'],
-                        metavar='N', help=f'maximum generations (default: '
-                        f'{DEMO["generations"]})')
-    parser.add_argument('--population', type=number(int, 4), default=DEMO['population'],
-                        metavar='N', help=f'individuals per generation (default: '
-                        f'{DEMO["population"]})')
+    parser.add_argument('--max-generations', '--generations', dest='generations',
+                        type=number(int, 1), default=d['max_generations'], metavar='N',
+                        help='the live GA (mode hil): maximum generations (default: '
+                        f'{d["max_generations"]}; --generations: its former name)')
+    parser.add_argument('--population-size', '--population', dest='population',
+                        type=number(int, 4), default=d['population_size'], metavar='N',
+                        help='the live GA: individuals per generation (default: '
+                        f'{d["population_size"]}; --population: its former name)')
+    parser.add_argument('--model-generations', type=number(int, 1),
+                        default=d['model_generations'], metavar='N',
+                        help='the GA on a model (modes model, hybrid, calibrated): maximum '
+                        f'generations (default: {d["model_generations"]})')
+    parser.add_argument('--model-population-size', type=number(int, 4),
+                        default=d['model_population_size'], metavar='N',
+                        help='the GA on a model: individuals per generation (default: '
+                        f'{d["model_population_size"]})')
     parser.add_argument('--profile', choices=PROFILES, default=d['profile'],
                         help='GA profile (default: default)')
     parser.add_argument('--seed', type=number(int, 0), default=d['seed'], metavar='N',
@@ -229,7 +238,10 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
     values = {
         'fitness': args.fitness, 'measurement_noise_std': args.noise_std,
         'profile': args.profile, 'population_size': args.population,
-        'max_generations': args.generations, 'seed': args.seed, 'setpoint': args.setpoint,
+        'max_generations': args.generations,
+        'model_population_size': args.model_population_size,
+        'model_generations': args.model_generations, 'seed': args.seed,
+        'setpoint': args.setpoint,
         'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
         'calibration_tolerance': args.calibration_tolerance,
         'calibration_rounds': args.calibration_rounds,
@@ -333,9 +345,12 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
     t0 = time.monotonic()
     mode = 'real time' if args.realtime else 'lockstep'
     if not args.quiet:
+        budget = (f'population {args.population}, {args.generations} generations live'
+                  if args.mode == 'hil' else f'population {args.model_population_size}, '
+                  f'{args.model_generations} generations on the model')
         print(f'dcmotor hil: {args.rigs} rig(s) in {mode} + ga_tuner ({args.mode} mode, '
-              f'{args.fitness}, population {args.population}, {args.generations} generations) '
-              f'in {where}; logs in {os.path.join(args.out, "logs")}', file=sys.stderr)
+              f'{args.fitness}, {budget}) in {where}; logs in '
+              f'{os.path.join(args.out, "logs")}', file=sys.stderr)
     session = None
     tuner = None
     code = 1

@@ -58,6 +58,7 @@ from .operators import (compass_points, face_points, lhs_init, polynomial_mutati
                         uniform_init, uniform_mutation)
 
 __all__ = ['PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA', 'make_config',
+           'top_k',
            'minimize', 'uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform',
            'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
            'polynomial_mutation', 'compass_points', 'face_points']
@@ -268,6 +269,28 @@ class GAResult:
     def stop_message(self) -> str:
         """Say the stop reason in words."""
         return _STOP_TEXT[self.stop_reason]
+
+
+def top_k(result: GAResult, k: int) -> np.ndarray:
+    """
+    Return the ``k`` best distinct points of a GA result, its best point first.
+
+    The best point, then the final population in its order (best first), with points equal to
+    one already taken (relative 1e-9, absolute 1e-12) left out.
+
+    Returns
+    -------
+    ndarray, shape (<= k, D)
+
+    """
+    rows = [result.x] + list(result.population)
+    out: list[np.ndarray] = []
+    for x in rows:
+        if not any(np.allclose(x, y, rtol=1e-9, atol=1e-12) for y in out):
+            out.append(np.asarray(x, dtype=float))
+        if len(out) == k:
+            break
+    return np.array(out)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -52,17 +52,50 @@ from dcmotor_ros.core.simulate import Scenario
 from . import settings as st
 from .records import Evaluation, Recording
 
-if TYPE_CHECKING:  # the job imports this module: no import at run time
-    from .tuning import TuningJob
-
-__all__ = ['Calibration', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION', 'experiments',
-           'step_test', 'sensor_noise', 'adc_resolution']
+__all__ = ['Calibration', 'CalibrationHost', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION',
+           'experiments', 'step_test', 'sensor_noise', 'adc_resolution']
 
 #: Generation of the identification experiments in the bag and in ``live_evaluations``.
 EXPERIMENT_GENERATION = -1
 #: Generation of the verifications (the ``hybrid`` mode's re-scoring uses -1: its only live
 #: stage).
 VERIFY_GENERATION = -2
+
+
+class CalibrationHost(Protocol):
+    """
+    What a calibration needs of the tuning job that runs it.
+
+    The settings, the nominal plant, the controller read from the live rig (its gains are the
+    safe gains), the scenario and objective of the run, the GA configuration, the counters and
+    log; live scoring, the stop check, the checkpoint's meta data and the progress records.
+    """
+
+    settings: st.TunerSettings
+    plant: cfg.PlantParams
+    controller: cfg.ControllerParams
+    scenario: Scenario
+    objective: Any
+    config: ga.GAConfig
+    counts: dict
+    log: Callable[[str], None]
+    progress: Callable[[dict], None]
+
+    def score_live(self, X: np.ndarray, generation: int, scenario: Scenario | None = None,
+                   pick: bool = True) -> tuple[np.ndarray, list]:
+        """Score ``X`` (N, 4) on the live rigs; ``pick``: an evaluation may be the best."""
+
+    def check_stop(self) -> None:
+        """Raise Interrupted when the job is stopped."""
+
+    def checkpoint_meta(self) -> dict:
+        """Return the meta data of the job's checkpoint."""
+
+    def progress_entry(self, run: ga.GA, entry: dict) -> dict:
+        """Return a generation's progress record."""
+
+    def use_objective(self, objective: Any) -> None:
+        """Score with ``objective`` from now on."""
 
 
 def experiments(steps: Sequence[float], setpoint: float, horizon: float) -> list[Scenario]:
@@ -121,14 +154,14 @@ class Candidate:
 
 class Calibration:
     """
-    The calibrated mode's stages, run for a :class:`~dcmotor_ros.hil.tuning.TuningJob`.
+    The calibrated mode's stages, run for a tuning job (a :class:`CalibrationHost`).
 
     The job provides the settings, the live scorer, the bag, the objective, the scenario, the
     controller (read from the live controller: its gains are the safe gains), the nominal plant,
     the GA configuration, the counters, logging, progress and the stop event.
     """
 
-    def __init__(self, job: 'TuningJob') -> None:
+    def __init__(self, job: CalibrationHost) -> None:
         self.job = job
         s = job.settings
         self.nominal = job.plant
@@ -151,8 +184,8 @@ class Calibration:
 
     def _live(self, X: np.ndarray, generation: int, scenario: Scenario | None,
               purpose: str, round_: int) -> list[tuple[Evaluation, Recording | None]]:
-        _, out = self.job._score_live(X, generation, scenario=scenario,
-                                      pick=purpose == 'verification')
+        _, out = self.job.score_live(X, generation, scenario=scenario,
+                                     pick=purpose == 'verification')
         for ev, _ in out:
             self.runs.append({**ev.to_dict(), 'purpose': purpose, 'round': round_,
                               'setpoint': float((scenario or self.job.scenario).setpoint)})
@@ -165,7 +198,7 @@ class Calibration:
         job.log(f'calibrated: {len(self.scenarios)} identification experiments with the safe '
                 'gains kp={:.4g} ki={:.4g} kd={:.4g} wd={:.4g}'.format(*gains))
         for i, sc in enumerate(self.scenarios):
-            job._check_stop()
+            job.check_stop()
             (ev, rec), = self._live(gains[None, :], EXPERIMENT_GENERATION, sc, 'experiment', 0)
             if ev.valid and rec is not None:
                 self.tests.append(step_test(rec, gains, job.controller, sc,
@@ -179,18 +212,20 @@ class Calibration:
         job = self.job
         problem = TuningProblem(job.objective, plant, job.scenario, job.controller,
                                 job.settings.bounds_dict)
-        run = ga.GA(problem.lower, problem.upper, job.config,
-                    np.random.default_rng(job.settings.seed))
-        while not run.done:
-            job._check_stop()
-            X = run.ask()
-            costs = problem.evaluate(X)
-            job.counts['model'] += X.shape[0]
-            entry = run.tell(costs)
+        counted = [problem.evaluations]
+
+        def generation(run: ga.GA, entry: dict) -> None:
+            job.counts['model'] += problem.evaluations - counted[0]
+            counted[0] = problem.evaluations
             if progress:
-                run.save(job.settings.checkpoint, job._meta())
-                job.progress(job._progress_entry(run, entry))
-        return run.result(), problem
+                run.save(job.settings.checkpoint, job.checkpoint_meta())
+                job.progress(job.progress_entry(run, entry))
+            job.check_stop()
+
+        job.check_stop()
+        result = ga.minimize(problem, job.config, np.random.default_rng(job.settings.seed),
+                             callback=generation)
+        return result, problem
 
     def _identify(self, round_: int) -> Identification:
         """
@@ -271,7 +306,6 @@ class Calibration:
 
     def run(self) -> None:
         """Experiments, then identify, tune, verify until the gap closes (or rounds run out)."""
-        from .tuning import top_k
         job = self.job
         s = job.settings
         self.run_experiments()
@@ -281,13 +315,13 @@ class Calibration:
                                       '(see their reasons above)')
         self.nominal_result, _ = self._ga(self.nominal, progress=False)
         for round_ in range(s.calibration_rounds + 1):
-            job._check_stop()
+            job.check_stop()
             self.identification = self._identify(round_)
             model = self._model(self.identification)
             job.use_objective(dataclasses.replace(job.objective,
                                                   noise_std=self.noise.get('velocity', 0.0)))
             self.result, self.problem = self._ga(model, progress=True)
-            pool = top_k(self.result, len(self.result.population) + 1)
+            pool = ga.top_k(self.result, len(self.result.population) + 1)
             X = self._fresh(pool, s.hybrid_top_k)
             origins = ['identified'] * X.shape[0]
             if round_ == 0:

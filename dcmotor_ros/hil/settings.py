@@ -66,9 +66,17 @@ PARAMETERS: dict[str, Param] = {
     'profile': Param('default', '', "GA profile: 'default' (tournament, SBX, polynomial "
                      "mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)",
                      'one of ' + ', '.join(ga.PROFILES)),
-    'population_size': Param(20, '', 'Individuals per generation', _INT(4)),
-    'max_generations': Param(10, '', 'Maximum generations (default profile: the budget is '
-                             'population_size x max_generations evaluations)', _INT(1)),
+    'population_size': Param(10, '', 'The live GA (mode hil, every individual scored on '
+                             'the live loop): individuals per generation', _INT(4)),
+    'max_generations': Param(5, '', 'The live GA: maximum generations (default profile: '
+                             'the budget is population_size x max_generations live runs)',
+                             _INT(1)),
+    'model_population_size': Param(50, '', 'The GA on a model (modes model, hybrid, '
+                                   'calibrated): individuals per generation; a model '
+                                   'evaluation costs about a millisecond, not a live run',
+                                   _INT(4)),
+    'model_generations': Param(150, '', 'The GA on a model: maximum generations (the budget '
+                               'of dcmotor tune: 50 x 150 model evaluations)', _INT(1)),
     'stall_generations': Param(50, '', 'Stall window: when the best cost changed by <= 1e-6 '
                                '(relative, averaged) over this many generations, the matlab '
                                'profile stops and the default profile starts its polish',
@@ -92,14 +100,14 @@ PARAMETERS: dict[str, Param] = {
                           'model verified on the live loop (per calibration round)', _INT(1)),
     'calibration_tolerance': Param(0.02, '', 'Calibrated mode: largest relative gap |live - '
                                    'model| / model of the best verified gains that ends the '
-                                   'calibration', 'finite > 0'),
+                                   'calibration', 'finite, > 0 and < 1'),
     'calibration_rounds': Param(3, '', 'Calibrated mode: re-identifications (with the '
                                 'verification recordings added) after the first round, at most',
                                 _INT(0)),
     'calibration_steps': Param([1.0, -1.0, 0.25, -0.25, 0.05], '', 'Calibrated mode: the '
                                'identification experiments, setpoint steps as fractions of '
                                'setpoint (one recording each, with the safe gains, over horizon)',
-                               'non-empty list of finite non-zero numbers'),
+                               'non-empty list of finite non-zero numbers, |x| <= 1'),
     'controller': Param('/pid_controller', '', 'Controller node, inside each rig namespace',
                         'a node name'),
     'simulator': Param('/motor_sim', '', 'Simulator node, inside each rig namespace',
@@ -137,7 +145,7 @@ PARAMETERS: dict[str, Param] = {
     'rest_current_tolerance': Param(10.0, 'A', 'At rest: |current| within this', 'finite > 0'),
     'rest_settle_time': Param(0.05, 's', 'Rest by control (a rig without ~/reset): the loop '
                               'must stay within the rest tolerances this long (simulation time)',
-                              'finite > 0'),
+                              'finite >= 0'),
     'rest_timeout': Param(10.0, 's', 'Rest by control: give the attempt up (retried) when the '
                           'loop is not at rest after this much simulation time', 'finite > 0'),
     'autostart': Param(True, '', 'true: run one tuning at start-up and exit when it ends; '
@@ -155,6 +163,8 @@ class TunerSettings:
     profile: str = PARAMETERS['profile'][0]
     population_size: int = PARAMETERS['population_size'][0]
     max_generations: int = PARAMETERS['max_generations'][0]
+    model_population_size: int = PARAMETERS['model_population_size'][0]
+    model_generations: int = PARAMETERS['model_generations'][0]
     stall_generations: int = PARAMETERS['stall_generations'][0]
     seed: int = PARAMETERS['seed'][0]
     bounds: tuple = tuple((n, *PAPER_BOUNDS[n]) for n in ('kp', 'ki', 'kd', 'wd'))
@@ -279,6 +289,10 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     _check(s.storage in STORAGES, 'storage', 'one of ' + ', '.join(STORAGES), s.storage)
     _check(s.population_size >= 4, 'population_size', 'an integer >= 4', s.population_size)
     _check(s.max_generations >= 1, 'max_generations', 'an integer >= 1', s.max_generations)
+    _check(s.model_population_size >= 4, 'model_population_size', 'an integer >= 4',
+           s.model_population_size)
+    _check(s.model_generations >= 1, 'model_generations', 'an integer >= 1',
+           s.model_generations)
     _check(s.stall_generations >= 1, 'stall_generations', 'an integer >= 1',
            s.stall_generations)
     _check(s.seed >= 0, 'seed', 'an integer >= 0', s.seed)

@@ -36,7 +36,7 @@ import dataclasses
 import os
 import threading
 import time
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
@@ -55,11 +55,12 @@ from .bag import BagWriter, bag_topics, controller_custom_data
 from .errors import Cancelled, Interrupted
 from .records import STATUSES, Evaluation, Recording
 
-__all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'top_k', 'resumed_settings']
+__all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'resumed_settings']
 
 #: Settings a resumed run takes from its checkpoint (they define the problem and the GA).
 PROBLEM_KEYS = ('fitness', 'measurement_noise_std', 'profile', 'population_size',
-                'max_generations', 'stall_generations', 'seed', 'bounds', 'setpoint', 'horizon',
+                'max_generations', 'model_population_size', 'model_generations',
+                'stall_generations', 'seed', 'bounds', 'setpoint', 'horizon',
                 'mode', 'hybrid_top_k')
 
 
@@ -80,18 +81,6 @@ class LiveScorer(Protocol):
 
     def use_objective(self, objective: Objective) -> None:
         """Score every evaluation from now on with ``objective``."""
-
-
-def top_k(result: ga.GAResult, k: int) -> np.ndarray:
-    """Return the ``k`` best distinct points of a GA result (its best point first), (<= k, 4)."""
-    rows = [result.x] + list(result.population)
-    out: list[np.ndarray] = []
-    for x in rows:
-        if not any(np.allclose(x, y, rtol=1e-9, atol=1e-12) for y in out):
-            out.append(np.asarray(x, dtype=float))
-        if len(out) == k:
-            break
-    return np.array(out)
 
 
 def resumed_settings(s: st.TunerSettings) -> tuple:
@@ -126,6 +115,14 @@ def resumed_settings(s: st.TunerSettings) -> tuple:
     return dataclasses.replace(s, **changes), changes, run, meta
 
 
+class _Objective(NamedTuple):
+    """A box and a cost function: the problem :func:`~dcmotor_ros.core.ga.minimize` takes."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    evaluate: Callable[[np.ndarray], np.ndarray]
+
+
 class TuningJob:
     """
     One tuning run: GA, scoring, checkpoints, bag, outputs.
@@ -142,7 +139,7 @@ class TuningJob:
     log : callable, optional
         ``log(text)`` for one line per generation and notices.
     progress : callable, optional
-        ``progress(entry)`` once per generation (see :meth:`_progress_entry`).
+        ``progress(entry)`` once per generation (see :meth:`progress_entry`).
     stop : threading.Event, optional
         Set to abort the run (raises :class:`Interrupted` from :meth:`run`).
     cancel : threading.Event, optional
@@ -179,9 +176,14 @@ class TuningJob:
         self.scenario = Scenario(setpoint=settings.setpoint, horizon=settings.horizon)
         self.problem = TuningProblem(self.objective, self.plant, self.scenario, self.controller,
                                      settings.bounds_dict)
-        self.config = ga.make_config(settings.profile, population=settings.population_size,
-                                     max_generations=settings.max_generations,
-                                     stall_generations=settings.stall_generations)
+        # The budget follows the cost of an evaluation: a live run in mode hil, a batch
+        # simulation of the model in the other modes.
+        live = settings.mode == 'hil'
+        self.config = ga.make_config(
+            settings.profile,
+            population=settings.population_size if live else settings.model_population_size,
+            max_generations=settings.max_generations if live else settings.model_generations,
+            stall_generations=settings.stall_generations)
         self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model', 'outside_trips')}
         self.counts.update(self.meta.get('counts', {}))
         #: Rig -> its trips outside any run's step (between runs, before a step, after one).
@@ -226,7 +228,8 @@ class TuningJob:
         self.bags.append(path)
         return bag
 
-    def _meta(self) -> dict:
+    def checkpoint_meta(self) -> dict:
+        """Return what a checkpoint of this job stores beside the GA's state."""
         return {'command': 'ga_tuner', 'settings': self.settings.to_dict(),
                 'plant': dataclasses.asdict(self.plant),
                 'controller': dataclasses.asdict(self.controller),
@@ -242,7 +245,8 @@ class TuningJob:
         if self.live is not None:
             self.live.use_objective(objective)
 
-    def _check_stop(self) -> None:
+    def check_stop(self) -> None:
+        """Raise Interrupted when the job's stop event is set."""
         if self.stop.is_set():
             raise Interrupted('stopped')
 
@@ -264,12 +268,12 @@ class TuningJob:
                 self.bag.write_evaluation(ev)
         return costs
 
-    def _score_live(self, X: np.ndarray, generation: int, scenario: Scenario | None = None,
-                    pick: bool = True) -> tuple[np.ndarray, list]:
+    def score_live(self, X: np.ndarray, generation: int, scenario: Scenario | None = None,
+                   pick: bool = True) -> tuple[np.ndarray, list]:
         """Score ``X`` live (with ``scenario`` instead of the run's); ``pick``: may be the best."""
         kw = {} if scenario is None else {'scenario': scenario}
         out = self.live.evaluate(X, generation, self.bag, **kw)
-        self._check_stop()
+        self.check_stop()
         self._take_outside_trips()
         costs = np.array([ev.cost for ev, _ in out], dtype=float)
         for ev, rec in out:
@@ -293,7 +297,8 @@ class TuningJob:
 
     # -- the loop -----------------------------------------------------------------------------
 
-    def _progress_entry(self, run: ga.GA, entry: dict) -> dict:
+    def progress_entry(self, run: ga.GA, entry: dict) -> dict:
+        """Return the progress record of a generation: ``entry`` with the run's best and ETA."""
         total = self.config.expected_evaluations
         done = run.evaluations
         rate = done / max(run.elapsed, 1e-9)
@@ -319,37 +324,12 @@ class TuningJob:
         os.makedirs(s.output_dir, exist_ok=True)
         run = self.resumed or ga.GA(self.problem.lower, self.problem.upper, self.config,
                                     np.random.default_rng(s.seed))
-        ga_scorer = 'live' if s.mode == 'hil' else 'model'
         self.use_objective(self.objective)  # the rigs may have scored another job before
         self.bag = self._open_bag()
         try:
             if s.mode == 'calibrated':
                 return self._calibrated()
-            while not run.done:
-                self._check_stop()
-                if self.cancel.is_set():
-                    run.stop('cancelled')
-                    break
-                generation = len(run.history)
-                X = run.ask()
-                try:
-                    if ga_scorer == 'live':
-                        costs, _ = self._score_live(X, generation)
-                    else:
-                        costs = self._score_model(X, generation)
-                except Cancelled as exc:
-                    self.log(str(exc))
-                    run.stop('cancelled')
-                    break
-                entry = run.tell(costs)
-                # The generation's file is closed before the checkpoint counts it: after a
-                # kill, the bag holds every evaluation the checkpoint has (and resume redoes
-                # the rest).
-                self.bag.split()
-                run.save(s.checkpoint, self._meta())
-                info = self._progress_entry(run, entry)
-                self.log(self._line(info))
-                self.progress(info)
+            self._evolve(run, 'live' if s.mode == 'hil' else 'model')
             result = run.result()
             if not result.history:
                 raise Cancelled('cancelled before the first generation was scored: no result')
@@ -359,12 +339,50 @@ class TuningJob:
                     hybrid = self._hybrid(result)
                 except Cancelled as exc:
                     self.log(f'{exc}; the result is the model\'s')
-            self._check_stop()
+            self.check_stop()
             self.bag.close()
             doc = self._finish(result, hybrid)
         finally:
             self.bag.close()
         return doc
+
+    def _evolve(self, run: ga.GA, scorer: str) -> None:
+        """
+        Run the GA to its end, each generation scored live or on the model (``scorer``).
+
+        After each generation the bag's file is closed before the checkpoint counts it (after
+        a kill, the bag holds every evaluation the checkpoint has, and resume redoes the rest),
+        then the progress is logged and published.  A cancel ends the run after the
+        generation in flight.
+        """
+        s = self.settings
+
+        def evaluate(X: np.ndarray) -> np.ndarray:
+            generation = len(run.history)
+            if scorer == 'live':
+                return self.score_live(X, generation)[0]
+            return self._score_model(X, generation)
+
+        def generation(run: ga.GA, entry: dict) -> None:
+            self.bag.split()
+            run.save(s.checkpoint, self.checkpoint_meta())
+            info = self.progress_entry(run, entry)
+            self.log(self._line(info))
+            self.progress(info)
+            self.check_stop()
+            if self.cancel.is_set():
+                run.stop('cancelled')
+
+        self.check_stop()
+        if self.cancel.is_set():
+            run.stop('cancelled')
+            return
+        try:
+            ga.minimize(_Objective(self.problem.lower, self.problem.upper, evaluate),
+                        self.config, ga=run, callback=generation)
+        except Cancelled as exc:
+            self.log(str(exc))
+            run.stop('cancelled')
 
     def _line(self, e: dict) -> str:
         kp, ki, kd, wd = e['best_gains']
@@ -379,10 +397,10 @@ class TuningJob:
                 f'{e["eta_s"]:.0f} s{live}')
 
     def _hybrid(self, result: ga.GAResult) -> list[dict]:
-        X = top_k(result, self.settings.hybrid_top_k)
+        X = ga.top_k(result, self.settings.hybrid_top_k)
         model_costs = self.problem.evaluate(X)
         self.log(f'hybrid: re-scoring the top {X.shape[0]} of the model on the live loop')
-        _, out = self._score_live(X, -1)
+        _, out = self.score_live(X, -1)
         rows = []
         for i, (ev, rec) in enumerate(out):
             mc, hc = float(model_costs[i]), float(ev.cost)
@@ -403,7 +421,7 @@ class TuningJob:
         cal = Calibration(self)
         cal.run()
         self.problem = cal.problem  # the identified model: model costs and figures
-        self._check_stop()
+        self.check_stop()
         self.bag.close()
         return self._finish(cal.result, cal.rows(), cal)
 
