@@ -3,12 +3,19 @@
 """
 Benchmark of the ga_tuner's calibrated mode on rigs it is not told about.
 
-    python bench/bench_calibrated.py [--json] [--rig FILE ...] [--domain-id ID]
+    python bench/bench_calibrated.py [--json] [--rig FILE ...] [--box paper|open ...]
+                                     [--methods calibrated,hil,hybrid_nominal] [--domain-id ID]
 
-Default rigs ``config/rigs/{paper,sticky,laggy}.yaml``; lockstep, 1 s horizon, ITAE.  Per rig:
+Default rigs ``config/rigs/{paper,sticky,laggy}.yaml`` and the benchmark's own
+``bench/rigs/{light,heavy,noisy}.yaml``; lockstep, 1 s horizon, ITAE.  Every tuner setting not
+named here is the default of ``dcmotor hil --mode calibrated`` (no budget flag).  Two boxes:
+``paper``, the paper's bounds as the defaults give them (calibrated mode widens a bound its
+model's best sits on), and ``open``, the bounds given as ``--bounds`` would give them
+(:data:`OPEN_BOUNDS`, never widened).  Per rig and box:
 
-- the rig's **true optimum**: a long GA (population 50, 100 generations) on the rig's own
-  config (its params file, noise off: the model the rig runs, noiseless);
+- the rig's **true optimum** in the bounds the calibrated job ended with: the best of a long GA
+  (population 50, 150 generations) and of scipy's differential evolution (polished) on the
+  rig's own config (its params file, noise off: the model the rig runs, noiseless);
 - (a) ``calibrated``: the tuner on the live rig, never reading its parameters;
 - (b) ``hil``: the GA on the live rig with (at most) as many live evaluations as (a) used;
 - (c) ``hybrid_nominal``: the GA on the nominal paper model (not the rig's), its top 3
@@ -36,9 +43,10 @@ pid_controller at its defaults: the paper's gains are the safe gains) in the dom
 ``--domain-id`` (default: a free one) and the three jobs run in this process through the
 tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 
-``--json`` prints ``{"rigs": {NAME: {"true_optimum": C, "methods": {"calibrated" | "hil" |
-"hybrid_nominal": {"live_evaluations", "wall_s", "true_cost", "gap", "tripped", "aborted",
-"outside_trips", "rig_trips"}}}}}``.  Times are printed, never asserted.
+``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "bounds": {...}, "identified":
+{...}, "truth": {...}, "methods": {"calibrated" | "hil" | "hybrid_nominal": {"live_evaluations",
+"retries", "failed", "wall_s", "true_cost", "gap", "tripped", "aborted", "outside_trips",
+"rig_trips", "converged"}}}}}}``.  Times are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -73,10 +81,14 @@ from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 from dcmotor_ros.hil.records import STATUSES  # noqa: E402
 from dcmotor_ros.ros.trip_counter import TripCounter  # noqa: E402
 
-RIGS = [os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
+RIGS = ([os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
+        + [os.path.join(HERE, 'rigs', f'{n}.yaml') for n in ('light', 'heavy', 'noisy')])
 HORIZON = 1.0
-#: The GA of the calibrated and hybrid jobs (on a model: cheap).
-MODEL_GA = {'population_size': 20, 'max_generations': 30}
+#: The opened box, given as ``--bounds`` gives it (so never widened).
+OPEN_BOUNDS = {'kp': [0.0, 500.0], 'ki': [0.0, 2000.0], 'kd': [0.0, 50.0], 'wd': [0.1, 1000.0]}
+BOXES = {'paper': {}, 'open': {**{f'bounds.{g}': v for g, v in OPEN_BOUNDS.items()},
+                               'widen_bounds': False}}
+METHODS = ('calibrated', 'hil', 'hybrid_nominal')
 
 
 def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
@@ -85,9 +97,22 @@ def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
     return dataclasses.replace(plant, **quiet)
 
 
-def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams) -> TuningProblem:
+def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
+                 bounds: dict) -> TuningProblem:
     return TuningProblem(Objective.parse('itae'), noiseless(plant), Scenario(horizon=HORIZON),
-                         ctrl, st.TunerSettings().bounds_dict)
+                         ctrl, {g: tuple(v) for g, v in bounds.items()})
+
+
+def true_optimum(problem: TuningProblem) -> tuple[float, np.ndarray]:
+    """Return the best of a long GA and of polished differential evolution on ``problem``."""
+    from scipy.optimize import differential_evolution
+    best = ga.minimize(problem, ga.make_config('default', population=50, max_generations=150),
+                       np.random.default_rng(0))
+    de = differential_evolution(lambda X: problem.evaluate(np.atleast_2d(X.T)),
+                                list(zip(problem.lower, problem.upper)), popsize=15,
+                                maxiter=300, tol=1e-10, seed=0, polish=False, vectorized=True)
+    de_cost = float(problem.evaluate(de.x[None])[0])
+    return (de_cost, de.x) if de_cost < best.cost else (float(best.cost), best.x)
 
 
 def pool_of(session: Session, ns: str, stop: threading.Event):
@@ -116,57 +141,72 @@ def live_count(doc: dict) -> int:
     return int(sum(c[s] for s in STATUSES) + c['retries'])
 
 
-def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str) -> dict:
+def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str,
+              boxes: list[str], methods: list[str]) -> dict:
+    """Run the jobs of one rig, box by box; return ``box -> figures``."""
     name = os.path.splitext(os.path.basename(rig))[0]
     plant, ctrl = load_config([rig])
-    problem = true_problem(plant, ctrl)
-    best = ga.minimize(problem, ga.make_config('default', population=50, max_generations=100),
-                       np.random.default_rng(0))
     ns = f'/bc_{name}'
     stop = threading.Event()
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
     trips = TripCounter(session.node, f'{ns}/motor_sim')
-    methods = {}
-    rig_trips = {}
+    out = {}
     try:
         pool = pool_of(session, ns, stop)
-        docs = {}
-        before = trips.read()
+        for box in boxes:
+            docs, rig_trips = {}, {}
+            before = trips.read()
 
-        def job(method: str, doc: dict) -> None:
-            nonlocal before
-            docs[method] = doc
-            after = trips.read()
-            rig_trips[method] = None if None in (before, after) else after - before
-            before = after
+            def job(method: str, doc: dict) -> None:
+                nonlocal before
+                docs[method] = doc
+                after = trips.read()
+                rig_trips[method] = None if None in (before, after) else after - before
+                before = after
 
-        job('calibrated', run_job(pool, os.path.join(work, name, 'calibrated'), None, ctrl,
-                                  mode='calibrated', **MODEL_GA))
-        n = live_count(docs['calibrated'])
-        population = 4 if n < 16 else 8
-        job('hil', run_job(pool, os.path.join(work, name, 'hil'), None, ctrl, mode='hil',
-                           population_size=population, max_generations=max(1, n // population)))
-        job('hybrid_nominal', run_job(pool, os.path.join(work, name, 'hybrid'),
-                                      cfg.PlantParams(), ctrl, mode='hybrid', **MODEL_GA))
+            where = os.path.join(work, name, box)
+            job('calibrated', run_job(pool, os.path.join(where, 'calibrated'), None, ctrl,
+                                      mode='calibrated', **BOXES[box]))
+            n = live_count(docs['calibrated'])
+            bounds = docs['calibrated']['bounds_used']
+            fixed = {**{f'bounds.{g}': v for g, v in bounds.items()}, 'widen_bounds': False}
+            if 'hil' in methods:
+                population = 4 if n < 16 else 8
+                job('hil', run_job(pool, os.path.join(where, 'hil'), None, ctrl, mode='hil',
+                                   population_size=population,
+                                   max_generations=max(1, n // population), **fixed))
+            if 'hybrid_nominal' in methods:
+                job('hybrid_nominal', run_job(pool, os.path.join(where, 'hybrid'),
+                                              cfg.PlantParams(), ctrl, mode='hybrid', **fixed))
+            problem = true_problem(plant, ctrl, bounds)
+            optimum, x = true_optimum(problem)
+            figures = {}
+            for method, doc in docs.items():
+                gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
+                cost = float(problem.evaluate(gains[None])[0])
+                counts = doc['evaluation_counts']
+                figures[method] = {
+                    'live_evaluations': live_count(doc), 'retries': int(counts['retries']),
+                    'failed': int(counts['failed']), 'wall_s': doc['job_wall_time_s'],
+                    'true_cost': cost, 'gap': cost / optimum - 1.0,
+                    'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
+                    'outside_trips': int(counts.get('outside_trips', 0)),
+                    'rig_trips': rig_trips[method], 'gains': doc['gains'],
+                    'converged': doc.get('converged')}
+            ident = docs['calibrated'].get('identified') or {}
+            out[box] = {'true_optimum': optimum,
+                        'true_optimum_gains': dict(zip(GAIN_NAMES, x.tolist())),
+                        'bounds': bounds, 'bounds_widened': docs['calibrated']['bounds_widened'],
+                        'methods': figures, 'identified': ident,
+                        'truth': {k: getattr(plant, k) for k in ident if hasattr(plant, k)}}
     finally:
         trips.close()
         if pool is not None:
             pool.close()
         system.stop()
-    for method, doc in docs.items():
-        gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
-        cost = float(problem.evaluate(gains[None])[0])
-        counts = doc['evaluation_counts']
-        methods[method] = {'live_evaluations': live_count(doc), 'wall_s': doc['job_wall_time_s'],
-                           'true_cost': cost, 'gap': cost / best.cost - 1.0,
-                           'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
-                           'outside_trips': int(counts.get('outside_trips', 0)),
-                           'rig_trips': rig_trips[method], 'gains': doc['gains']}
-    return {'true_optimum': float(best.cost),
-            'true_optimum_gains': dict(zip(GAIN_NAMES, best.x.tolist())), 'methods': methods,
-            'identified': docs['calibrated'].get('identified')}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -177,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
                    help='a motor_sim params file (repeatable; default: paper, sticky, laggy)')
     p.add_argument('--domain-id', type=int, metavar='ID',
                    help='ROS domain of the rigs and this process (default: a free one)')
+    p.add_argument('--box', action='append', choices=sorted(BOXES),
+                   help='the bounds: paper (the defaults) and/or open (default: both)')
+    p.add_argument('--methods', default=','.join(METHODS),
+                   help=f'comma-separated, calibrated first (default: {",".join(METHODS)})')
     args = p.parse_args(argv)
     env = pr.isolated_env(args.domain_id)
     for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
@@ -192,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
             for rig in args.rig or RIGS:
                 name = os.path.splitext(os.path.basename(rig))[0]
                 try:
-                    figures['rigs'][name] = bench_rig(session, rig, env, logs, work)
+                    figures['rigs'][name] = bench_rig(session, rig, env, logs, work,
+                                                      args.box or list(BOXES),
+                                                      args.methods.split(','))
                 except DcMotorError as exc:  # one rig's failure is a figure, not the end
                     figures['rigs'][name] = {'error': str(exc)}
                 if not args.json:
@@ -202,18 +248,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(figures, indent=1))
         return 0
-    print('| rig | true optimum | method | live evaluations | wall s | true cost | gap % | '
-          'tripped | aborted | trips outside runs | rig trips |')
-    print('|---|---|---|---|---|---|---|---|---|---|---|')
+    print('| rig | box | true optimum | method | live runs | retries | failed | wall s | '
+          'true cost | gap % | tripped | aborted | trips outside runs | rig trips |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         if 'error' in res:
-            print(f'| {name} | | failed: {res["error"]} | | | | | | | | |')
+            print(f'| {name} | | | failed: {res["error"]} | | | | | | | | | | |')
             continue
-        for method, m in res['methods'].items():
-            rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
-            print(f'| {name} | {res["true_optimum"]:.6g} | {method} | {m["live_evaluations"]} | '
-                  f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
-                  f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
+        for box, b in res.items():
+            for method, m in b['methods'].items():
+                rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
+                print(f'| {name} | {box} | {b["true_optimum"]:.6g} | {method} | '
+                      f'{m["live_evaluations"]} | {m["retries"]} | {m["failed"]} | '
+                      f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
+                      f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
+    print()
+    print('| rig | box | bounds used | parameter | identified | truth | error % |')
+    print('|---|---|---|---|---|---|---|')
+    for name, res in figures['rigs'].items():
+        for box, b in ({} if 'error' in res else res).items():
+            used = ', '.join(f'{g} {lo:g}..{hi:g}' for g, (lo, hi) in b['bounds'].items())
+            for k, v in b['identified'].items():
+                truth = b['truth'].get(k)
+                err = ('' if truth in (None, 0) else f'{100 * (v / truth - 1):.3g}')
+                print(f'| {name} | {box} | {used} | {k} | {v:.5g} | {truth} | {err} |')
     return 0
 
 

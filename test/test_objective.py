@@ -12,8 +12,9 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PAPER_GAINS, PlantParams
 from dcmotor_ros.core.objective import (CONSTRAINT_OFFSET, Constraint, NOISE_BAND, Objective,
                                         OSCILLATION_BAND, PENALTY)
-from dcmotor_ros.core.problem import (PAPER_BOUNDS, TuningProblem, bound_flags, make_variants,
-                                      parse_bounds, parse_variation)
+from dcmotor_ros.core.problem import (PAPER_BOUNDS, TuningProblem, bound_flags, gain_limits,
+                                      make_variants, parse_bounds, parse_variation,
+                                      widen_bounds)
 from dcmotor_ros.core.simulate import Scenario, simulate
 
 R, TAU, T_END, DT = 36.652, 0.1, 1.0, 1e-4
@@ -274,3 +275,23 @@ def test_bound_flags_in_plain_words():
     assert bound_flags([5.0, 50.0, 5.0, 20.0], PAPER_BOUNDS) == []
     # With kd = 0 the filter wd does not matter, so it is not flagged.
     assert [f.split()[0] for f in bound_flags([5.0, 50.0, 0.0, 1.0], PAPER_BOUNDS)] == ['kd']
+
+
+def test_widen_bounds_moves_only_the_bounds_the_best_sits_on():
+    b, why = widen_bounds([10.0, 50.0, 10.0, 1.0], PAPER_BOUNDS)
+    assert b == {'kp': (0.0, 40.0), 'ki': (0.0, 100.0), 'kd': (0.0, 40.0), 'wd': (0.25, 50.0)}
+    assert why == ['kp sat on its upper bound 10: widened to 40',
+                   'kd sat on its upper bound 10: widened to 40',
+                   'wd sat on its lower bound 1: widened to 0.25']
+    # Inside the box, or on a lower bound of 0: nothing to widen; wd stays when kd is 0.
+    assert widen_bounds([5.0, 50.0, 5.0, 20.0], PAPER_BOUNDS) == (dict(PAPER_BOUNDS), [])
+    assert widen_bounds([0.0, 0.0, 0.0, 1.0], PAPER_BOUNDS)[1] == []
+
+
+def test_widen_bounds_stops_at_the_controllers_limits():
+    limits = gain_limits()
+    assert limits['kp'] == (0.0, 1e4) and limits['wd'][0] > 0
+    b, why = widen_bounds([1e4, 0.0, 0.0, 1.0], {**PAPER_BOUNDS, 'kp': (0.0, 1e4)})
+    assert b['kp'] == (0.0, 1e4) and why == []
+    b, why = widen_bounds([9000.0, 0.0, 0.0, 1.0], {**PAPER_BOUNDS, 'kp': (0.0, 9000.0)})
+    assert b['kp'] == (0.0, 1e4) and why == ['kp sat on its upper bound 9000: widened to 10000']

@@ -106,7 +106,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar='RAD_S', help='setpoint step [rad/s] (default: 36.652)')
     parser.add_argument('--bounds', action='append', default=[], metavar='GENE=LO:HI',
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
-                        'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20')
+                        'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20; calibrated '
+                        'mode widens the default bounds its model\'s best sits on, never bounds '
+                        'given here')
     parser.add_argument('--top-k', type=number(int, 1), default=d['hybrid_top_k'],
                         metavar='K', help='hybrid, calibrated: individuals of the model verified '
                         'live (per round) (default: 3)')
@@ -245,6 +247,8 @@ def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
         'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
         'calibration_tolerance': args.calibration_tolerance,
         'calibration_rounds': args.calibration_rounds,
+        # Bounds given are kept as given; the calibration widens only its default ones.
+        'widen_bounds': not args.bounds,
         'rigs': rigs, 'storage': args.storage, 'output_dir': os.path.abspath(out),
         'apply_best': args.apply_best, 'resume': os.path.abspath(args.resume) if args.resume
         else '', 'wait_timeout': args.wait_timeout, 'abort_current': args.abort_current,
@@ -413,6 +417,14 @@ def _summary(out: str, wall: float) -> None:
               f'{live["verifications"]} verifications, {live["retries"]} retries); '
               f'model-vs-live gap per round: {gaps}')
         print('identified   ' + ', '.join(f'{k}={v:.5g}' for k, v in doc['identified'].items()))
+        gap = doc.get('gap')
+        print(('converged    ' if doc.get('converged') else 'NOT CONVERGED ') +
+              f'the picked gains are {"n/a" if gap is None else f"{100 * gap:.3g} %"} from their '
+              f'model cost (tolerance {100 * doc["calibration_tolerance"]:g} %)')
+        bounds = doc.get('bounds_used') or {}
+        print('bounds       ' + ', '.join(f'{k} {lo:g}..{hi:g}' for k, (lo, hi) in bounds.items())
+              + (f' (widened: {"; ".join(doc["bounds_widened"])})' if doc.get('bounds_widened')
+                 else ''))
     print(f'results in   {os.path.abspath(out)}/')
     for key in ('report.md', 'response', 'convergence', 'overlay', 'pid_controller.yaml',
                 'pid_controller.load.yaml', 'results.json'):

@@ -26,6 +26,7 @@ from .plant import DiscretePlant
 from .simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
 
 __all__ = ['PAPER_BOUNDS', 'parse_bounds', 'parse_variation', 'make_variants', 'bound_flags',
+           'widen_bounds', 'gain_limits', 'WIDEN_FACTOR',
            'TuningProblem']
 
 PAPER_BOUNDS = {'kp': (0.0, 10.0), 'ki': (0.0, 100.0), 'kd': (0.0, 10.0), 'wd': (1.0, 50.0)}
@@ -177,6 +178,66 @@ def bound_flags(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
                 out.append(f'{name} is at its lower bound {lo:g}: the optimum may lie below '
                            f'it; widen --bounds (e.g. --bounds {name}={lo / 2:g}:{hi:g})')
     return out
+
+
+#: Factor by which :func:`widen_bounds` moves a bound the best point sits on.
+WIDEN_FACTOR = 4.0
+
+
+def gain_limits() -> dict[str, tuple[float, float]]:
+    """Return ``gene -> (lowest, highest)`` the pid_controller accepts (its schema's rules)."""
+    specs = field_specs(ControllerParams)
+    out = {}
+    for name in GAIN_NAMES:
+        spec = specs[name]
+        low = spec['ge'] if spec['ge'] is not None else spec['gt']
+        out[name] = (float(low), float(spec['le']))
+    return out
+
+
+def widen_bounds(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
+                 limits: Mapping[str, tuple[float, float]] | None = None,
+                 factor: float = WIDEN_FACTOR, rel_tol: float = 1e-3
+                 ) -> tuple[dict[str, tuple[float, float]], list[str]]:
+    """
+    Widen the bounds a best point sits on, so that a search can go on beyond them.
+
+    An upper bound that ``x`` sits on (within ``rel_tol`` of the range, as :func:`bound_flags`
+    decides) is multiplied by ``factor``, and so is the lower bound of ``wd`` divided, both
+    within ``limits`` (default: :func:`gain_limits`); a lower bound of 0 stays (no gain is
+    negative), and ``wd`` stays when ``kd`` is 0 (the filter of an absent derivative).
+
+    Returns
+    -------
+    bounds, reasons
+        The new bounds, and one sentence per bound moved (empty: nothing to widen).
+
+    Examples
+    --------
+    >>> b, why = widen_bounds([10.0, 50.0, 0.0, 1.0], PAPER_BOUNDS)
+    >>> b['kp'], b['ki'], why
+    ((0.0, 40.0), (0.0, 100.0), ['kp sat on its upper bound 10: widened to 40'])
+
+    """
+    limits = limits or gain_limits()
+    out = {n: (float(lo), float(hi)) for n, (lo, hi) in bounds.items()}
+    reasons = []
+    kd_off = False
+    for name, value in zip(GAIN_NAMES, x):
+        lo, hi = out[name]
+        tol = rel_tol * (hi - lo)
+        low_limit, high_limit = limits[name]
+        if name == 'kd':
+            kd_off = value <= tol
+        if value >= hi - tol and hi < high_limit:
+            new = min(hi * factor, high_limit)
+            out[name] = (lo, new)
+            reasons.append(f'{name} sat on its upper bound {hi:g}: widened to {new:g}')
+        elif name == 'wd' and not kd_off and value <= lo + tol and lo > low_limit:
+            new = max(lo / factor, low_limit)
+            out[name] = (new, hi)
+            reasons.append(f'{name} sat on its lower bound {lo:g}: widened to {new:g}')
+    return out, reasons
 
 
 class TuningProblem:

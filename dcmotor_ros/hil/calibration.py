@@ -46,7 +46,7 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
-from dcmotor_ros.core.problem import TuningProblem
+from dcmotor_ros.core.problem import TuningProblem, widen_bounds
 from dcmotor_ros.core.simulate import Scenario
 
 from . import settings as st
@@ -55,6 +55,8 @@ from .records import Evaluation, Recording
 __all__ = ['Calibration', 'CalibrationHost', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION',
            'experiments', 'step_test', 'sensor_noise', 'adc_resolution']
 
+#: Times the bounds of one model's GA are widened at most (``widen_bounds``).
+MAX_WIDENINGS = 6
 #: Generation of the identification experiments in the bag and in ``live_evaluations``.
 EXPERIMENT_GENERATION = -1
 #: Generation of the verifications (the ``hybrid`` mode's re-scoring uses -1: its only live
@@ -178,6 +180,8 @@ class Calibration:
         self.problem: TuningProblem | None = None
         self.nominal_result: ga.GAResult | None = None
         self.noise: dict[str, float] = {}
+        #: Per round, the sentences of the bounds widened for the identified model's GA.
+        self.widened: list[list[str]] = []
         self.adc: tuple[int, float] | None = None
 
     # -- live ---------------------------------------------------------------------------------
@@ -208,10 +212,32 @@ class Calibration:
 
     # -- model --------------------------------------------------------------------------------
 
-    def _ga(self, plant: cfg.PlantParams, progress: bool) -> tuple[ga.GAResult, TuningProblem]:
+    def _ga(self, plant: cfg.PlantParams, progress: bool
+            ) -> tuple[ga.GAResult, TuningProblem, list[str]]:
+        """
+        Tune ``plant`` with the GA; widen a bound its best sits on and tune again.
+
+        With ``widen_bounds``, at most :data:`MAX_WIDENINGS` times (a model run costs seconds,
+        not live runs).  Returns the result, the problem of its bounds and the reasons of the
+        bounds moved.
+        """
         job = self.job
-        problem = TuningProblem(job.objective, plant, job.scenario, job.controller,
-                                job.settings.bounds_dict)
+        bounds = job.settings.bounds_dict
+        reasons: list[str] = []
+        for _ in range(MAX_WIDENINGS + 1):
+            problem = TuningProblem(job.objective, plant, job.scenario, job.controller, bounds)
+            result = self._minimize(problem, progress)
+            if not job.settings.widen_bounds:
+                break
+            bounds, why = widen_bounds(result.x, bounds)
+            if not why:
+                break
+            reasons += why
+            job.log('calibrated: ' + '; '.join(why) + '; the model is tuned again')
+        return result, problem, reasons
+
+    def _minimize(self, problem: TuningProblem, progress: bool) -> ga.GAResult:
+        job = self.job
         counted = [problem.evaluations]
 
         def generation(run: ga.GA, entry: dict) -> None:
@@ -223,9 +249,8 @@ class Calibration:
             job.check_stop()
 
         job.check_stop()
-        result = ga.minimize(problem, job.config, np.random.default_rng(job.settings.seed),
-                             callback=generation)
-        return result, problem
+        return ga.minimize(problem, job.config, np.random.default_rng(job.settings.seed),
+                           callback=generation)
 
     def _identify(self, round_: int) -> Identification:
         """
@@ -313,14 +338,15 @@ class Calibration:
             raise IdentificationError(f'calibrated: none of the {len(self.scenarios)} '
                                       'identification experiments gave a complete recording '
                                       '(see their reasons above)')
-        self.nominal_result, _ = self._ga(self.nominal, progress=False)
+        self.nominal_result, _, _ = self._ga(self.nominal, progress=False)
         for round_ in range(s.calibration_rounds + 1):
             job.check_stop()
             self.identification = self._identify(round_)
             model = self._model(self.identification)
             job.use_objective(dataclasses.replace(job.objective,
                                                   noise_std=self.noise.get('velocity', 0.0)))
-            self.result, self.problem = self._ga(model, progress=True)
+            self.result, self.problem, widened = self._ga(model, progress=True)
+            self.widened.append(widened)
             pool = ga.top_k(self.result, len(self.result.population) + 1)
             X = self._fresh(pool, s.hybrid_top_k)
             origins = ['identified'] * X.shape[0]
@@ -366,6 +392,8 @@ class Calibration:
                 'identified': dict(ident.identified),
                 'fit_percent': _fit_summary(ident),
                 'ga_cost': float(self.result.cost), 'ga_evaluations': self.result.evaluations,
+                'bounds': {k: list(v) for k, v in self.problem.bounds.items()},
+                'bounds_widened': list(self.widened[-1]) if self.widened else [],
                 'model_cost': None if best is None else best.model_cost,
                 'live_cost': None if best is None else best.live_cost,
                 'gap': None if best is None else best.gap,
@@ -373,12 +401,16 @@ class Calibration:
 
     # -- the outcome ---------------------------------------------------------------------------
 
+    def picked(self) -> Candidate | None:
+        """Return the verified candidate of the lowest live cost (None: none was valid)."""
+        valid = [c for c in self.candidates if c.live_cost is not None]
+        return min(valid, key=lambda c: c.live_cost) if valid else None
+
     def pick(self) -> tuple[np.ndarray, float | None, Recording | None]:
         """Return the best live-scored gains, their live cost and recording (the GA's if none)."""
-        valid = [c for c in self.candidates if c.live_cost is not None]
-        if not valid:
+        best = self.picked()
+        if best is None:
             return np.asarray(self.result.x, float), None, None
-        best = min(valid, key=lambda c: c.live_cost)
         return np.asarray(best.gains, float), best.live_cost, best.recording
 
     def rows(self) -> list[dict]:
@@ -393,7 +425,14 @@ class Calibration:
         nominal_gains = self.nominal_result.x
         nominal_live = [c for c in self.candidates if c.origin == 'nominal']
         est = ident.estimates
+        picked = self.picked()
+        gap = None if picked is None else picked.gap
         return {
+            'converged': gap is not None and abs(gap) <= self.job.settings.calibration_tolerance,
+            'gap': gap,
+            'calibration_tolerance': self.job.settings.calibration_tolerance,
+            'bounds_used': {k: list(v) for k, v in self.problem.bounds.items()},
+            'bounds_widened': [why for round_ in self.widened for why in round_],
             'live_evaluations': {
                 'total': attempts, 'evaluations': len(runs),
                 'experiments': sum(r['purpose'] == 'experiment' for r in runs),

@@ -104,6 +104,12 @@ PARAMETERS: dict[str, Param] = {
     'calibration_rounds': Param(3, '', 'Calibrated mode: re-identifications (with the '
                                 'verification recordings added) after the first round, at most',
                                 _INT(0)),
+    'widen_bounds': Param(True, '', 'Calibrated mode: when the best gains of the GA on the '
+                          'identified model sit on an upper bound of kp, ki or kd or on the '
+                          'lower bound of wd, widen that bound 4 x (within the controller\'s '
+                          'own limits) and tune the model again, up to 6 times (a model run '
+                          'costs seconds, not live runs); false: the bounds as given',
+                          'true or false'),
     'calibration_steps': Param([1.0, -1.0, 0.25, -0.25, 0.05], '', 'Calibrated mode: the '
                                'identification experiments, setpoint steps as fractions of '
                                'setpoint (one recording each, with the safe gains, over horizon)',
@@ -174,6 +180,7 @@ class TunerSettings:
     hybrid_top_k: int = PARAMETERS['hybrid_top_k'][0]
     calibration_tolerance: float = PARAMETERS['calibration_tolerance'][0]
     calibration_rounds: int = PARAMETERS['calibration_rounds'][0]
+    widen_bounds: bool = PARAMETERS['widen_bounds'][0]
     calibration_steps: tuple = tuple(PARAMETERS['calibration_steps'][0])
     controller: str = PARAMETERS['controller'][0]
     simulator: str = PARAMETERS['simulator'][0]

@@ -198,6 +198,18 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
             L.append(f'| {r["round"]} | {c["origin"]} | {_gains(c["gains"])} | '
                      f'{_f(c["model_cost"], 6)} | {_f(c["hil_cost"], 6)} | '
                      f'{_f(None if rel is None else 100 * rel, 3)} | {c["status"]} |')
+    gap = doc.get('gap')
+    L += ['', ('**Converged**' if doc.get('converged') else '**Not converged**') +
+          f': the picked gains\' live cost is {_f(None if gap is None else 100 * gap, 3)} % '
+          f'from their cost on the identified model (tolerance '
+          f'{_f(100 * doc.get("calibration_tolerance", 0.0), 3)} %).']
+    bounds = doc.get('bounds_used')
+    if bounds:
+        L += ['', 'Search bounds of the last GA on the identified model: ' + ', '.join(
+            f'{k} {_f(lo)} .. {_f(hi)}' for k, (lo, hi) in bounds.items()) + '.']
+        widened = doc.get('bounds_widened') or []
+        L += ([f'Widened because the model\'s best sat on them: {"; ".join(widened)}.']
+              if widened else ['No bound was widened.'])
     nm = doc['nominal_model']
     L += ['', 'What the untold (nominal) model would have given: its GA best '
           f'({_gains(nm["gains"])}) costs {_f(nm["nominal_model_cost"], 6)} on the nominal model, '
