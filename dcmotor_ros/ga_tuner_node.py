@@ -40,9 +40,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
-from dcmotor_ros.core.errors import CheckpointError, ConfigError
+from dcmotor_ros.core.errors import CheckpointError, ConfigError, IdentificationError
 from dcmotor_ros.hil import settings as st
-from dcmotor_ros.hil.errors import Cancelled, Interrupted, NotAController, RigMissing
+from dcmotor_ros.hil.errors import (Cancelled, Interrupted, NotAController, NoValidEvaluation,
+                                    RigMissing)
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
@@ -183,7 +184,8 @@ class GaTuner(ScreenedParameters, Node):
                        f'complete generation; continue with resume:={s.checkpoint}')
             self.get_logger().warning(message)
             code, level = 130, diagnostics.WARN
-        except (RigMissing, NotAController) as exc:
+        except (RigMissing, NotAController, NoValidEvaluation, IdentificationError) as exc:
+            # The work failed (exit code 1); a bad setting is refused below (exit code 2).
             self.get_logger().error(str(exc))
             code, message = 1, str(exc)
         except (ConfigError, CheckpointError, ValueError) as exc:

@@ -218,6 +218,32 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
                if e.status == 'aborted')
 
 
+def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp_path):
+    # Every step aborts (the supervisor's limit far below any step's velocity): no gain set
+    # passed the rig, so the run is a failure of the work, whatever the GA's best penalty.
+    out = tmp_path / 'out'
+    params = tmp_path / 'abort_all.yaml'
+    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
+        'seed': 1, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
+        'abort_velocity': 1.0}}}))
+    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                        '--params-file', str(params)], ros_env)
+    try:
+        assert proc.wait_exit(timeout=150) == 1, proc.output()
+        text = proc.output()
+    finally:
+        proc.close()
+    doc = json.loads((out / 'results.json').read_text())
+    n = doc['evaluations']
+    assert n >= 4 and f'no valid live evaluation: {n} aborted, 0 tripped' in text, text
+    assert doc['status'] == 'failed' and doc['failure'].startswith('no valid live evaluation')
+    assert doc['evaluation_counts']['valid'] == 0 and doc['evaluation_counts']['aborted'] == n
+    assert not (out / 'pid_controller.yaml').exists()
+    assert not (out / 'pid_controller.load.yaml').exists()
+    assert '**The run failed**' in (out / 'report.md').read_text()
+
+
 def test_safety_settings_are_checked():
     from dcmotor_ros.core.errors import ConfigError
     from dcmotor_ros.hil import settings as st

@@ -29,7 +29,8 @@ pytestmark = pytest.mark.ros
 
 STATUS = 'ga_tuner: tuning'
 IDLE = {'mode': 'model', 'autostart': False, 'model_population_size': 4,
-        'model_generations': 2, 'horizon': 0.3, 'seed': 1}
+        'model_generations': 2, 'population_size': 4, 'max_generations': 2, 'horizon': 0.3,
+        'seed': 1}
 
 
 class Tuner:

@@ -5,7 +5,7 @@
 from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
 __all__ = ['Interrupted', 'Cancelled', 'RigFault', 'RigMissing', 'NotAController',
-           'NotASimulator', 'Diverged']
+           'NotASimulator', 'Diverged', 'NoValidEvaluation']
 
 
 class Cancelled(DcMotorError, RuntimeError):
@@ -34,6 +34,15 @@ class NotASimulator(NotAController):
 
     A :class:`NotAController` too, so that whatever refuses a rig whose controller is not a
     pid_controller refuses this one the same way.
+    """
+
+
+class NoValidEvaluation(DcMotorError, RuntimeError):
+    """
+    A run ended without one valid live evaluation: no gain set passed on the rig.
+
+    Its results document and report are written (status ``failed``, with the reason), its tuned
+    parameter files are not.
     """
 
 

@@ -52,7 +52,7 @@ from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_
 
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
-from .errors import Cancelled, Interrupted
+from .errors import Cancelled, Interrupted, NoValidEvaluation
 from .records import STATUSES, Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'resumed_settings']
@@ -193,6 +193,12 @@ class TuningJob:
         self.bag: BagWriter | None = None
         self._virtual_ns = int(self.meta.get('virtual_ns', 0))
         self._t0 = time.monotonic()
+        limit = self.controller.current_limit
+        if live is not None and 0.0 < settings.abort_current < limit:
+            self.log(f'warning: abort_current {settings.abort_current:g} A is below the '
+                     f"controller's current_limit {limit:g} A: a step that uses the current the "
+                     'controller allows will abort (raise abort_current or lower current_limit '
+                     'on the rig)')
 
     # -- set-up -------------------------------------------------------------------------------
 
@@ -384,6 +390,31 @@ class TuningJob:
             self.log(str(exc))
             run.stop('cancelled')
 
+    def _failure(self, source: str) -> str:
+        """
+        Say why a run that had live rigs has no gains to offer ('' when it has).
+
+        The picked gains must have passed a live evaluation: a run whose every live
+        evaluation was aborted, tripped, rejected or failed has none.
+        """
+        if self.settings.mode == 'model' or source == 'hil':
+            return ''
+        c = self.counts
+        return (f'no valid live evaluation: {c["aborted"]} aborted, {c["tripped"]} tripped, '
+                f'{c["rejected"]} rejected, {c["failed"]} failed of the live runs; '
+                + self._abort_advice())
+
+    def _abort_advice(self) -> str:
+        """Say what to change when the safety supervisor stopped the runs."""
+        s = self.settings
+        limit = self.controller.current_limit
+        if 0.0 < s.abort_current < limit:
+            return (f'abort_current {s.abort_current:g} A is below the controller\'s '
+                    f'current_limit {limit:g} A, so a step that uses the current the controller '
+                    'allows aborts: raise abort_current or lower current_limit on the rig')
+        return ('check the abort limits (abort_current, abort_velocity), the safe gains and '
+                'the bounds')
+
     def _line(self, e: dict) -> str:
         kp, ki, kd, wd = e['best_gains']
         c = e['counts']
@@ -445,6 +476,7 @@ class TuningJob:
             gains, cost, source, rec = result.x, result.cost, 'model', None
         if self.live is not None:
             self._take_outside_trips()  # those after the last run
+        failure = self._failure(source)
         model_resp = self.problem.simulate(gains[None, :])
         model_cost = float(self.objective.score_response(model_resp)[0])
         model_metrics = metrics_of(model_resp)
@@ -467,11 +499,12 @@ class TuningJob:
             'hybrid': [{k: v for k, v in r.items() if not k.startswith('_')} for r in hybrid]
             if cal is None else [],
             'job_wall_time_s': wall, 'applied': None,
+            'status': 'failed' if failure else 'done', 'failure': failure,
         })
         if cal is not None:
             record['ga_best']['scored_on'] = 'identified model'
             record.update(cal.document())
-        if s.apply_best and self.live is not None:
+        if s.apply_best and self.live is not None and not failure:
             problems = self.live.apply(gains)
             record['applied'] = not problems
             record['apply_problems'] = problems
@@ -482,6 +515,12 @@ class TuningJob:
             [[r['gains'][n] for n in GAIN_NAMES] for r in hybrid])) if hybrid else None
         record['files'] = hil_report.write_outputs(s.output_dir, record, model_resp, rec, hybrid,
                                                    bag_topics(self.bags[-1]), hybrid_model)
+        record['files']['results.json'] = os.path.join(s.output_dir, 'results.json')
+        record['files']['checkpoint'] = s.checkpoint
+        if failure:  # no gains to offer: results.json and the report say why
+            write_json(record['files']['results.json'], record)
+            raise NoValidEvaluation(f'{failure}; no pid_controller.yaml written (results.json '
+                                    f'and report.md in {s.output_dir} say what happened)')
         tuned = cfg.replace(self.controller, **dict(zip(GAIN_NAMES, (float(v) for v in gains))))
         header = [f'pid_controller parameters tuned by the ga_tuner (mode {s.mode}, objective '
                   f'{self.objective}, profile {s.profile}, seed {s.seed}):',
@@ -493,8 +532,6 @@ class TuningJob:
             os.path.join(s.output_dir, 'pid_controller.yaml'), tuned, header)
         record['files'][LOAD_SAFE] = write_params_file(
             os.path.join(s.output_dir, LOAD_SAFE), tuned, header[:2], load_safe=True)
-        record['files']['results.json'] = os.path.join(s.output_dir, 'results.json')
-        record['files']['checkpoint'] = s.checkpoint
         write_json(record['files']['results.json'], record)
         kp, ki, kd, wd = gains
         self.log(f'best kp={kp:.6g} ki={ki:.6g} kd={kd:.6g} wd={wd:.6g} cost {cost:.6g} '

@@ -69,15 +69,21 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
                           'the live ROS loop'.format(s['hybrid_top_k'])}[mode]
     c = doc['evaluation_counts']
     rigs = ', '.join(f'`{r}`' for r in doc['rigs']) or 'none'
-    L = ['# ga_tuner report', '',
-         f'Mode **{mode}**: GA on {live}. Objective `{doc["objective"]}` on the '
-         f'tacho-measured velocity, step to {s["setpoint"]:.5g} rad/s over {s["horizon"]:g} s. '
-         f'Profile `{s["profile"]}`, seed {s["seed"]}, population {s["population_size"]}, at '
-         f'most {s["max_generations"]} generations. Rigs: {rigs}.', '',
-         '## Best gains', '',
-         '| | kp | ki | kd | wd | cost |', '|---|---|---|---|---|---|',
-         f'| picked ({"live loop" if doc["cost_source"] == "hil" else "model"} score) | '
-         f'{_gains(doc["gains"])} | {_f(doc["cost"], 6)} |']
+    L = ['# ga_tuner report', '']
+    if doc.get('status') == 'failed':
+        L += [f'**The run failed**: {doc.get("failure")}. No tuned parameter file was written; '
+              'the gains below are the best the GA saw, not gains to use.', '']
+    budget = (f'population {s["population_size"]}, at most {s["max_generations"]} '
+              'generations' if mode == 'hil' else
+              f'population {s.get("model_population_size", s["population_size"])}, at '
+              f'most {s.get("model_generations", s["max_generations"])} generations')
+    L += [f'Mode **{mode}**: GA on {live}. Objective `{doc["objective"]}` on the '
+          f'tacho-measured velocity, step to {s["setpoint"]:.5g} rad/s over {s["horizon"]:g} s. '
+          f'Profile `{s["profile"]}`, seed {s["seed"]}, {budget}. Rigs: {rigs}.', '',
+          '## Best gains', '',
+          '| | kp | ki | kd | wd | cost |', '|---|---|---|---|---|---|',
+          f'| picked ({"live loop" if doc["cost_source"] == "hil" else "model"} score) | '
+          f'{_gains(doc["gains"])} | {_f(doc["cost"], 6)} |']
     gb = doc['ga_best']
     L.append(f'| best of the GA (scored on the {gb["scored_on"]}) | {_gains(gb["gains"])} | '
              f'{_f(gb["cost"], 6)} |')
