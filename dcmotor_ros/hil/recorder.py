@@ -288,6 +288,10 @@ class Recorder:
         """Whether a joint state arrived within the last ``within`` seconds."""
         return time.monotonic() - self._last_js < within
 
+    def arrived_since(self, t: float) -> bool:
+        """Whether a joint state arrived after the monotonic time ``t``."""
+        return self._last_js > t
+
     def count(self, topic: str) -> int:
         """Return the messages of ``topic`` kept since :meth:`arm`."""
         return len(self._streams[topic])

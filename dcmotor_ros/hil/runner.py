@@ -306,15 +306,18 @@ class RigRunner:
 
         """
         stop = stop or self.stop
+        t0 = time.monotonic()
+        # After a death, the ticks of the processes that died (and the graph's memory of them)
+        # prove nothing: the rig is back when it ticks again after now.
+        fresh = t0 if self._fault is not None else None
         # A death seen before now is the past of the processes waited for: those that answer.
         self._clear_faults()
-        t0 = time.monotonic()
         said = -math.inf
         while True:
             missing = self.missing()
             if not missing:
                 try:
-                    self._check_rig(stop)
+                    self._check_rig(stop, fresh)
                     break
                 except RigFault as exc:  # a node seen but gone (killed, not yet forgotten)
                     missing = [str(exc)]
@@ -332,8 +335,13 @@ class RigRunner:
         # A death during the wait stays known: the next evaluation fails at once, naming it.
         self.healthy = self._fault is None
 
-    def _check_rig(self, stop: threading.Event) -> None:
-        """Verify the controller, read the rig's parameters, make sure the loop ticks."""
+    def _check_rig(self, stop: threading.Event, fresh: float | None = None) -> None:
+        """
+        Verify the controller, read the rig's parameters, make sure the loop ticks.
+
+        ``fresh``: a monotonic time after which a tick must have come (after a death);
+        default: a tick within the last 2 s.
+        """
         self.verify()
         plant, ctrl = self.read_config()
         try:
@@ -358,12 +366,17 @@ class RigRunner:
         if self._current_gains == (0.0, 0.0):
             raise RigFault(f'{self.controller} with its current loop off (current_kp = '
                            'current_ki = 0; restart it or set them)')
-        if not self.recorder.alive(2.0):
+
+        def ticking(within: float) -> bool:
+            return (self.recorder.alive(within) if fresh is None
+                    else self.recorder.arrived_since(fresh))
+
+        if not ticking(2.0):
             # A controller that never had a setpoint holds the loop (lockstep waits for it):
             # 0 rad/s starts it at rest.
             self._publish_setpoint(0.0)
             t1 = time.monotonic()
-            while not self.recorder.alive(1.0):
+            while not ticking(1.0):
                 if time.monotonic() - t1 > 5.0:
                     raise RigFault(f'{self.simulator} publishing ticks')
                 if stop.wait(0.05):
