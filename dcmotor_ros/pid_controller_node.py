@@ -56,7 +56,8 @@ from dcmotor_ros.ros.runtime import run
 
 __all__ = ['PidController', 'main']
 
-_STATE_NAMES = ('velocity_integral', 'derivative_filter', 'current_integral')
+_STATE_NAMES = ('velocity_integral', 'derivative_filter', 'current_integral',
+                'current_reference')
 
 
 class PidController(ScreenedParameters, Node):

@@ -77,7 +77,7 @@ def reference_closed_loop(p: PlantParams, c: ControllerParams, gains) -> tuple:
     d_in = e if c.derivative_on == 'error' else -c.tacho_gain * w_m
     v = kp * e + integ + kd * wd * (d_in - filt)
     e_i = v - c.current_sensor_gain * i_m
-    u = c.current_kp * e_i + integ_c
+    u = c.current_kp * e_i + integ_c + c.back_emf_gain * w_m
     alpha = 1.0 - math.exp(-wd * dt)
     nxt = np.zeros((n, n + 2))
     nxt[:5, :5] = plant.A
@@ -105,8 +105,8 @@ def assert_close(actual, expected, rtol):
 
 
 def assert_no_clip(y, p, c):
-    """Assert that neither the PID, nor the current PI, nor the converter input clipped."""
-    assert np.max(np.abs(y[4])) < 0.9 * c.current_sensor_gain * c.current_limit
+    """Assert that neither the PID, its slew limit, the current PI nor the input clipped."""
+    assert np.max(np.abs(y[4])) < c.current_sensor_gain * c.current_slew_band * c.current_limit
     assert np.max(np.abs(y[5])) < 0.9 * min(c.voltage_limit, p.input_limit)
 
 
@@ -176,14 +176,18 @@ def documented_tick(s, c: ControllerParams, gains, r, w_m, i_m):
     """One tick of the controller docstring's equations, in plain Python; returns u, new s."""
     kp, ki, kd, wd = gains
     dt = c.dt
-    integ, filt, integ_c = s
+    integ, filt, integ_c, q = s
     e = c.tacho_gain * (r - w_m)
     d_in = e if c.derivative_on == 'error' else -c.tacho_gain * w_m
     v = kp * e + integ + kd * wd * (d_in - filt)
     lim_v = c.current_sensor_gain * c.current_limit
     v_s = min(max(v, -lim_v), lim_v)
+    if c.current_slew_rate > 0.0:
+        band = c.current_sensor_gain * c.current_slew_band * c.current_limit
+        slew = c.current_sensor_gain * c.current_slew_rate * dt
+        v_s = min(max(v_s, min(q, -band) - slew), max(q, band) + slew)
     e_i = v_s - c.current_sensor_gain * i_m
-    cc = c.current_kp * e_i + integ_c
+    cc = c.current_kp * e_i + integ_c + c.back_emf_gain * w_m
     u = min(max(cc, -c.voltage_limit), c.voltage_limit)
 
     def aw(integral, inc, unsat, sat, err, tt):
@@ -196,7 +200,7 @@ def documented_tick(s, c: ControllerParams, gains, r, w_m, i_m):
     filt_new = filt + (1.0 - math.exp(-wd * dt)) * (d_in - filt)
     integ_new = aw(integ, ki * dt * e, v, v_s, e, c.tracking_time)
     integ_c_new = aw(integ_c, c.current_ki * dt * e_i, cc, u, e_i, c.current_tracking_time)
-    return u, (integ_new, filt_new, integ_c_new), (v, v_s, e, cc, e_i)
+    return u, (integ_new, filt_new, integ_c_new, v_s), (v, v_s, e, cc, e_i)
 
 
 # Gains and a current PI under which both loops spend 15-85 % of input_sequence saturated.
@@ -222,10 +226,10 @@ def test_controller_tick_follows_documented_equations(input_sequence, antiwindup
     gains = SEQUENCE_GAINS
     P = pack(c, [gains])
     S = np.zeros((1, N_CTRL_STATES))
-    s = (0.0, 0.0, 0.0)
+    s = (0.0,) * N_CTRL_STATES
     saturated = [0, 0]
     n = input_sequence[0].size
-    got, expected = np.empty((n, 4)), np.empty((n, 4))
+    got, expected = np.empty((n, 1 + N_CTRL_STATES)), np.empty((n, 1 + N_CTRL_STATES))
     for k, (r, w_m, i_m) in enumerate(zip(*input_sequence)):
         got[k, 0] = controller_step(S, P, [r], [w_m], [i_m])[0]
         got[k, 1:] = S[0]
@@ -247,24 +251,23 @@ def test_conditional_never_integrates_further_into_saturation(input_sequence):
     counts = {'frozen': 0, 'unwinding': 0, 'linear': 0}
     for r, w_m, i_m in zip(*input_sequence):
         before = S[0].copy()
-        _, _, (v, v_s, e, cc, e_i) = documented_tick(tuple(before), c, gains, r, w_m, i_m)
+        u, _, (v, v_s, e, cc, e_i) = documented_tick(tuple(before), c, gains, r, w_m, i_m)
         controller_step(S, P, [r], [w_m], [i_m])
-        lim_v = c.current_sensor_gain * c.current_limit
-        for value, limit, err, idx, inc in ((v, lim_v, e, 0, gains[1] * c.dt * e),
-                                            (cc, c.voltage_limit, e_i, 2,
-                                             c.current_ki * c.dt * e_i)):
-            if abs(value) > limit and err * value > 0.0:
+        # The reference is limited by its clamp and by its slew limit alike.
+        for value, sat, err, idx, inc in ((v, v_s, e, 0, gains[1] * c.dt * e),
+                                          (cc, u, e_i, 2, c.current_ki * c.dt * e_i)):
+            if value != sat and err * value > 0.0:
                 counts['frozen'] += 1
                 assert S[0, idx] == before[idx]
             else:
-                counts['unwinding' if abs(value) > limit else 'linear'] += 1
+                counts['unwinding' if value != sat else 'linear'] += 1
                 assert S[0, idx] == pytest.approx(before[idx] + inc, rel=1e-12, abs=1e-15)
     assert counts['frozen'] > 100 and counts['linear'] > 100 and counts['unwinding'] > 10, \
         counts
 
 
 def held_ticks(c: ControllerParams, gains, ticks, r, w_m=0.0, i_m=0.0):
-    """Run ``ticks`` controller ticks on held measurements; return the final state (3,)."""
+    """Run ``ticks`` controller ticks on held measurements; return the final state (4,)."""
     P = pack(c, [gains])
     S = np.zeros((1, N_CTRL_STATES))
     for _ in range(ticks):
@@ -274,9 +277,10 @@ def held_ticks(c: ControllerParams, gains, ticks, r, w_m=0.0, i_m=0.0):
 
 def test_antiwindup_on_a_held_saturating_error():
     # Error held at e = Kt * 100 rad/s, output saturated: 'none' ramps, 'conditional' holds,
-    # 'back_calculation' settles where ki * e + (v_s - v) / T_t = 0.
+    # 'back_calculation' settles where ki * e + (v_s - v) / T_t = 0.  No slew limit: the
+    # current PI sees the clamped reference from the first tick.
     gains = (2.0, 10.0, 0.5, 5.0)
-    base = ControllerParams()
+    base = ControllerParams(current_slew_rate=0.0)
     e = base.tacho_gain * 100.0
     lim_v = base.current_sensor_gain * base.current_limit
     lim_u = base.voltage_limit

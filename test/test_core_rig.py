@@ -420,12 +420,17 @@ def test_shipped_rig_loads_and_simulates(rig):
 
 
 def test_trip_rig_trips_aggressive_gains_only():
+    # Aggressive gains overshoot past the trip's 550 A once the controller's current-limit
+    # law is off (no back-emf compensation, no slew limit); with it on, they stay within the
+    # 523 A limit and do not trip either.
     plant, ctrl = load_config([str(RIGS / 'trip.yaml')])
+    bare = replace(ctrl, back_emf_gain=0.0, current_slew_rate=0.0)
     aggressive = (10.0, 100.0, 10.0, 50.0)
-    for gains, trips in ((ctrl.gains, False), (aggressive, True)):
-        got = simulate(plant, ctrl, [gains])
-        ideal = simulate(P0, ctrl, [gains])
-        assert np.any(got.velocity_true != ideal.velocity_true) == trips, gains
+    for c, gains, trips in ((ctrl, ctrl.gains, False), (bare, ctrl.gains, False),
+                            (bare, aggressive, True), (ctrl, aggressive, False)):
+        got = simulate(plant, c, [gains])
+        ideal = simulate(P0, c, [gains])
+        assert np.any(got.velocity_true != ideal.velocity_true) == trips, (c, gains)
 
 
 def test_setup_installs_the_rigs():

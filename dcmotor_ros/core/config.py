@@ -307,6 +307,15 @@ def _current_pi_defaults(bandwidth: float = 200.0) -> tuple[float, float]:
 _CKP, _CKI = _current_pi_defaults()
 
 
+def _back_emf_default() -> float:
+    """Command volts that cancel the back-emf of 1 rad/s: K / Kc (docs/controller.md)."""
+    p = PlantParams()
+    return p.motor_constant / p.converter_gain
+
+
+_KE = _back_emf_default()
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
     """
@@ -338,6 +347,14 @@ class ControllerParams:
                               ge=1e-3, le=1e5)
     voltage_limit: float = _p(5.0, 'Limit of the voltage command (current PI output), +-',
                               'V', ge=1e-3, le=1e3)
+    back_emf_gain: float = _p(_KE, 'Back-emf compensation: command volts added per rad/s of '
+                              'measured velocity (K / Kc of the drive: 1.23 / 48); 0 = off',
+                              'V/(rad/s)', ge=0.0, le=1e3)
+    current_slew_rate: float = _p(20000.0, 'Slew limit of the current reference beyond '
+                                  'current_slew_band (no limit within it); 0 = off', 'A/s',
+                                  ge=0.0, le=1e9)
+    current_slew_band: float = _p(0.3, 'Fraction of current_limit within which the current '
+                                  'reference is not slew limited', ge=0.0, le=1.0)
     antiwindup: str = _p('conditional', 'Anti-windup of both integrators',
                          choices=ANTIWINDUP_MODES)
     tracking_time: float = _p(0.1, 'Back-calculation tracking time constant of the velocity '

@@ -11,17 +11,21 @@ k + 1.  The equations, in the order the code runs them (see docs/controller.md):
     d_in  = e            (derivative_on = error)
           = -Kt * w_m    (derivative_on = measurement)
     v     = kp * e + I + kd * wd * (d_in - f)  current reference, sensor volts, unsaturated
-    v_s   = clip(v, +-Ks * current_limit)
+    v_c   = clip(v, +-Ks * current_limit)
+    v_s   = clip(v_c, min(q, -B) - S, max(q, B) + S)   slew limit beyond the band B
     e_i   = v_s - Ks * i_m
-    c     = current_kp * e_i + I_c
+    c     = current_kp * e_i + I_c + Ke * w_m  back-emf compensation
     u     = clip(c, +-voltage_limit)          the command of tick k
     f    += (1 - exp(-wd * dt)) * (d_in - f)  derivative filter, exact for a held input
+    q     = v_s                               the current reference of the tick
     I    += ki * dt * e   + aw(v, v_s, e)      forward Euler, integral *term* stored
     I_c  += current_ki * dt * e_i + aw(c, u, e_i)
 
-with the anti-windup ``aw``: back-calculation ``dt / T_t * (v_s - v)``, conditional integration
-(the ``ki * dt * e`` increment is skipped while the output is saturated and ``e`` drives it
-further into saturation), or none.  The continuous-time equivalent is the Simulink parallel form
+with ``B = Ks * current_slew_band * current_limit``, ``S = Ks * current_slew_rate * dt`` (no
+slew limit when the rate is 0), ``Ke = back_emf_gain`` and the anti-windup ``aw``:
+back-calculation ``dt / T_t * (sat - unsat)``, conditional integration (the ``ki * dt * e``
+increment is skipped while the output is limited and ``e`` drives it further), or none.  The
+continuous-time equivalent of the velocity PID is the Simulink parallel form
 ``C(s) = kp + ki / s + kd * wd * s / (s + wd)``.
 
 The same compiled function runs inside the batch simulator and, with N = 1, in the
@@ -38,12 +42,13 @@ from .config import ANTIWINDUP_MODES, DERIVATIVE_MODES, ControllerParams
 __all__ = ['N_CTRL_STATES', 'pack', 'controller_step', 'GAIN_NAMES']
 
 GAIN_NAMES = ('kp', 'ki', 'kd', 'wd')
-N_CTRL_STATES = 3  # I (velocity integral term), f (derivative filter), I_c (current integral)
+#: I (velocity integral term), f (derivative filter), I_c (current integral), q (current reference)
+N_CTRL_STATES = 4
 
 # Columns of the packed parameter rows, one row per controller of a batch.
 (_KP, _KIDT, _KDWD, _ALPHA, _CKP, _CKIDT, _LIM_V, _LIM_U, _BT, _BTC, _KT, _KS, _AW,
- _DON) = range(14)
-N_PACKED = 14
+ _DON, _KE, _SLEW, _BAND) = range(17)
+N_PACKED = 17
 
 
 def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarray:
@@ -59,7 +64,7 @@ def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarra
 
     Returns
     -------
-    ndarray, shape (N, 14), C-contiguous
+    ndarray, shape (N, 17), C-contiguous
 
     """
     if gains is None:
@@ -83,6 +88,9 @@ def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarra
     rows[:, _KS] = params.current_sensor_gain
     rows[:, _AW] = ANTIWINDUP_MODES.index(params.antiwindup)
     rows[:, _DON] = DERIVATIVE_MODES.index(params.derivative_on)
+    rows[:, _KE] = params.back_emf_gain
+    rows[:, _SLEW] = params.current_sensor_gain * params.current_slew_rate * dt
+    rows[:, _BAND] = params.current_sensor_gain * params.current_slew_band * params.current_limit
     return rows
 
 
@@ -99,15 +107,18 @@ def _integrate(integral: float, increment: float, unsat: float, sat: float, err:
 
 @numba.njit(cache=True, inline='always')
 def _control(s: np.ndarray, p: np.ndarray, r: float, w_m: float, i_m: float) -> float:
-    """One controller tick in place on state ``s`` (3,) with packed row ``p``; returns u, V."""
+    """One controller tick in place on state ``s`` (4,) with packed row ``p``; returns u, V."""
     e = p[_KT] * (r - w_m)
     d_in = e if p[_DON] == 0.0 else -p[_KT] * w_m
     v = p[_KP] * e + s[0] + p[_KDWD] * (d_in - s[1])
     v_s = min(max(v, -p[_LIM_V]), p[_LIM_V])
+    if p[_SLEW] > 0.0:
+        v_s = min(max(v_s, min(s[3], -p[_BAND]) - p[_SLEW]), max(s[3], p[_BAND]) + p[_SLEW])
     e_i = v_s - p[_KS] * i_m
-    c = p[_CKP] * e_i + s[2]
+    c = p[_CKP] * e_i + s[2] + p[_KE] * w_m
     u = min(max(c, -p[_LIM_U]), p[_LIM_U])
     s[1] += p[_ALPHA] * (d_in - s[1])
+    s[3] = v_s
     s[0] = _integrate(s[0], p[_KIDT] * e, v, v_s, e, p[_BT], p[_AW])
     s[2] = _integrate(s[2], p[_CKIDT] * e_i, c, u, e_i, p[_BTC], p[_AW])
     return u
@@ -127,9 +138,9 @@ def controller_step(S: np.ndarray, P: np.ndarray, r: np.ndarray, w_m: np.ndarray
 
     Parameters
     ----------
-    S : ndarray, shape (N, 3), C-contiguous float64
-        Controller states ``[I, f, I_c]``; zeros is the reset state.
-    P : ndarray, shape (N, 14)
+    S : ndarray, shape (N, 4), C-contiguous float64
+        Controller states ``[I, f, I_c, q]``; zeros is the reset state.
+    P : ndarray, shape (N, 17)
         Packed parameters from :func:`pack`.
     r, w_m, i_m : array_like, shape (N,)
         Setpoint (rad/s), measured velocity (rad/s), measured current (A) of this tick.
@@ -144,8 +155,8 @@ def controller_step(S: np.ndarray, P: np.ndarray, r: np.ndarray, w_m: np.ndarray
     >>> p = ControllerParams()
     >>> S = np.zeros((1, N_CTRL_STATES))
     >>> u = controller_step(S, pack(p), [36.652], [0.0], [0.0])
-    >>> float(u[0])
-    5.0
+    >>> round(float(u[0]), 4)
+    0.5381
 
     """
     n = S.shape[0]

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from .config import ControllerParams, PlantParams
-from .controller import N_CTRL_STATES, _control, pack
+from .controller import N_CTRL_STATES, N_PACKED, _control, pack
 from .plant import DiscretePlant, SensorNoise, _measure, _step
 
 __all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SETPOINT',
@@ -118,6 +118,9 @@ class Response:
         kp, ki, kd, wd of each row (NaN in open loop).
     individual, variant : ndarray of int, shape (R,)
         Gain vector and plant variant of each row.
+    current_peak : ndarray, shape (R,), optional
+        Largest armature current ``|i_a|`` at the samples of each row, A: the true current, which
+        the controller does not see (simulated responses only; None for a recording).
 
     """
 
@@ -131,6 +134,7 @@ class Response:
     gains: np.ndarray
     individual: np.ndarray
     variant: np.ndarray
+    current_peak: np.ndarray | None = None
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return iter((self.t, self.velocity))
@@ -145,12 +149,13 @@ class Response:
         sl = slice(i, i + 1)
         return Response(self.t, self.velocity[sl], self.velocity_true[sl], self.current[sl],
                         self.voltage[sl], self.reference[sl], self.load_torque[sl],
-                        self.gains[sl], self.individual[sl], self.variant[sl])
+                        self.gains[sl], self.individual[sl], self.variant[sl],
+                        None if self.current_peak is None else self.current_peak[sl])
 
 
 @numba.njit(cache=True)
 def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_open_loop,
-                 X, S, w_m_out, w_out, i_m_out, u_out):  # pragma: no cover - compiled
+                 X, S, w_m_out, w_out, i_m_out, u_out, i_peak):  # pragma: no cover - compiled
     tmp = np.empty(Ad.shape[1])
     for n in range(X.shape[0]):
         c = case[n]
@@ -163,7 +168,9 @@ def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_op
         sd = Sd[c]
         sb = Sb[c]
         z = noise[c]
+        peak = 0.0
         for k in range(ref.shape[1]):
+            peak = max(peak, abs(x[1]))
             w_m, i_m = _measure(x, q, z[k, 0], z[k, 1])
             if use_open_loop:
                 u = open_loop[n, k]
@@ -173,6 +180,7 @@ def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_op
             w_out[n, k] = x[2]
             i_m_out[n, k] = i_m
             u_out[n, k] = _step(ad, bx, sd, sb, q, x, u, load[c, k], tmp)
+        i_peak[n] = peak
 
 
 def memory_bytes(rows: int, samples: int) -> int:
@@ -279,16 +287,17 @@ def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
     rows = n_ind * n_var
     individual = np.repeat(np.arange(n_ind), n_var)
     variant = np.tile(np.arange(n_var), n_ind)
-    P = pack(controller, g)[individual] if open_loop is None else np.zeros((rows, 14))
+    P = pack(controller, g)[individual] if open_loop is None else np.zeros((rows, N_PACKED))
     P = np.ascontiguousarray(P)
     u_rows = u_ol[individual] if open_loop is not None else np.zeros((0, 0))
     noise = np.ascontiguousarray([SensorNoise(p).block(n_t) for p in dplant.params])
     X = dplant.rest(rows)
     S = np.zeros((rows, N_CTRL_STATES))
     out = [np.empty((rows, n_t)) for _ in range(4)]
+    peak = np.empty(rows)
     _closed_loop(dplant.Ad, dplant.Bx, dplant.Sd, dplant.Sb, dplant.Q, variant, P, ref, load,
-                 noise, np.ascontiguousarray(u_rows), open_loop is not None, X, S, *out)
+                 noise, np.ascontiguousarray(u_rows), open_loop is not None, X, S, *out, peak)
     return Response(t=np.arange(n_t) * dplant.dt, velocity=out[0], velocity_true=out[1],
                     current=out[2], voltage=out[3], reference=ref[variant],
                     load_torque=load[variant], gains=g[individual],
-                    individual=individual, variant=variant)
+                    individual=individual, variant=variant, current_peak=peak)
