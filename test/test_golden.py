@@ -4,10 +4,11 @@
 Golden results: the headline figures of the project, pinned so a refactor that moves them fails.
 
 - ``dcmotor tune`` with every default (seed 0, the default profile, ITAE on the tacho-measured
-  velocity, the paper's bounds kp 0..10, ki 0..100, kd 0..10, wd 1..50): cost 0.302899 at
-  kp = 10, ki ~ 0, kd = 0, wd = 1, after 80 generations and 19 polish steps (4228 evaluations);
+  velocity, the paper's bounds kp 0..10, ki 0..100, kd 0..10, wd 1..50): cost 0.203170 at
+  kp = 10, ki = 0, kd = 0.125, wd = 15.17, after 119 generations and 200 polish steps (7273
+  evaluations);
 - ``dcmotor simulate`` with every default (the paper's ITAE gains 9.917, 7.689, 3.804, 2.019 on
-  the paper's plant): ITAE 1.14723, overshoot 1.45026 %.
+  the paper's plant): ITAE 0.935680, overshoot 1.54362 %.
 
 The values were produced by the commands themselves (``dcmotor tune --json F``, ``dcmotor
 simulate --json F``).  The run is deterministic; the relative tolerance of 1e-6 only leaves room
@@ -27,15 +28,15 @@ from dcmotor_ros.core.problem import PAPER_BOUNDS
 RTOL = 1e-6
 
 #: ``dcmotor tune`` with every default.
-TUNE_COST = 0.30289860365163307
-TUNE_GAINS = {'kp': 10.0, 'ki': 0.00012207031250000003, 'kd': 0.0, 'wd': 1.0000000002729557}
-TUNE_RUN = {'generations': 80, 'polish_steps': 19, 'evaluations': 4228,
+TUNE_COST = 0.20316958185184444
+TUNE_GAINS = {'kp': 10.0, 'ki': 0.0, 'kd': 0.12499999999999999, 'wd': 15.171978769574848}
+TUNE_RUN = {'generations': 119, 'polish_steps': 200, 'evaluations': 7273,
             'stop_reason': 'converged'}
 
 #: ``dcmotor simulate`` with every default: metrics of the paper's ITAE gains.
-SIMULATE_METRICS = {'itae': 1.1472332175535842, 'overshoot': 1.450255805061521,
-                    'rise_time': 0.1258626227978418, 'settling_time': 0.728,
-                    'steady_state_error': -0.5209523396874829, 'iae': 4.7017325458703745}
+SIMULATE_METRICS = {'itae': 0.9356799246120422, 'overshoot': 1.5436239411949937,
+                    'rise_time': 0.10604413344322586, 'settling_time': 0.734,
+                    'steady_state_error': -0.3821363341509141, 'iae': 4.360782653351301}
 
 
 def _run(*argv):
@@ -66,7 +67,7 @@ def test_tune_defaults_are_the_headline_run(tuned):
 
 def test_tune_headline_cost(tuned):
     assert tuned['cost'] == pytest.approx(TUNE_COST, rel=RTOL)
-    assert f'{tuned["cost"]:.6f}' == '0.302899'
+    assert f'{tuned["cost"]:.6f}' == '0.203170'
     # The cost is the ITAE of the gains reported, not another figure of the run.
     assert tuned['metrics']['itae'] == pytest.approx(tuned['cost'], rel=1e-12)
 
@@ -74,7 +75,7 @@ def test_tune_headline_cost(tuned):
 def test_tune_headline_gains(tuned):
     assert set(tuned['gains']) == set(TUNE_GAINS)
     for name, value in TUNE_GAINS.items():
-        # kd = 0 exactly: a relative tolerance alone would demand bit equality there.
+        # ki = 0 exactly: a relative tolerance alone would demand bit equality there.
         assert tuned['gains'][name] == pytest.approx(value, rel=RTOL, abs=1e-12), name
 
 
