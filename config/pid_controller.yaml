@@ -20,6 +20,12 @@
     current_limit: 523.0
     # Limit of the voltage command (current PI output), +- [V]
     voltage_limit: 5.0
+    # Back-emf compensation: command volts added per rad/s of measured velocity (K / Kc of the drive: 1.23 / 48); 0 = off [V/(rad/s)]
+    back_emf_gain: 0.025625
+    # Slew limit of the current reference beyond current_slew_band (no limit within it); 0 = off [A/s]
+    current_slew_rate: 20000.0
+    # Fraction of current_limit within which the current reference is not slew limited
+    current_slew_band: 0.3
     # Anti-windup of both integrators
     antiwindup: 'conditional'
     # Back-calculation tracking time constant of the velocity PID (>= the sample period) [s]
