@@ -10,8 +10,8 @@ import pytest
 
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.config import PAPER_GAINS, PlantParams
-from dcmotor_ros.core.objective import (CONSTRAINT_OFFSET, Constraint, NOISE_BAND, Objective,
-                                        OSCILLATION_BAND, PENALTY)
+from dcmotor_ros.core.objective import (aborted_penalty, CONSTRAINT_OFFSET, Constraint,
+                                        NOISE_BAND, Objective, OSCILLATION_BAND, PENALTY)
 from dcmotor_ros.core.problem import (PAPER_BOUNDS, TuningProblem, bound_flags, gain_limits,
                                       make_variants, parse_bounds, parse_variation,
                                       widen_bounds)
@@ -295,3 +295,18 @@ def test_widen_bounds_stops_at_the_controllers_limits():
     assert b['kp'] == (0.0, 1e4) and why == []
     b, why = widen_bounds([9000.0, 0.0, 0.0, 1.0], {**PAPER_BOUNDS, 'kp': (0.0, 9000.0)})
     assert b['kp'] == (0.0, 1e4) and why == ['kp sat on its upper bound 9000: widened to 10000']
+
+
+def test_an_aborted_step_costs_more_the_earlier_and_the_farther_it_breaks_out():
+    late_near = aborted_penalty(990, 1000, 101.0, 100.0)
+    early_near = aborted_penalty(10, 1000, 101.0, 100.0)
+    late_far = aborted_penalty(990, 1000, 180.0, 100.0)
+    assert PENALTY < late_near < early_near and late_near < late_far
+    assert aborted_penalty(0, 1000, -1e9, 100.0) == 3 * PENALTY  # the ceiling
+    assert aborted_penalty(1000, 1000, 100.0, 100.0) == PENALTY   # the floor
+    # The GA ranks them in that order, behind any valid cost (its ceiling keeps them apart).
+    run = ga.GA([0.0], [1.0], ga.make_config('default', population=4, max_generations=2),
+                np.random.default_rng(0))
+    run.ask()
+    run.tell([early_near, 0.5, late_far, late_near])
+    assert list(run.result().costs) == [0.5, late_near, late_far, early_near]

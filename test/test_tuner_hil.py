@@ -130,8 +130,8 @@ def test_live_step_equals_the_batch_model(rig0, live):
                                         rel=1e-12)
         assert np.all(np.diff(rec.stamps) == 1_000_000)
     # The hold of the current loop is released after every evaluation.
-    assert runner._get(runner.params, ['current_kp', 'current_ki']) == {
-        'current_kp': ControllerParams().current_kp, 'current_ki': ControllerParams().current_ki}
+    held = ('current_kp', 'current_ki', 'back_emf_gain')
+    assert runner._get(runner.params, held) == {n: getattr(ControllerParams(), n) for n in held}
 
 
 def test_the_bag_records_what_the_graph_says(rig0, live, tmp_path):

@@ -83,9 +83,12 @@ def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
     ev, rec = evaluate(r, DIVERGING)
     ref = model(DIVERGING, 0.3)
     breach = int(np.argmax(np.abs(ref.velocity[0]) > ABORT_VELOCITY))
-    assert ev.status == 'aborted' and ev.cost == PENALTY, ev.reason
+    assert ev.status == 'aborted', ev.reason
     assert 'motor/velocity' in ev.reason and f'at tick {breach}' in ev.reason
     assert ev.breach_tick == breach
+    # The graded penalty: 1 + the share of the horizon left + the relative excess (<= 1).
+    excess = min(abs(ref.velocity[0, breach]) / ABORT_VELOCITY - 1.0, 1.0)
+    assert ev.cost == pytest.approx(PENALTY * (1.0 + (1.0 - breach / 300) + excess), rel=1e-9)
     assert ev.end_tick == len(rec) - 1 and 0 <= ev.end_tick - ev.breach_tick <= 5
     # The recording is the live step up to the breach: the model's, sample for sample.
     np.testing.assert_allclose(rec.velocity, ref.velocity[0, :len(rec)], rtol=0, atol=1e-9)
@@ -214,7 +217,7 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
     counts = doc['evaluation_counts']
     assert counts['aborted'] == sum(crossing.values()) >= 1, counts
     assert counts['valid'] == len(evs) - counts['aborted'] >= 1, counts
-    assert all(e.cost == PENALTY and e.end_tick - e.breach_tick <= 5 for e in evs
+    assert all(PENALTY < e.cost < 3 * PENALTY and e.end_tick - e.breach_tick <= 5 for e in evs
                if e.status == 'aborted')
 
 

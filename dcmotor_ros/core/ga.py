@@ -36,7 +36,9 @@ Two profiles (:func:`make_config`):
     probe and the projection reach it exactly.  The probe is an explicit use of that prior
     (``bound_probe=False`` switches it off; the benchmark shows both).
 
-Costs that are not finite are replaced by :data:`PENALTY` before any ranking.  After every
+Costs that are not finite are replaced by :data:`MAX_PENALTY` before any ranking; finite
+costs are kept up to it, so graded penalties (at least :data:`PENALTY`) still order the
+infeasible.  After every
 generation the whole state (population, costs, RNG state, history) can be written to a JSON
 checkpoint; :meth:`GA.load` continues from it to exactly the result of an uninterrupted run.
 """
@@ -57,14 +59,15 @@ from .operators import (compass_points, face_points, lhs_init, polynomial_mutati
                         rank_scaling, sbx, scattered_crossover, stochastic_uniform, tournament,
                         uniform_init, uniform_mutation)
 
-__all__ = ['PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA', 'make_config',
-           'top_k',
-           'minimize', 'uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform',
+__all__ = ['PENALTY', 'MAX_PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA',
+           'make_config', 'top_k', 'minimize', 'uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform',
            'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
            'polynomial_mutation', 'compass_points', 'face_points']
 
 #: Cost given to individuals whose cost is NaN or infinite; finite, so it can be ranked.
 PENALTY = 1e9
+#: The largest cost the GA ranks (a graded penalty's ceiling; what a non-finite cost becomes).
+MAX_PENALTY = 3 * PENALTY
 PROFILES = ('matlab', 'default')
 STOP_REASONS = ('max_generations', 'max_evaluations', 'stall', 'target_cost', 'time_limit',
                 'converged', 'callback')
@@ -298,7 +301,7 @@ def top_k(result: GAResult, k: int) -> np.ndarray:
 
 def _sanitize(cost: np.ndarray) -> np.ndarray:
     cost = np.asarray(cost, dtype=float).ravel()
-    return np.where(np.isfinite(cost) & (cost < PENALTY), cost, PENALTY)
+    return np.where(np.isfinite(cost), np.minimum(cost, MAX_PENALTY), MAX_PENALTY)
 
 
 class GA:

@@ -32,12 +32,13 @@ import numpy as np
 
 from . import ga, metrics
 
-__all__ = ['PENALTY', 'CONSTRAINT_OFFSET', 'AGGREGATES', 'OSCILLATION_BAND', 'NOISE_BAND',
-           'Term', 'Constraint', 'Objective']
+__all__ = ['PENALTY', 'CONSTRAINT_OFFSET', 'aborted_penalty', 'AGGREGATES', 'OSCILLATION_BAND',
+           'NOISE_BAND', 'Term', 'Constraint', 'Objective']
 
 #: Cost of an individual whose objective is not finite (NaN/inf metric) or whose response is
 #: unstable; finite, so it ranks last but never poisons the ranking (the GA's own PENALTY).
 PENALTY = ga.PENALTY
+
 #: Cost offset of an individual that violates a constraint (plus its scaled violation).
 CONSTRAINT_OFFSET = 1e6
 AGGREGATES = ('worst', 'mean')
@@ -52,7 +53,29 @@ OSCILLATION_BAND = 0.02
 #: (0.2 rad/s, 10-bit ADC, 250 samples, 300 seeds, the paper's gains and the rig's optimum)
 #: the swing averages 6.9 sigma and 8 sigma flags up to 5 % of the responses, 9 sigma none.
 NOISE_BAND = 9.0
-#: Gene bounds of the seed paper's Table 2 (initial population range), in the gene order.
+
+
+def aborted_penalty(breach_tick: int, samples: int, value: float, limit: float) -> float:
+    """
+    Return the cost of a step aborted at a safety limit: worse the earlier and the farther.
+
+    ``PENALTY * (1 + (1 - breach_tick / samples) + min(|value| / limit - 1, 1))``: between
+    :data:`PENALTY` (a breach on the last tick, just beyond the limit) and ``3 * PENALTY``, so
+    the GA ranks every aborted step behind every valid one and, among them, learns towards the
+    gains that stay within the envelope longer and by less.
+
+    Examples
+    --------
+    >>> aborted_penalty(500, 1000, 110.0, 100.0) / PENALTY
+    1.6
+    >>> aborted_penalty(10, 1000, 110.0, 100.0) > aborted_penalty(500, 1000, 110.0, 100.0)
+    True
+
+    """
+    early = 1.0 - min(max(breach_tick, 0), samples) / max(samples, 1)
+    far = min(max(abs(value) / limit - 1.0, 0.0), 1.0) if limit > 0 else 1.0
+    return float(PENALTY * (1.0 + early + far))
+
 
 _NUMBER = r'[0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?'
 _TERM = re.compile(rf'^\s*(?:({_NUMBER})\s*\*\s*)?([a-z_]+)\s*(?:\*\s*({_NUMBER}))?\s*$')

@@ -77,7 +77,7 @@ from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metrics_of
-from dcmotor_ros.core.objective import Objective, PENALTY
+from dcmotor_ros.core.objective import aborted_penalty, Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.client import CallFailed, NoAnswer, NodeClient
@@ -108,6 +108,8 @@ DIAGNOSTICS_READ_DEPTH = 5000
 NOTICE = 5.0
 #: Bound of each parameter or Trigger call to a rig's node, s.
 CALL_TIMEOUT = 5.0
+#: The controller's parameters that the rest holds at 0 (then it commands exactly 0 V).
+HOLD = ('current_kp', 'current_ki', 'back_emf_gain')
 #: Seconds a failed call or wait waits for the notice of a death of the rig's process (sent by
 #: ``dcmotor hil`` within milliseconds of the death) before the failure is its own reason.
 FAULT_GRACE = 0.5
@@ -211,8 +213,7 @@ class RigRunner:
         self.lockstep = True
         self.plant = cfg.PlantParams()
         self.controller_params = cfg.ControllerParams()
-        self._current_gains = (self.controller_params.current_kp,
-                               self.controller_params.current_ki)
+        self._current_gains = tuple(getattr(self.controller_params, n) for n in HOLD)
         self.healthy = False
         self.last_stamp = 0
         self._offset = 0
@@ -361,9 +362,8 @@ class RigRunner:
             self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
                                             f'no {self.simulator}/reset: rest by control'))
         self.has_reset = has_reset
-        self._current_gains = (self.controller_params.current_kp,
-                               self.controller_params.current_ki)
-        if self._current_gains == (0.0, 0.0):
+        self._current_gains = tuple(getattr(self.controller_params, n) for n in HOLD)
+        if self._current_gains[:2] == (0.0, 0.0):
             raise RigFault(f'{self.controller} with its current loop off (current_kp = '
                            'current_ki = 0; restart it or set them)')
 
@@ -647,6 +647,9 @@ class RigRunner:
         if breach is not None:
             ev.status, ev.reason = 'aborted', breach['reason']
             ev.breach_tick, ev.end_tick = breach['tick'], len(rec) - 1
+            # Graded: the GA learns towards gains that stay within the limits longer.
+            ev.cost = aborted_penalty(breach['tick'], scenario.samples(self.period_ns * 1e-9),
+                                      breach['value'], breach['limit'])
         elif why:
             ev.status, ev.reason = 'tripped', why
         else:
@@ -780,7 +783,8 @@ class RigRunner:
         after = int(zero[0]) + 1 if zero.size else -1
         reason = breach.reason(kb - k0) + (f' (setpoint 0 in effect {after} ticks later)'
                                            if after > 0 else '')
-        return cut, {'reason': reason, 'tick': kb - k0, 'intervention': after}
+        return cut, {'reason': reason, 'tick': kb - k0, 'intervention': after,
+                     'value': breach.value, 'limit': breach.limit}
 
     # -- rest ----------------------------------------------------------------------------------
 
@@ -894,8 +898,9 @@ class RigRunner:
         """
         Put plant and controller exactly at rest, with the setpoint 0.
 
-        The current PI gains are held at 0 meanwhile: after a controller reset its command is
-        then exactly 0 V whatever it measures, so the simulator's reset is not undone by a
+        The current loop is held meanwhile (its PI gains and its back-emf compensation at 0,
+        :data:`HOLD`): after a controller reset its command is then exactly 0 V whatever it
+        measures, so the simulator's reset is not undone by a
         command computed from the motion before it.  The setpoint 0 comes inside the hold: the
         gains under test, already set, never brake the motion of the previous run (a
         current spike that tripped the bridge before the step).  Restored before returning (or
@@ -918,10 +923,10 @@ class RigRunner:
         self._hold(False)
 
     def _hold(self, on: bool) -> None:
-        values = (0.0, 0.0) if on else self._current_gains
+        values = (0.0,) * len(HOLD) if on else self._current_gains
         # Releasing the hold is not interruptible: a stopped tuner must not leave it on.
         res = self._call(self.params.set_parameters_atomically,
-                         {n: float(v) for n, v in zip(('current_kp', 'current_ki'), values)},
+                         {n: float(v) for n, v in zip(HOLD, values)},
                          what='set_parameters_atomically (current loop hold)',
                          interruptible=on)
         if not res.successful:
