@@ -193,6 +193,10 @@ class GaTuner(ScreenedParameters, Node):
             code, message = 2, str(exc)
         finally:
             if self.pool is not None:
+                # The controllers get back what they had, unless the tuned gains were applied.
+                if not (self.result or {}).get('applied'):
+                    for problem in self.pool.restore():
+                        self.get_logger().warning(problem)
                 self.pool.close()
                 self.pool = None
             if self.recorder_node is not None:

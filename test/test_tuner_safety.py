@@ -247,6 +247,37 @@ def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp
     assert '**The run failed**' in (out / 'report.md').read_text()
 
 
+def test_an_abort_current_below_the_controllers_limit_lowers_it_for_the_run(rig, live, ros_env,
+                                                                           tmp_path):
+    # abort_current 300 A below the controller's 523 A: the controller's own limit is 270 A
+    # during the run, so no step, abort or rest draws more; afterwards the rig's controller
+    # has its own limit and the safe gains back.
+    out = tmp_path / 'out'
+    params = tmp_path / 'limit.yaml'
+    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
+        'seed': 2, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
+        'abort_current': 300.0}}}))
+    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
+                        '--params-file', str(params)], ros_env)
+    try:
+        assert proc.wait_exit(timeout=150) == 0, proc.output()
+        text = proc.output()
+    finally:
+        proc.close()
+    assert "current_limit 523 A is lowered to 270 A for the run" in text, text
+    doc = json.loads((out / 'results.json').read_text())
+    evs = bag.read_evaluations(doc['bags'][0])
+    # Valid: the supervisor saw no sample beyond 300 A in any step.
+    assert evs and all(e.status == 'valid' for e in evs), [e.reason for e in evs]
+    tuned = yaml.safe_load((out / 'pid_controller.yaml').read_text())
+    assert tuned['/**/pid_controller']['ros__parameters']['current_limit'] == 270.0
+    r = runner(live, '/s0')
+    r.wait_ready()
+    now = r._get(r.params, ['kp', 'ki', 'kd', 'wd', 'current_limit'])
+    assert now == {**dict(zip(('kp', 'ki', 'kd', 'wd'), PAPER)), 'current_limit': 523.0}
+
+
 def test_safety_settings_are_checked():
     from dcmotor_ros.core.errors import ConfigError
     from dcmotor_ros.hil import settings as st

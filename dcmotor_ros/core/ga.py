@@ -60,8 +60,8 @@ from .operators import (compass_points, face_points, lhs_init, polynomial_mutati
                         uniform_init, uniform_mutation)
 
 __all__ = ['PENALTY', 'MAX_PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA',
-           'make_config', 'top_k', 'minimize', 'uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform',
-           'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
+           'make_config', 'top_k', 'minimize', 'uniform_init', 'lhs_init', 'rank_scaling',
+           'stochastic_uniform', 'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
            'polynomial_mutation', 'compass_points', 'face_points']
 
 #: Cost given to individuals whose cost is NaN or infinite; finite, so it can be ranked.

@@ -212,6 +212,10 @@ class RigPool:
         for r in self.runners:
             r.objective = objective
 
+    def restore(self) -> list[str]:
+        """Give every rig's controller back its safe gains and own current limit; problems."""
+        return [p for p in (r.restore() for r in self.runners) if p]
+
     def close(self) -> None:
         """Stop the recorders."""
         for r in self.runners:

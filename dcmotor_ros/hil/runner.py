@@ -87,7 +87,7 @@ from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, recorder_qos, STEP_SETPOINT_QOS
 from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, offered_qos, Recorder, RecordingError
-from .safety import Breach, Safety, Supervisor, abort_limits
+from .safety import Breach, Safety, Supervisor, abort_limits, run_current_limit
 from .settings import rig_node, rig_topic
 from .supervisor import EXIT_TOPIC
 
@@ -209,6 +209,8 @@ class RigRunner:
         self.has_reset = True
         self._rest_said: bool | None = None  # the rest logged last
         self.safe_gains: tuple | None = None
+        #: The controller's current_limit when the runner first saw it, A (the rig's own).
+        self.rig_current_limit: float | None = None
         self.period_ns = 1_000_000
         self.lockstep = True
         self.plant = cfg.PlantParams()
@@ -356,6 +358,8 @@ class RigRunner:
         self.lockstep = self.status().get('values', {}).get('mode') == 'lockstep'
         if self.safe_gains is None:  # the gains the controller had when first seen
             self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
+        if self.rig_current_limit is None:
+            self.rig_current_limit = self.controller_params.current_limit
         has_reset = self.rest == 'auto' and self.sim.service_ready('reset', wait=2.0)
         if has_reset != self._rest_said:  # on first sight and on a change only
             self._rest_said = has_reset
@@ -553,11 +557,41 @@ class RigRunner:
         self.log(f'rig {self.rig}: {self.simulator} tripped ({why}); fault cleared at rest '
                  '(safe gains, setpoint 0, controller reset)')
 
+    @property
+    def run_current_limit(self) -> float:
+        """Return the controller's current limit during the run, A (see ``abort_current``)."""
+        rig = self.rig_current_limit or self.controller_params.current_limit
+        return run_current_limit(self.safety.abort_current, rig)
+
+    def _gain_call(self, gains: Sequence[float]) -> dict[str, float]:
+        """Return the parameters of one gain set's atomic call (the run's current limit too)."""
+        values = {n: float(v) for n, v in zip(GAIN_NAMES, gains)}
+        if self.run_current_limit != self.rig_current_limit:
+            values['current_limit'] = self.run_current_limit
+        return values
+
     def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
         """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
-        res = self._call(self.params.set_parameters_atomically,
-                         {n: float(v) for n, v in zip(GAIN_NAMES, gains)})
+        res = self._call(self.params.set_parameters_atomically, self._gain_call(gains))
         return bool(res.successful), res.reason
+
+    def restore(self, timeout: float = 2.0) -> str:
+        """
+        Give the controller back the safe gains and its own current limit (at a run's end).
+
+        Best effort, not interruptible, bounded by ``timeout`` s: returns '' or the problem.
+        """
+        if self.safe_gains is None:
+            return ''
+        values = {n: float(v) for n, v in zip(GAIN_NAMES, self.safe_gains)}
+        if self.rig_current_limit is not None:
+            values['current_limit'] = self.rig_current_limit
+        try:
+            res = self.params.set_parameters_atomically(values, timeout=timeout,
+                                                        interruptible=False)
+        except (NoAnswer, CallFailed) as exc:
+            return f'{self.controller}: the safe gains not restored ({exc})'
+        return '' if res.successful else f'{self.controller}: {res.reason}'
 
     def _trigger(self, client: NodeClient, name: str) -> None:
         """Call ``client``'s Trigger service ``~/name``; RigFault when it answers failure."""
@@ -683,7 +717,7 @@ class RigRunner:
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
             self._step_from = rec.last_stamp()
-            current_limit = self.controller_params.current_limit
+            current_limit = self.rig_current_limit or self.controller_params.current_limit
             self.supervisor.arm(*abort_limits(self.safety.abort_current,
                                               self.safety.abort_velocity, current_limit, r))
             self._publish_setpoint(r)
@@ -734,8 +768,7 @@ class RigRunner:
     # -- the safety supervisor ---------------------------------------------------------------
 
     def _safe_parameters(self) -> dict[str, float]:
-        return {n: float(v)
-                for n, v in zip(GAIN_NAMES, self.safe_gains or self.controller_params.gains)}
+        return self._gain_call(self.safe_gains or self.controller_params.gains)
 
     def _on_breach(self, breach: Breach) -> None:
         """

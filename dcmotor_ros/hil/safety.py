@@ -13,14 +13,13 @@ Safety supervisor
 
 Limits (:func:`abort_limits`), a setting of 0 or less meaning *derived*:
 
-- ``abort_current`` = 3 x the controller's ``current_limit``: the velocity PID's current
-  reference is clipped at ``current_limit``, but the current PI overshoots it, more so the
-  later its commands are applied: over 40 to 500 random gain sets within the paper's bounds the
-  paper's drive peaked at 601 A (lockstep), 676 A (one tick of command delay, as in real time),
-  830 A (two) and 1010 A (three) for a 523 A limit, and a real-time rig on a loaded machine
-  (a command held over several ticks) drew 1058 A with the paper's gains.  Three times the
-  limit is beyond all of these: the current loop has lost control (the stall current of the
-  paper's drive is 24 kA).
+- ``abort_current`` = 3 x the controller's ``current_limit``: the controller holds the armature
+  current within 1.05 x its limit for every gain set of ``bench/bench_safety.py`` at 0 and 1
+  tick of command delay (docs/controller.md), so three times the limit means the current loop
+  has lost control (the stall current of the paper's drive is 24 kA).
+  An ``abort_current`` given below the controller's limit lowers that limit for the run
+  (:func:`run_current_limit`): the controller itself then keeps every step, the braking of an
+  abort and the rest within it, and the tuned parameter file holds the lowered limit.
   A rig whose current sensor saturates below it (5 V full scale: 523 A) needs an explicit
   ``abort_current`` below the full scale for the current check to be able to fire;
 - ``abort_velocity`` = max(3 |setpoint|, |setpoint| + 10 rad/s): a response beyond 200 %
@@ -50,10 +49,14 @@ from typing import Any, Sequence
 
 from .settings import PARAMETERS, parse_gains
 
-__all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits']
+__all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits', 'run_current_limit',
+           'LIMIT_SHARE']
 
 #: Factor over the controller's current_limit of the derived ``abort_current``.
 CURRENT_MARGIN = 3.0
+#: Share of a given ``abort_current`` that the controller's current limit is lowered to: the
+#: limit holds within 5 %, so the supervisor's current check does not fire on the limit itself.
+LIMIT_SHARE = 0.9
 #: Factor over |setpoint| and floor above it (rad/s) of the derived ``abort_velocity``.
 VELOCITY_FACTOR, VELOCITY_FLOOR = 3.0, 10.0
 
@@ -75,6 +78,23 @@ def abort_limits(abort_current: float, abort_velocity: float, current_limit: flo
     vel = abort_velocity if abort_velocity > 0 else max(VELOCITY_FACTOR * abs(setpoint),
                                                         abs(setpoint) + VELOCITY_FLOOR)
     return float(round(cur, 9)), float(round(vel, 9))
+
+
+def run_current_limit(abort_current: float, current_limit: float) -> float:
+    """
+    Return the controller's current limit for a run, A: lowered below a given abort current.
+
+    Examples
+    --------
+    >>> run_current_limit(300.0, 523.0)
+    270.0
+    >>> run_current_limit(0.0, 523.0), run_current_limit(1000.0, 523.0)
+    (523.0, 523.0)
+
+    """
+    if abort_current > 0:
+        return float(min(current_limit, round(LIMIT_SHARE * abort_current, 9)))
+    return float(current_limit)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -53,6 +53,7 @@ from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
 from .errors import Cancelled, Interrupted, NoValidEvaluation
+from .safety import LIMIT_SHARE, run_current_limit
 from .records import STATUSES, Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'resumed_settings']
@@ -193,12 +194,14 @@ class TuningJob:
         self.bag: BagWriter | None = None
         self._virtual_ns = int(self.meta.get('virtual_ns', 0))
         self._t0 = time.monotonic()
-        limit = self.controller.current_limit
-        if live is not None and 0.0 < settings.abort_current < limit:
-            self.log(f'warning: abort_current {settings.abort_current:g} A is below the '
-                     f"controller's current_limit {limit:g} A: a step that uses the current the "
-                     'controller allows will abort (raise abort_current or lower current_limit '
-                     'on the rig)')
+        limit = run_current_limit(settings.abort_current, self.controller.current_limit)
+        if live is not None and limit < self.controller.current_limit:
+            # The rigs' runners set it with every gain set (RigRunner.run_current_limit).
+            self.log(f"the controller's current_limit {self.controller.current_limit:g} A is "
+                     f'lowered to {limit:g} A for the run ({LIMIT_SHARE:g} x abort_current '
+                     f'{settings.abort_current:g} A): every step, abort and rest stays within '
+                     'it, and the tuned parameter file holds it')
+            self.controller = cfg.replace(self.controller, current_limit=limit)
 
     # -- set-up -------------------------------------------------------------------------------
 
@@ -402,17 +405,7 @@ class TuningJob:
         c = self.counts
         return (f'no valid live evaluation: {c["aborted"]} aborted, {c["tripped"]} tripped, '
                 f'{c["rejected"]} rejected, {c["failed"]} failed of the live runs; '
-                + self._abort_advice())
-
-    def _abort_advice(self) -> str:
-        """Say what to change when the safety supervisor stopped the runs."""
-        s = self.settings
-        limit = self.controller.current_limit
-        if 0.0 < s.abort_current < limit:
-            return (f'abort_current {s.abort_current:g} A is below the controller\'s '
-                    f'current_limit {limit:g} A, so a step that uses the current the controller '
-                    'allows aborts: raise abort_current or lower current_limit on the rig')
-        return ('check the abort limits (abort_current, abort_velocity), the safe gains and '
+                'check the abort limits (abort_current, abort_velocity), the safe gains and '
                 'the bounds')
 
     def _line(self, e: dict) -> str:
