@@ -88,7 +88,9 @@ def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
     assert ev.breach_tick == breach
     # The graded penalty: 1 + the share of the horizon left + the relative excess (<= 1).
     excess = min(abs(ref.velocity[0, breach]) / ABORT_VELOCITY - 1.0, 1.0)
-    assert ev.cost == pytest.approx(PENALTY * (1.0 + (1.0 - breach / 300) + excess), rel=1e-9)
+    samples = Scenario(horizon=0.3).samples(1e-3)
+    assert ev.cost == pytest.approx(PENALTY * (1.0 + (1.0 - breach / samples) + excess),
+                                    rel=1e-9)
     assert ev.end_tick == len(rec) - 1 and 0 <= ev.end_tick - ev.breach_tick <= 5
     # The recording is the live step up to the breach: the model's, sample for sample.
     np.testing.assert_allclose(rec.velocity, ref.velocity[0, :len(rec)], rtol=0, atol=1e-9)
@@ -152,11 +154,20 @@ def test_rest_by_control_on_a_rig_whose_reset_is_not_used(rig, live):
 # ---------------------------------------------------------------------------------------------
 # The realistic rigs of issue 9.
 
-def start_sim(ns, env, **params):
-    """Start a lockstep rig whose simulator gets ``params`` (``-p name:=value``)."""
+#: A controller without the current-limit law (docs/controller.md): its current PI overshoots
+#: the current limit, so the rig's own overcurrent protection is what stops a step.
+UNPROTECTED = {'back_emf_gain': 0.0, 'current_slew_rate': 0.0}
+
+
+def start_sim(ns, env, controller=None, **params):
+    """Start a lockstep rig whose simulator gets ``params``, its controller ``controller``."""
     (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
-    sim = sim + [a for k, v in params.items() for a in ('-p', f'{k}:={json.dumps(v)}')]
-    return [NodeProcess(sim, env), NodeProcess(ctrl, env)]
+
+    def overrides(values):
+        return [a for k, v in (values or {}).items() for a in ('-p', f'{k}:={json.dumps(v)}')]
+
+    return [NodeProcess(sim + overrides(params), env),
+            NodeProcess(ctrl + overrides(controller), env)]
 
 
 @needs('reset_service')
@@ -174,41 +185,49 @@ def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
         stop_all(procs)
 
 
-@needs('overcurrent_trip')
-def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
-    procs = start_sim('/s2', ros_env, overcurrent_trip=300.0)
+def run_tuner(tmp_path, env, rigs, expect: int | None, **params) -> tuple[str, dict]:
+    """
+    Run a ga_tuner node in mode hil on ``rigs`` with ``params``; return (output, results).
+
+    ``expect``: its exit code (None: 0 when a live evaluation was valid, else 1).
+    """
     out = tmp_path / 'out'
-    params = tmp_path / 'trip.yaml'
-    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
-        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
-        'seed': 3, 'wait_timeout': 60.0, 'rigs': ['/s2'], 'output_dir': str(out)}}}))
+    path = tmp_path / 'ga_tuner.yaml'
+    path.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
+        'mode': 'hil', 'horizon': 0.3, 'wait_timeout': 60.0, 'rigs': rigs,
+        'output_dir': str(out), **params}}}))
     proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
-                        '--params-file', str(params)], ros_env)
+                        '--params-file', str(path)], env)
     try:
-        assert proc.wait_exit(timeout=150) == 0, proc.output()
-        assert 'fault cleared' in proc.output()
+        code = proc.wait_exit(timeout=150)
+        text = proc.output()
     finally:
         proc.close()
+    doc = json.loads((out / 'results.json').read_text())
+    if expect is None:
+        expect = 0 if doc['evaluation_counts']['valid'] else 1
+    assert code == expect, text
+    return text, doc
+
+
+@needs('overcurrent_trip')
+def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
+    procs = start_sim('/s2', ros_env, controller=UNPROTECTED, overcurrent_trip=300.0)
+    try:
+        text, doc = run_tuner(tmp_path, ros_env, ['/s2'], None, population_size=4,
+                              max_generations=1, seed=3)
+    finally:
         stop_all(procs)
-    counts = json.loads((out / 'results.json').read_text())['evaluation_counts']
+    assert 'fault cleared' in text
+    counts = doc['evaluation_counts']
     assert counts['tripped'] >= 1 and counts['failed'] == 0, counts
 
 
 def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
-    out = tmp_path / 'out'
-    params = tmp_path / 'abort.yaml'
-    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
-        'mode': 'hil', 'population_size': 6, 'max_generations': 1, 'horizon': 0.3,
-        'seed': 1, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
-        'abort_velocity': ABORT_VELOCITY,
-        'bounds': {'kp': [1.0, 3.0], 'ki': [0.0, 60.0], 'kd': [0.0, 0.1], 'wd': [1.0, 2.0]}}}}))
-    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
-                        '--params-file', str(params)], ros_env)
-    try:
-        assert proc.wait_exit(timeout=150) == 0, proc.output()
-    finally:
-        proc.close()
-    doc = json.loads((out / 'results.json').read_text())
+    _, doc = run_tuner(tmp_path, ros_env, ['/s0'], 0, population_size=6, max_generations=1,
+                       seed=1, abort_velocity=ABORT_VELOCITY,
+                       bounds={'kp': [1.0, 3.0], 'ki': [0.0, 60.0], 'kd': [0.0, 0.1],
+                               'wd': [1.0, 2.0]})
     evs = bag.read_evaluations(doc['bags'][0])
     # Lockstep: an evaluation is aborted exactly when the model's step crosses the limit.
     crossing = {e.gains: bool(np.abs(model(e.gains, 0.3).velocity[0]).max() > ABORT_VELOCITY)
@@ -224,20 +243,9 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
 def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp_path):
     # Every step aborts (the supervisor's limit far below any step's velocity): no gain set
     # passed the rig, so the run is a failure of the work, whatever the GA's best penalty.
+    text, doc = run_tuner(tmp_path, ros_env, ['/s0'], 1, population_size=4, max_generations=1,
+                          seed=1, abort_velocity=1.0)
     out = tmp_path / 'out'
-    params = tmp_path / 'abort_all.yaml'
-    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
-        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
-        'seed': 1, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
-        'abort_velocity': 1.0}}}))
-    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
-                        '--params-file', str(params)], ros_env)
-    try:
-        assert proc.wait_exit(timeout=150) == 1, proc.output()
-        text = proc.output()
-    finally:
-        proc.close()
-    doc = json.loads((out / 'results.json').read_text())
     n = doc['evaluations']
     assert n >= 4 and f'no valid live evaluation: {n} aborted, 0 tripped' in text, text
     assert doc['status'] == 'failed' and doc['failure'].startswith('no valid live evaluation')
@@ -247,26 +255,14 @@ def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp
     assert '**The run failed**' in (out / 'report.md').read_text()
 
 
-def test_an_abort_current_below_the_controllers_limit_lowers_it_for_the_run(rig, live, ros_env,
-                                                                           tmp_path):
+def test_an_abort_current_below_the_controllers_limit_lowers_it(rig, live, ros_env, tmp_path):
     # abort_current 300 A below the controller's 523 A: the controller's own limit is 270 A
     # during the run, so no step, abort or rest draws more; afterwards the rig's controller
     # has its own limit and the safe gains back.
+    text, doc = run_tuner(tmp_path, ros_env, ['/s0'], 0, population_size=4, max_generations=1,
+                          seed=2, abort_current=300.0)
     out = tmp_path / 'out'
-    params = tmp_path / 'limit.yaml'
-    params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
-        'mode': 'hil', 'population_size': 4, 'max_generations': 1, 'horizon': 0.3,
-        'seed': 2, 'wait_timeout': 60.0, 'rigs': ['/s0'], 'output_dir': str(out),
-        'abort_current': 300.0}}}))
-    proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
-                        '--params-file', str(params)], ros_env)
-    try:
-        assert proc.wait_exit(timeout=150) == 0, proc.output()
-        text = proc.output()
-    finally:
-        proc.close()
     assert "current_limit 523 A is lowered to 270 A for the run" in text, text
-    doc = json.loads((out / 'results.json').read_text())
     evs = bag.read_evaluations(doc['bags'][0])
     # Valid: the supervisor saw no sample beyond 300 A in any step.
     assert evs and all(e.status == 'valid' for e in evs), [e.reason for e in evs]
@@ -291,24 +287,24 @@ def test_safety_settings_are_checked():
         st.from_mapping({'rest_velocity_tolerance': 0.0})
 
 
-def steps_that_trip(plant, gains, horizon):
+def steps_that_trip(plant, gains, horizon, ctrl=None):
     """Return, per gain set, whether its step trips ``plant`` within ``horizon`` (the model)."""
     g = np.array(gains)
     scenario = Scenario(horizon=horizon)
-    tripping = simulate(plant, cfg.ControllerParams(), g, scenario)
-    untripped = simulate(cfg.replace(plant, overcurrent_trip=0.0), cfg.ControllerParams(), g,
-                         scenario)
+    ctrl = ctrl or cfg.ControllerParams()
+    tripping = simulate(plant, ctrl, g, scenario)
+    untripped = simulate(cfg.replace(plant, overcurrent_trip=0.0), ctrl, g, scenario)
     # A trip puts 0 V on the motor from the tick it latches: the shaft's motion departs there.
     return [bool(v) for v in (tripping.velocity_true != untripped.velocity_true).any(axis=1)]
 
 
 @needs('overcurrent_trip')
 def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, live, tmp_path):
-    # The trip rig's protection (550 A for 5 ms): the paper's gains stay below it, about half
-    # of this seed's population does not.
+    # The trip rig's protection (550 A for 5 ms) and a controller without its current-limit
+    # law: the paper's gains stay below it, about half of this seed's population does not.
     trip = yaml.safe_load((ROOT / 'config' / 'rigs' / 'trip.yaml').read_text())[
         '/**/motor_sim']['ros__parameters']
-    procs = start_sim('/s3', ros_env, **trip)
+    procs = start_sim('/s3', ros_env, controller=UNPROTECTED, **trip)
     counter = TripCounter(live.node, '/s3/motor_sim')
     out = tmp_path / 'out'
     params = tmp_path / 'trips.yaml'
@@ -335,7 +331,8 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
     assert counts['failed'] == 0 and len(evs) == 8, counts
     # Lockstep: a run is tripped exactly when its step trips the rig's model.
     plant = cfg.replace(cfg.PlantParams(), **trip)
-    truth = steps_that_trip(plant, [e.gains for e in evs], 0.2)
+    truth = steps_that_trip(plant, [e.gains for e in evs], 0.2,
+                            cfg.replace(cfg.ControllerParams(), **UNPROTECTED))
     assert [e.status == 'tripped' for e in evs] == truth, [(e.status, e.reason) for e in evs]
     assert sum(truth) >= 2, truth  # the check above can fail
     assert counts['tripped'] + outside == counts['outside_trips'] + counts['tripped'] \
