@@ -5,16 +5,16 @@ The closed loop: an independent state-space reference, anti-windup, gain changes
 
 The reference is the discrete-time closed loop of the equations documented in
 ``dcmotor_ros.core.controller`` (no clip active), assembled here as one state-space model and run
-with ``scipy.signal.dlsim``; the plant in it is this file's own continuous-time model of the
-paper's drive, discretized with ``control.c2d(..., 'zoh')``.
+with ``scipy.signal.dlsim``; the plant in it is the tests' own continuous-time model of the
+paper's drive (``references.reference_plant``), discretized with ``control.c2d(..., 'zoh')``.
 """
 
 import math
 
-import control as ct
 import numpy as np
 import pytest
 import scipy.signal
+from references import reference_plant
 
 from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams, replace
 from dcmotor_ros.core.controller import controller_step, N_CTRL_STATES, pack
@@ -23,32 +23,6 @@ from dcmotor_ros.core.simulate import Scenario, simulate
 
 GAIN_SETS = {**PAPER_GAINS, 'fast_filter': (2.0, 20.0, 0.5, 40.0)}
 FIELDS = ('velocity', 'velocity_true', 'current', 'voltage')
-
-
-def reference_plant(p: PlantParams) -> ct.StateSpace:
-    """
-    Build the drive as a discrete-time system from the physics (not from the core).
-
-    States ``[w_m, i_m, w, i_a, v_c]``; inputs ``[u, T_load]``; outputs ``[w_m, i_m, w]``.
-    """
-    a = np.zeros((5, 5))
-    b = np.zeros((5, 2))
-    # tacho and current sensor, in rad/s and A
-    a[0, 0], a[0, 2] = -1.0 / p.tacho_time_constant, 1.0 / p.tacho_time_constant
-    a[1, 1] = -1.0 / p.current_sensor_time_constant
-    a[1, 3] = 1.0 / p.current_sensor_time_constant
-    # J dw/dt = K i_a - b w - T_load
-    a[2, 2], a[2, 3], b[2, 1] = -p.viscous_friction / p.inertia, p.motor_constant / p.inertia, \
-        -1.0 / p.inertia
-    # La di/dt = v_c - Ra i_a - K w
-    a[3, 2] = -p.motor_constant / p.armature_inductance
-    a[3, 3] = -p.armature_resistance / p.armature_inductance
-    a[3, 4] = 1.0 / p.armature_inductance
-    # tau_c dv_c/dt = Kc u - v_c
-    a[4, 4], b[4, 0] = -1.0 / p.converter_time_constant, \
-        p.converter_gain / p.converter_time_constant
-    c = np.eye(5)[:3]
-    return ct.c2d(ct.ss(a, b, c, np.zeros((3, 2))), p.dt, method='zoh')
 
 
 def reference_closed_loop(p: PlantParams, c: ControllerParams, gains) -> tuple:
