@@ -13,13 +13,15 @@ import os
 
 from PIL import Image
 
-__all__ = ['RESPONSE', 'WIDE', 'grid', 'assert_png']
+__all__ = ['RESPONSE', 'WIDE', 'BODE', 'grid', 'assert_png']
 
 #: ``plots.plot_response``: 8 x 7 in at 110 dpi, (width, height) in pixels.
 RESPONSE = (880, 770)
 #: ``plots.plot_velocity_overlay``, ``plots.plot_convergence`` and the HIL overlay: 8 x 4.5 in
 #: at 110 dpi.
 WIDE = (880, 495)
+#: ``plots.plot_margins``: 8 x 6 in at 110 dpi.
+BODE = (880, 660)
 
 
 def grid(panels: int) -> tuple[int, int]:

@@ -8,10 +8,11 @@ import sys
 
 import numpy as np
 import pytest
-from pngs import assert_png, RESPONSE
+from pngs import assert_png, BODE, RESPONSE
 
 from dcmotor_ros.cli import main
 from dcmotor_ros.core.config import ControllerParams, PlantParams, replace
+from dcmotor_ros.core.margins import MARGIN_KEYS, margins
 from dcmotor_ros.core.simulate import Scenario, simulate
 
 
@@ -34,6 +35,38 @@ def test_json_and_plot_hold_the_simulated_response(tmp_path, capsys):
     assert_png(out_png, RESPONSE)
     printed = capsys.readouterr().out
     assert 'itae' in printed and 'kp=5' in printed
+
+
+def test_margins_are_printed_and_written(tmp_path, capsys):
+    cfg = tmp_path / 'p.yaml'
+    cfg.write_text('motor_sim:\n  ros__parameters:\n    command_delay: 2\n')
+    out_json, out_png = tmp_path / 'r.json', tmp_path / 'r.png'
+    assert main(['simulate', '--margins', '--horizon', '0.2', '--config', str(cfg),
+                 '--json', str(out_json), '--plot', str(out_png)]) == 0
+    expected = margins(PlantParams(command_delay=2), ControllerParams()).as_dict()
+    doc = json.loads(out_json.read_text())
+    assert list(doc['margins']) == list(MARGIN_KEYS)
+    assert doc['margins'] == expected
+    assert expected != margins(PlantParams(), ControllerParams()).as_dict()  # the delay counts
+    assert_png(out_png, RESPONSE)
+    assert_png(tmp_path / 'r_bode.png', BODE)
+    printed = capsys.readouterr().out
+    assert 'command_delay 2 ticks' in printed and 'closed loop stable' in printed
+    rows = {line.split()[0]: line.split()[1:] for line in printed.splitlines() if line}
+    assert rows['phase_margin_deg'] == [f'{expected["phase_margin_deg"]:.6g}', 'deg']
+    assert rows['delay_margin_s'] == [f'{expected["delay_margin_s"]:.6g}', 's']
+
+
+def test_margins_without_crossover_are_null_in_json(tmp_path, capsys):
+    out_json = tmp_path / 'r.json'
+    assert main(['simulate', '--margins', '--kp', '0', '--ki', '0', '--kd', '0', '--horizon',
+                 '0.1', '--json', str(out_json)]) == 0
+    assert json.loads(out_json.read_text())['margins'] == {
+        'gain_margin': None, 'gain_margin_db': None, 'phase_margin_deg': None,
+        'crossover_rad_s': None, 'phase_crossover_rad_s': None, 'delay_margin_s': 0.0}
+    rows = {line.split()[0]: line.split()[1:] for line in capsys.readouterr().out.splitlines()}
+    assert rows['gain_margin'] == ['inf'] and rows['gain_margin_db'] == ['inf', 'dB']
+    assert rows['crossover_rad_s'] == ['none'] and rows['closed'] == ['loop', 'UNSTABLE']
 
 
 def test_open_loop_holds_the_input(tmp_path):
@@ -69,6 +102,7 @@ def test_config_file_is_used(tmp_path, capsys):
     (['--setpoint', '0'], '--setpoint: must be non-zero'),
     (['--config', '/nonexistent.yaml'], '/nonexistent.yaml: cannot read'),
     (['--bogus'], 'unrecognized arguments: --bogus'),
+    (['--margins', '--open-loop', '1'], '--margins: the margins are those of the controller'),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, culprit, capsys):
     try:

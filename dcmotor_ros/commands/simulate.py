@@ -14,6 +14,7 @@ import numpy as np
 
 from dcmotor_ros.commands._args import check_memory, finite, number
 from dcmotor_ros.core import config
+from dcmotor_ros.core.margins import MARGIN_KEYS, Margins, margins
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
 
@@ -79,6 +80,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     parser.add_argument('--json', metavar='FILE', help='write the response and metrics as JSON')
     parser.add_argument('--plot', metavar='FILE.png', help='write velocity/current/voltage PNG')
+    parser.add_argument('--margins', action='store_true',
+                        help='also print the gain, phase and delay margins of the linearized '
+                        'velocity loop; with --json they go under "margins", with --plot '
+                        'a Bode plot of the loop goes to FILE_bode.png')
 
 
 def response_json(resp: Response, metrics: dict, gains: dict | None) -> dict:
@@ -114,6 +119,32 @@ def format_metrics(metrics: dict) -> str:
     return '\n'.join(lines)
 
 
+MARGIN_UNITS = dict(zip(MARGIN_KEYS, ('', 'dB', 'deg', 'rad/s', 'rad/s', 's')))
+
+
+def format_margins(m: Margins) -> str:
+    """Render the margins as an aligned table ('none' for a crossover that does not exist)."""
+    lines = [f'  {k:<22} {"none" if v is None else format(v, ".6g"):>12} '
+             f'{"" if v is None else MARGIN_UNITS[k]}'.rstrip() for k, v in m.as_dict().items()]
+    lines.append(f'  closed loop {"stable" if m.closed_loop_stable else "UNSTABLE"}')
+    if not m.open_loop_stable:
+        lines.append('  the loop has poles outside the unit circle (the current loop is '
+                     'unstable): the margins are not distances to instability')
+    return '\n'.join(lines)
+
+
+def margins_json(m: Margins) -> dict:
+    """Shape the margins as the ``margins`` of ``dcmotor simulate --json`` (null: inf, none)."""
+    return {k: None if v is None or not math.isfinite(v) else float(v)
+            for k, v in m.as_dict().items()}
+
+
+def bode_path(plot: str) -> str:
+    """Return where ``--plot FILE.png --margins`` writes the Bode plot: ``FILE_bode.png``."""
+    root, ext = os.path.splitext(plot)
+    return f'{root}_bode{ext or ".png"}'
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``dcmotor simulate``."""
     plant, ctrl = load_config(args.config, args.namespace)
@@ -124,6 +155,9 @@ def run(args: argparse.Namespace) -> int:
                         load_torque=args.load_torque, load_time=args.load_time)
     if args.setpoint == 0.0:
         raise ValueError('--setpoint: must be non-zero (the metrics are relative to it)')
+    if args.margins and args.open_loop is not None:
+        raise ValueError('--margins: the margins are those of the controller\'s loop; not '
+                         'with --open-loop')
     check_memory(f'--horizon {args.horizon:g} s', 1, scenario.samples(1.0 / plant.rate_hz))
     resp = simulate(plant, ctrl, scenario=scenario, open_loop=args.open_loop)
     metrics = step_info(resp.t, resp.velocity, resp.reference, resp.voltage)
@@ -133,17 +167,29 @@ def run(args: argparse.Namespace) -> int:
             'kp={kp:g} ki={ki:g} kd={kd:g} wd={wd:g}'.format(**gains))
     print(f'step to {args.setpoint:g} rad/s over {args.horizon:g} s, {what}')
     print(format_metrics(metrics))
+    loop = None
+    if args.margins:
+        loop = margins(plant, ctrl)
+        print(f'margins of the velocity loop (linearized, command_delay '
+              f'{plant.command_delay} tick{"" if plant.command_delay == 1 else "s"}):')
+        print(format_margins(loop))
     for path in (args.json, args.plot):
         if path and os.path.dirname(path):
             os.makedirs(os.path.dirname(path), exist_ok=True)
     if args.json:
+        doc = response_json(resp, metrics, gains)
+        if loop is not None:
+            doc['margins'] = margins_json(loop)
         with open(args.json, 'w', encoding='utf-8') as fh:
-            json.dump(response_json(resp, metrics, gains), fh)
+            json.dump(doc, fh)
         print(f'wrote {args.json}', file=sys.stderr)
     if args.plot:
-        from dcmotor_ros.outputs.plots import plot_response
+        from dcmotor_ros.outputs.plots import plot_margins, plot_response
         plot_response(args.plot, resp.t, resp.velocity, resp.current, resp.voltage,
                       resp.reference, labels=['measured velocity'], title=what,
                       velocity_true=resp.velocity_true)
         print(f'wrote {args.plot}', file=sys.stderr)
+        if loop is not None:
+            print(f'wrote {plot_margins(bode_path(args.plot), loop, title=what)}',
+                  file=sys.stderr)
     return 0

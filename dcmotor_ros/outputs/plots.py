@@ -17,8 +17,10 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dcmotor_ros.core.margins import Margins  # noqa: E402
+
 __all__ = ['plot_response', 'plot_velocity_overlay', 'plot_convergence',
-           'plot_convergence_grid', 'plot_live_vs_model']
+           'plot_convergence_grid', 'plot_live_vs_model', 'plot_margins']
 
 
 def plot_response(path: str | os.PathLike, t: np.ndarray, velocity: np.ndarray,
@@ -191,3 +193,76 @@ def plot_live_vs_model(path: str, recs: Sequence[tuple[dict, Any]], rows: Sequen
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _phase_deg(m: Margins) -> np.ndarray:
+    """Unwrap the loop's phase, in deg, on the branch where the margins read it."""
+    phase = np.degrees(np.unwrap(np.angle(m.response)))
+    if m.crossover_rad_s is not None:
+        at, target = m.crossover_rad_s, m.phase_margin_deg - 180.0
+    elif m.phase_crossover_rad_s is not None:
+        at, target = m.phase_crossover_rad_s, -180.0
+    else:
+        at, target = m.omega[0], np.remainder(phase[0], -360.0)
+    here = np.interp(np.log(at), np.log(m.omega), phase)
+    return phase + 360.0 * np.round((target - here) / 360.0)
+
+
+def plot_margins(path: str | os.PathLike, m: Margins, title: str = '') -> str:
+    """
+    Write the Bode plot of the velocity loop with its margins marked to a PNG.
+
+    Parameters
+    ----------
+    path : path-like
+        Output PNG.
+    m : Margins
+        The loop's margins and frequency response (:func:`dcmotor_ros.core.margins.margins`).
+    title : str
+        Figure title (the margins are added to it).
+
+    Returns
+    -------
+    str
+        The path written.
+
+    """
+    with np.errstate(divide='ignore'):
+        mag = 20.0 * np.log10(np.abs(m.response))
+    phase = _phase_deg(m)
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
+    ax_m.semilogx(m.omega, mag)
+    ax_p.semilogx(m.omega, phase)
+    ax_m.axhline(0.0, color='k', lw=0.8)
+    ax_p.axhline(-180.0, color='k', lw=0.8)
+    if m.phase_crossover_rad_s is not None:
+        w = m.phase_crossover_rad_s
+        for ax in (ax_m, ax_p):
+            ax.axvline(w, color='C3', ls=':', lw=1.0)
+        ax_m.annotate('', xy=(w, 0.0), xytext=(w, -m.gain_margin_db),
+                      arrowprops={'arrowstyle': '<->', 'color': 'C3'})
+        ax_m.text(w, -m.gain_margin_db / 2.0, f' GM {m.gain_margin_db:.3g} dB', color='C3',
+                  va='center')
+    if m.crossover_rad_s is not None:
+        w = m.crossover_rad_s
+        for ax in (ax_m, ax_p):
+            ax.axvline(w, color='C2', ls=':', lw=1.0)
+        ax_p.annotate('', xy=(w, -180.0), xytext=(w, m.phase_margin_deg - 180.0),
+                      arrowprops={'arrowstyle': '<->', 'color': 'C2'})
+        ax_p.text(w, m.phase_margin_deg / 2.0 - 180.0,
+                  f' PM {m.phase_margin_deg:.3g} deg\n delay margin {m.delay_margin_s:.3g} s',
+                  color='C2', va='center')
+    ax_m.set_ylabel('|L| [dB]')
+    ax_p.set_ylabel('phase of L [deg]')
+    ax_p.set_xlabel('frequency [rad/s] (up to Nyquist)')
+    finite = mag[np.isfinite(mag)]
+    if finite.size:
+        ax_m.set_ylim(max(finite.min(), -120.0) - 5.0, min(finite.max(), 120.0) + 5.0)
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which='both', alpha=0.3)
+    stable = 'stable' if m.closed_loop_stable else 'UNSTABLE'
+    ax_m.set_title(f'{title}\nvelocity loop (linearized), closed loop {stable}' if title else
+                   f'velocity loop (linearized), closed loop {stable}')
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return os.fspath(path)
