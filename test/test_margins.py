@@ -217,3 +217,18 @@ def test_an_unstable_current_loop_is_flagged():
     m = margins(PlantParams(command_delay=7), ControllerParams())
     assert not m.open_loop_stable and not m.closed_loop_stable and m.delay_margin_s == 0.0
     assert margins(PlantParams(command_delay=5), ControllerParams()).open_loop_stable
+
+
+def test_a_crossing_at_the_nyquist_frequency_is_a_phase_crossover():
+    # one tick of delay makes L(-1) real negative: scaled by 1 / |L(-1)|, z = -1 is a pole
+    p, c = PlantParams(command_delay=1), ControllerParams()
+    nyquist = math.pi / c.dt
+    m = margins(p, c, omega=np.linspace(0.95 * nyquist, nyquist, 100))
+    assert m.phase_crossover_rad_s == nyquist
+    assert m.gain_margin == pytest.approx(1.0 / abs(loop_response(p, c, [nyquist])[0]))
+    A, B, C, _ = loop_state_space(p, c)
+    poles = np.linalg.eigvals(A - m.gain_margin * B @ C)
+    assert np.min(np.abs(poles + 1.0)) < 1e-6
+    # without the delay L(-1) > 0: no crossing there
+    assert margins(PlantParams(), c, omega=np.linspace(0.95 * nyquist, nyquist, 100)) \
+        .phase_crossover_rad_s is None
