@@ -46,9 +46,12 @@ def reference_loop(p: PlantParams, c: ControllerParams) -> ct.StateSpace:
     alpha = -math.expm1(-c.wd * dt)
     pid = (ct.tf([c.kp], [1.0], dt) + ct.tf([c.ki * dt], [1.0, -1.0], dt)
            + ct.tf([c.kd * c.wd, -c.kd * c.wd], [1.0, alpha - 1.0], dt))
-    forward = plant * ct.ss(delay * current_pi)
+    # The current loop: u = z^-d (C_i (v - Ks i_m) + Ke w_m), closed around the plant (the
+    # back-emf compensation Ke w_m is part of it, a positive feedback of the measured velocity).
     sensor = ct.ss([], np.zeros((0, 2)), np.zeros((1, 0)), [[0.0, c.current_sensor_gain]], dt)
-    inner = ct.feedback(forward, sensor)[0, 0]  # current reference -> w_m
+    compensation = ct.ss([], np.zeros((0, 2)), np.zeros((1, 0)), [[-c.back_emf_gain, 0.0]], dt)
+    feedback = ct.ss(current_pi) * sensor + compensation
+    inner = (ct.feedback(plant * ct.ss(delay), feedback) * ct.ss(current_pi))[0, 0]
     return c.tacho_gain * ct.ss(pid) * inner
 
 
@@ -66,8 +69,15 @@ def reference_margins(loop) -> tuple:
 
 
 def max_pole(loop: ct.StateSpace, gain: float = 1.0) -> complex:
-    """Return the closed-loop pole of ``gain * loop`` (negative feedback) of largest modulus."""
+    """
+    Return the closed-loop pole of ``gain * loop`` (negative feedback) of largest modulus.
+
+    The reference's realization holds the current PI's integrator twice (in the current
+    loop's feedback and in series with the reference): their difference is a mode at z = 1
+    that no input reaches and no output sees, whatever the gain; it is left out.
+    """
     poles = ct.feedback(gain * loop).poles()
+    poles = poles[np.abs(poles - 1.0) > 1e-9]
     return poles[np.argmax(np.abs(poles))]
 
 

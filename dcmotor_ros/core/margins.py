@@ -5,8 +5,10 @@ Stability margins of the velocity loop: gain, phase and delay margin, and their 
 
 The loop is the discrete one the simulator runs at the controller's ``dt``: the exact ZOH plant,
 its ``command_delay`` of d ticks (z^-d on the converter command, inside the current loop), the
-current PI closed, the velocity PID; broken at the velocity measurement the PID reads.  It is
-linearized: no saturation (input, current and voltage limits), no friction but the viscous one,
+current PI closed with its back-emf compensation (part of the current loop), the velocity
+PID; broken at the velocity measurement the PID reads.  It is linearized: no
+saturation (input, current and voltage limits, the current reference's slew limit, the
+protection envelope), no friction but the viscous one,
 no dead zone, trip, heating, noise, sensor saturation or quantization.  The frequency response
 is evaluated from the state-space form (a polynomial form is ill-conditioned here: the velocity
 integrator and the shaft make a double pole at z = 1), and the crossovers are bracketed on a
@@ -132,7 +134,8 @@ def _delay_free(plant: PlantParams, controller: ControllerParams) -> tuple:
     alpha = -math.expm1(-c.wd * dt)
     v = c.kp * e + unit[_I] + kdwd * (d_in - unit[_F])
     e_i = v - c.current_sensor_gain * x[_IM]
-    cmd = c.current_kp * e_i + unit[_IC]
+    # The back-emf compensation belongs to the current loop: it stays closed, on w_m.
+    cmd = c.current_kp * e_i + unit[_IC] + c.back_emf_gain * x[_WM]
     rows = np.zeros((_N, _N + 2))
     a = Ad[np.ix_(_PLANT_ROWS, _PLANT_ROWS)]
     rows[:_N_X, :_N_X] = a
