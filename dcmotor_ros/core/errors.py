@@ -11,7 +11,7 @@ error also subclasses the built-in it stands for (as python-control's do), so th
 """
 
 __all__ = ['DcMotorError', 'ConfigError', 'CheckpointError', 'IdentificationError',
-           'Interrupted']
+           'FitError', 'Interrupted']
 
 
 class DcMotorError(Exception):
@@ -28,6 +28,10 @@ class CheckpointError(DcMotorError):
 
 class IdentificationError(DcMotorError, ValueError):
     """Recordings unfit for identification, or a fit that cannot be made; says which and why."""
+
+
+class FitError(DcMotorError, RuntimeError):
+    """An identification ran on valid recordings and determined none of its parameters."""
 
 
 class Interrupted(DcMotorError):

@@ -11,25 +11,17 @@ the recorded gains) reproduces the recordings best in the least-squares sense::
 
     r = [(w_sim - w) / s_w, (i_sim - i) / s_i, (u_sim - u) / s_u]   over every tick and test
 
-with each signal divided by its RMS over the recordings (``s_w``, ``s_i``, ``s_u``).  The voltage
-command is part of the residual because in closed loop it carries the armature resistance: the
-current loop hides ``Ra`` from the current and the velocity, not from the command it needs.
+with each signal divided by its RMS over the recordings.  The fit stays in the model's own
+range: every field within the bounds of its schema (:func:`~dcmotor_ros.core.config.field_specs`),
+strictly positive fields in ``log(p / p0)``, fields that may be 0 linearly with their floor, and
+the breakaway friction as its excess over the Coulomb friction (>= 0), so breakaway >= Coulomb
+always.  A global stage simulates a grid of inertias, frictions and delays in ONE batch; the
+best starts are refined by :func:`scipy.optimize.least_squares` (trust region reflective).
 
-The free parameters are named fields of :class:`~dcmotor_ros.core.config.PlantParams`; a name
-that is not a field (yet) is skipped and reported in :attr:`Identification.skipped`.  Strictly
-positive fields are fitted as ``log(p / p0)`` (positive by construction, scale-free); fields
-that may be 0 (friction) linearly in units of a positive scale, with a lower bound of 0; integer
-fields (``command_delay``) by search over their values, one continuous fit per value.  The solver
-is :func:`scipy.optimize.least_squares` (trust region reflective, bounds); its Jacobian is a
-finite difference whose perturbed parameter sets are the plant variants of ONE batch simulation.
-
-Uncertainty: ``cov = s^2 (J^T J)^-1`` at the solution, ``s^2`` the residual variance; the
-95 % interval is ``theta +- t(0.975, dof) sqrt(cov_ii)`` in the fitted coordinate, mapped back
-(so a log-fitted parameter's interval is positive and asymmetric).  It assumes white residuals:
-model error that leaves structure in them makes the interval optimistic.
-
-Fit % (MATLAB's ``compare``): ``100 (1 - ||y - yhat|| / ||y - mean(y)||)``, of the velocity and
-of the current of each recording; :func:`validate` computes it on recordings not fitted.
+Uncertainty: ``cov = s^2 (J^T J)^-1`` over the parameters neither at a bound nor confounded
+(their Jacobian column zero, or variance inflation above :data:`COLLINEAR`); those get a status
+and a reason instead of an interval.  Intervals are ``p exp(+-t sd(log p))`` (positive).  The
+method, its limits and the data it needs are in docs/identification.md.
 """
 
 from __future__ import annotations
@@ -43,23 +35,48 @@ import scipy.optimize
 import scipy.stats
 
 from .config import ControllerParams, PlantParams, field_specs
-from .errors import IdentificationError
+from .errors import ConfigError, FitError, IdentificationError
 from .plant import DiscretePlant
 from .simulate import Scenario, simulate
 
 __all__ = ['StepTest', 'FreeParameter', 'Estimate', 'Fit', 'Identification', 'identify',
-           'validate', 'predict', 'fit_percent', 'free_parameters', 'DEFAULT_FREE',
-           'SIGNALS']
+           'validate', 'predict', 'fit_percent', 'free_parameters', 'check_recordings',
+           'DEFAULT_FREE', 'SIGNALS', 'STATUSES', 'COLLINEAR', 'RESOLUTION',
+           'MIN_SAMPLES_PER_PARAMETER']
 
-#: What the issue asks to identify, in this order; names not in PlantParams are skipped.
+#: What :func:`identify` fits by default, in this order; names not in PlantParams are skipped.
 DEFAULT_FREE = ('inertia', 'viscous_friction', 'coulomb_friction', 'breakaway_friction',
-                'command_delay', 'armature_resistance', 'motor_constant')
+                'stribeck_velocity', 'converter_dead_zone', 'command_delay',
+                'armature_resistance', 'motor_constant')
 #: The recorded signals the residual compares, in this order.
 SIGNALS = ('velocity', 'current', 'voltage')
+#: Status of an :class:`Estimate`: with an interval; at a bound of the model; not determined by
+#: the recordings; an integer found by search (exact, no interval).
+STATUSES = ('identified', 'at_bound', 'not_identifiable', 'searched')
+#: Variance inflation (of the column-normalized J^T J) beyond which a parameter is confounded.
+COLLINEAR = 1e8
+#: Residual standard deviation assumed at least (fraction of each signal's RMS): a recording
+#: resolves no better, so a noiseless simulated one gets narrow intervals, not zero-width ones.
+RESOLUTION = 1e-6
+#: Recorded ticks needed (over all recordings) per free parameter.
+MIN_SAMPLES_PER_PARAMETER = 20
 #: Scale of the fields that may be 0 (nominal 0 gives no scale): a typical magnitude.
-_ZERO_SCALES = {'viscous_friction': 0.1, 'coulomb_friction': 1.0, 'breakaway_friction': 1.0}
+_ZERO_SCALES = {'viscous_friction': 0.1, 'coulomb_friction': 1.0, 'breakaway_friction': 1.0,
+                'converter_dead_zone': 0.01}
 #: Relative step of the finite-difference Jacobian in the fitted coordinate.
 _STEP = 1e-5
+#: Global stage: inertias (times the nominal) and (Coulomb, excess) frictions (fractions of the
+#: recorded peak torque K max|i|) simulated as plant variants of one batch, for every delay.
+_INERTIA_FACTORS = (1.0 / 27.0, 1.0 / 9.0, 1.0 / 3.0, 1.0, 3.0)
+_FRICTION_STARTS = ((0.0, 0.0), (0.0, 0.01), (0.01, 0.0), (0.01, 0.005), (0.03, 0.0),
+                    (0.03, 0.015), (0.1, 0.0), (0.1, 0.05))
+#: Half-width of a 95 % interval in log units beyond which a parameter counts as not identified
+#: (e^10: a factor 22000 either way).
+_WIDEST = 10.0
+#: Local fits from the best starts of the global stage.
+_LOCAL_FITS = 3
+#: Row-samples simulated per batch call of the global stage (bounds its memory).
+_BATCH_ROW_SAMPLES = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,11 +157,15 @@ class FreeParameter:
     scale : float
         Positive unit of the fitted coordinate: the nominal value for a log-fitted field.
     log : bool
-        Fitted as ``log(p / scale)`` (strictly positive fields), else as ``p / scale``.
-    lower : float
-        Lower bound of a linearly fitted field (0 for friction).
+        Fitted as ``log(p / scale)`` (fields with a positive lower bound), else ``p / scale``.
+    lower, upper : float
+        The field's range from its schema (of the excess, for ``excess_of``).
     integer : bool
         An integer field (searched over its values, not fitted by the solver).
+    excess_of : str
+        Fitted as its excess over that field (``breakaway_friction`` over
+        ``coulomb_friction``), so the model's rule ``breakaway >= coulomb`` holds by
+        construction.
 
     """
 
@@ -152,20 +173,29 @@ class FreeParameter:
     scale: float
     log: bool = True
     lower: float = 0.0
+    upper: float = math.inf
     integer: bool = False
+    excess_of: str = ''
 
     def to_value(self, x: float) -> float:
-        """Map the fitted coordinate to the parameter."""
+        """Map the fitted coordinate to the parameter (to the excess, for ``excess_of``)."""
         return self.scale * math.exp(x) if self.log else self.scale * x
 
     def to_x(self, value: float) -> float:
-        """Map the parameter to the fitted coordinate."""
-        return math.log(value / self.scale) if self.log else value / self.scale
+        """Map the parameter to the fitted coordinate, clipped to the bounds."""
+        value = min(max(value, self.lower), self.upper)
+        x = math.log(value / self.scale) if self.log else value / self.scale
+        return min(max(x, self.x_lower), self.x_upper)
 
     @property
     def x_lower(self) -> float:
         """Lower bound of the fitted coordinate."""
-        return -np.inf if self.log else self.lower / self.scale
+        return math.log(self.lower / self.scale) if self.log else self.lower / self.scale
+
+    @property
+    def x_upper(self) -> float:
+        """Upper bound of the fitted coordinate."""
+        return math.log(self.upper / self.scale) if self.log else self.upper / self.scale
 
 
 def free_parameters(names: Sequence[str], nominal: PlantParams
@@ -206,15 +236,25 @@ def free_parameters(names: Sequence[str], nominal: PlantParams
         if name == 'rate_hz' or spec['type'] not in (int, float):
             raise IdentificationError(f'{name}: cannot be identified (the sample rate and '
                                       'non-numeric fields are fixed)')
+        lower = spec['gt'] if spec['gt'] is not None else spec['ge']
+        lower = -math.inf if lower is None else float(lower)
+        upper = math.inf if spec['le'] is None else float(spec['le'])
         if spec['type'] is int:
             free.append(FreeParameter(name, 1.0, log=False, integer=True,
-                                      lower=spec['ge'] if spec['ge'] is not None else 0))
-        elif spec['gt'] is not None and spec['gt'] >= 0.0:
-            free.append(FreeParameter(name, float(value), log=True))
+                                      lower=max(lower, 0.0), upper=upper))
+        elif name == 'breakaway_friction':
+            excess = nominal.breakaway - nominal.coulomb_friction
+            free.append(FreeParameter(name, excess or _ZERO_SCALES[name], log=False, lower=0.0,
+                                      upper=upper, excess_of='coulomb_friction'))
+        elif lower > 0.0:
+            free.append(FreeParameter(name, float(value), log=True, lower=lower, upper=upper))
         else:
-            lower = spec['ge'] if spec['ge'] is not None else -np.inf
             scale = abs(float(value)) or _ZERO_SCALES.get(name, 1.0)
-            free.append(FreeParameter(name, scale, log=False, lower=lower))
+            free.append(FreeParameter(name, scale, log=False, lower=lower, upper=upper))
+    if 'breakaway_friction' not in names and nominal.breakaway_friction > 0.0:
+        # The breakaway stays: the Coulomb friction may not exceed it.
+        free = [dataclasses.replace(f, upper=min(f.upper, nominal.breakaway_friction))
+                if f.name == 'coulomb_friction' else f for f in free]
     return free, skipped
 
 
@@ -241,7 +281,12 @@ def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Estimate:
-    """One identified parameter: value, standard error and 95 % confidence interval."""
+    """
+    One identified parameter: value, standard error and 95 % confidence interval.
+
+    ``status`` is one of :data:`STATUSES`; only an ``'identified'`` parameter has an interval
+    (``std`` and ``ci95`` are NaN otherwise) and ``reason`` says why the others have none.
+    """
 
     name: str
     value: float
@@ -249,16 +294,8 @@ class Estimate:
     std: float
     ci95: tuple
     unit: str = ''
-
-
-@dataclasses.dataclass(frozen=True)
-class Fit:
-    """Fit % of the velocity and of the current of one recording; ``fitted``: used in the fit."""
-
-    name: str
-    velocity: float
-    current: float
-    fitted: bool
+    status: str = 'identified'
+    reason: str = ''
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,21 +310,26 @@ class Identification:
     nominal : PlantParams
         The starting point.
     estimates : dict
-        Name -> :class:`Estimate`, for every identified parameter (an integer one with std 0).
+        Name -> :class:`Estimate`, for every fitted parameter (flagged ones included).
     fits : tuple of Fit
         Fit % of each recording fitted.
     skipped : dict
-        Name -> reason, for requested parameters not identified.
+        Name -> reason, for every requested parameter without an interval: names that are not
+        PlantParams fields (kept out of the fit), and fitted ones at a bound or not
+        identifiable from these runs (``'<status>: <reason>'``; their value is in
+        :attr:`estimates`).
     rms : float
         RMS of the normalized residual at the solution (0 for a perfect fit).
     scales : dict
         Signal -> the RMS each residual was divided by.
     nfev : int
-        Simulations of the residual (each a batch of every recording).
+        Residual evaluations (each a batch of every recording) of the local fits.
     search : dict
-        For an integer parameter searched: value -> final cost of the fit with it.
+        For an integer parameter: value -> lowest cost of the global stage with it.
     message : str
         The solver's last message.
+    starts : int
+        Parameter sets simulated by the global stage.
 
     """
 
@@ -301,6 +343,7 @@ class Identification:
     nfev: int
     search: dict
     message: str
+    starts: int = 0
 
     @property
     def identified(self) -> dict:
@@ -317,17 +360,30 @@ class Identification:
             'nominal': {k: num(e.nominal) for k, e in self.estimates.items()},
             'std': {k: num(e.std) for k, e in self.estimates.items()},
             'ci95': {k: [num(e.ci95[0]), num(e.ci95[1])] for k, e in self.estimates.items()},
+            'status': {k: e.status for k, e in self.estimates.items()},
+            'reason': {k: e.reason for k, e in self.estimates.items() if e.reason},
             'units': {k: e.unit for k, e in self.estimates.items()},
             'fit_percent': [{'name': f.name, 'velocity': num(f.velocity),
                              'current': num(f.current), 'fitted': f.fitted}
                             for f in self.fits],
             'skipped': dict(self.skipped), 'rms': num(self.rms),
             'scales': {k: num(v) for k, v in self.scales.items()}, 'nfev': self.nfev,
+            'starts': self.starts,
             'search': {k: {str(v): num(c) for v, c in d.items()}
                        for k, d in self.search.items()},
             'message': self.message,
             'params': dataclasses.asdict(self.params),
         }
+
+
+@dataclasses.dataclass(frozen=True)
+class Fit:
+    """Fit % of the velocity and of the current of one recording; ``fitted``: used in the fit."""
+
+    name: str
+    velocity: float
+    current: float
+    fitted: bool
 
 
 def predict(params: PlantParams | Sequence[PlantParams], tests: Sequence[StepTest]
@@ -382,13 +438,38 @@ def validate(result: Identification, tests: Sequence[StepTest]) -> tuple:
         One per recording, ``fitted=False``.
 
     """
-    _check_tests(tests, result.params)
+    if tests:
+        _check_rate(tests, result.params)
     return _fits(predict(result.params, tests), tests, False)
 
 
-def _check_tests(tests: Sequence[StepTest], plant: PlantParams) -> None:
+def check_recordings(tests: Sequence[StepTest], plant: PlantParams, n_free: int = 1) -> None:
+    """
+    Refuse recordings that cannot identify ``n_free`` parameters of ``plant``.
+
+    Raises
+    ------
+    IdentificationError
+        When there are none, one is sampled at another rate, they hold fewer than
+        :data:`MIN_SAMPLES_PER_PARAMETER` ticks per free parameter, or none of them moves.
+
+    """
     if not tests:
         raise IdentificationError('no recordings to identify from')
+    _check_rate(tests, plant)
+    ticks = sum(len(t) for t in tests)
+    need = MIN_SAMPLES_PER_PARAMETER * max(n_free, 1)
+    if ticks < need:
+        raise IdentificationError(
+            f'too few samples: {ticks} tick(s) in {len(tests)} recording(s) cannot identify '
+            f'{n_free} parameter(s); at least {need} are needed '
+            f'({MIN_SAMPLES_PER_PARAMETER} per parameter)')
+    if all(np.ptp(t.velocity) == 0.0 for t in tests):
+        raise IdentificationError(f'no excitation: the velocity of all {len(tests)} '
+                                  'recording(s) is constant')
+
+
+def _check_rate(tests: Sequence[StepTest], plant: PlantParams) -> None:
     for t in tests:
         if abs(t.controller.dt - plant.dt) > 1e-12 * plant.dt:
             raise IdentificationError(f'{t.name or "recording"}: sampled at '
@@ -397,37 +478,51 @@ def _check_tests(tests: Sequence[StepTest], plant: PlantParams) -> None:
 
 
 class _Problem:
-    """The residual of one fit (integer fields fixed) and its finite-difference Jacobian."""
+    """The residual of the recordings, its finite-difference Jacobian, the parameter map."""
 
     def __init__(self, tests: Sequence[StepTest], base: PlantParams,
                  free: Sequence[FreeParameter], scales: dict,
                  progress: Callable[[int, float], None] | None) -> None:
         self.tests = tests
         self.base = base
-        self.free = free
+        self.free = list(free)
         self.weights = np.array([1.0 / scales[s] for s in SIGNALS])
         self.measured = np.concatenate([
             (np.stack([t.signal(s) for s in SIGNALS]) * self.weights[:, None]).ravel()
             for t in tests])
         self.progress = progress
         self.nfev = 0
-        self.lower = np.array([f.x_lower for f in free])
+        self.lower = np.array([f.x_lower for f in self.free])
+        self.upper = np.array([f.x_upper for f in self.free])
 
-    def params(self, x: np.ndarray) -> PlantParams:
+    def with_base(self, base: PlantParams) -> '_Problem':
+        """Return the same problem on another base (an integer field changed)."""
+        other = object.__new__(_Problem)
+        other.__dict__.update(self.__dict__, base=base, nfev=0)
+        return other
+
+    def values(self, x: np.ndarray) -> dict:
+        """Field name -> value of the fitted coordinates ``x`` (breakaway >= Coulomb)."""
         changes = {f.name: f.to_value(float(v)) for f, v in zip(self.free, x)}
-        if 'breakaway_friction' in changes:
-            # The rule of the field: breakaway >= Coulomb friction (0 meaning equal): a fit
-            # below it is the same friction as breakaway = Coulomb.
-            coulomb = changes.get('coulomb_friction', getattr(self.base, 'coulomb_friction', 0))
-            changes['breakaway_friction'] = max(changes['breakaway_friction'], coulomb)
+        for f in self.free:
+            if f.excess_of:
+                total = changes.get(f.excess_of, getattr(self.base, f.excess_of)) + \
+                    changes[f.name]
+                changes[f.name] = min(total, f.upper)
+        return changes
+
+    def params(self, x: np.ndarray, base: PlantParams | None = None) -> PlantParams:
         try:
-            return dataclasses.replace(self.base, **changes)
+            return dataclasses.replace(base or self.base, **self.values(x))
         except ValueError as exc:
-            raise IdentificationError(f'the fit left the physical range: {exc}') from None
+            raise FitError(f'the fit left the model: {exc}') from None
 
     def residuals(self, sets: list[PlantParams]) -> np.ndarray:
         """Residual vectors of each parameter set, shape (S, n)."""
-        sim = predict(sets, self.tests)
+        try:
+            sim = predict(sets, self.tests)
+        except ConfigError as exc:
+            raise FitError(f'the fit left the model: {exc}') from None
         r = np.concatenate([(s * self.weights[None, :, None]).reshape(len(sets), -1)
                             for s in sim], axis=1)
         return r - self.measured[None, :]
@@ -439,35 +534,56 @@ class _Problem:
             self.progress(self.nfev, 0.5 * float(r @ r))
         return r
 
-    def jac(self, x: np.ndarray) -> np.ndarray:
-        """Central differences (forward at a lower bound), all sets in one batch call."""
-        sets, plan = [], []
-        for j, f in enumerate(self.free):
+    def jac(self, x: np.ndarray, cols: Sequence[int] | None = None) -> np.ndarray:
+        """Central differences (one-sided at a bound) of ``cols``, in one batch call."""
+        cols = range(len(self.free)) if cols is None else cols
+        sets, plan = [self.params(x)], []
+        for j in cols:
             h = _STEP * max(1.0, abs(x[j]))
-            xp = x.copy()
-            xp[j] += h
-            sets.append(self.params(xp))
-            if x[j] - h >= self.lower[j]:
-                xm = x.copy()
-                xm[j] -= h
-                sets.append(self.params(xm))
-                plan.append((j, h, True))
-            else:
-                plan.append((j, h, False))
-        needs_base = any(not central for _, _, central in plan)
-        if needs_base:
-            sets.append(self.params(x))
+            sides = []
+            for sign in (1.0, -1.0):
+                xs = x.copy()
+                xs[j] += sign * h
+                if self.lower[j] <= xs[j] <= self.upper[j]:
+                    sets.append(self.params(xs))
+                    sides.append(len(sets) - 1)
+                else:
+                    sides.append(0)
+            plan.append((sides, h * ((sides[0] > 0) + (sides[1] > 0))))
         r = self.residuals(sets)
-        J = np.empty((r.shape[1], len(self.free)))
-        k = 0
-        for j, h, central in plan:
-            if central:
-                J[:, j] = (r[k] - r[k + 1]) / (2.0 * h)
-                k += 2
-            else:
-                J[:, j] = (r[k] - r[-1]) / h
-                k += 1
+        J = np.empty((r.shape[1], len(plan)))
+        for k, ((up, down), span) in enumerate(plan):
+            J[:, k] = (r[up] - r[down]) / span if span > 0 else 0.0
         return J
+
+    def solve(self, x0: np.ndarray, fixed: dict, max_nfev: int
+              ) -> tuple[np.ndarray, np.ndarray, str, np.ndarray]:
+        """
+        Least squares from ``x0`` with the coordinates ``fixed`` (index -> value) held.
+
+        Returns the solution, its residual, the solver's message and the active bounds (-1
+        lower, 1 upper, 0 none) of every coordinate.
+        """
+        full = x0.copy()
+        full[list(fixed)] = list(fixed.values())
+        idx = [j for j in range(len(full)) if j not in fixed]
+        active = np.zeros(len(full), dtype=int)
+        for j, v in fixed.items():
+            active[j] = -1 if v <= self.lower[j] else (1 if v >= self.upper[j] else 0)
+
+        def embed(z: np.ndarray) -> np.ndarray:
+            x = full.copy()
+            x[idx] = z
+            return x
+
+        if not idx:
+            return full, self.fun(full), 'every coordinate fixed', active
+        sol = scipy.optimize.least_squares(
+            lambda z: self.fun(embed(z)), full[idx], jac=lambda z: self.jac(embed(z), idx),
+            bounds=(self.lower[idx], self.upper[idx]), method='trf', x_scale=1.0,
+            ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+        active[idx] = sol.active_mask
+        return embed(sol.x), sol.fun, str(sol.message), active
 
 
 def _scales(tests: Sequence[StepTest]) -> dict:
@@ -477,6 +593,56 @@ def _scales(tests: Sequence[StepTest]) -> dict:
         rms = float(np.sqrt(np.mean(y * y)))
         out[s] = rms if rms > 0.0 else 1.0
     return out
+
+
+def _grid(prob: _Problem, x0: np.ndarray, tests: Sequence[StepTest]) -> list[np.ndarray]:
+    """Return the starting points of the global stage: inertia x frictions, around ``x0``."""
+    index = {f.name: j for j, f in enumerate(prob.free)}
+    peak = prob.base.motor_constant * max(float(np.max(np.abs(t.current))) for t in tests)
+    inertias = [None]
+    if 'inertia' in index:
+        f = prob.free[index['inertia']]
+        inertias = sorted({f.to_x(f.to_value(x0[index['inertia']]) * k)
+                           for k in _INERTIA_FACTORS})
+    frictions = [(None, None)]
+    if 'coulomb_friction' in index or 'breakaway_friction' in index:
+        frictions = [(None, None)] + [(c * peak, e * peak) for c, e in _FRICTION_STARTS]
+    out = []
+    for xi in inertias:
+        for c, e in frictions:
+            x = x0.copy()
+            if xi is not None:
+                x[index['inertia']] = xi
+            for name, v in (('coulomb_friction', c), ('breakaway_friction', e)):
+                if v is not None and name in index:
+                    x[index[name]] = prob.free[index[name]].to_x(v)
+            if not any(np.array_equal(x, y) for y in out):
+                out.append(x)
+    return out
+
+
+def _global(prob: _Problem, x0: np.ndarray, bases: list[PlantParams],
+            tests: Sequence[StepTest]) -> list[tuple[float, int, np.ndarray]]:
+    """Cost of every (base, grid point), simulated in batches; sorted, cheapest first."""
+    points = [(b, x) for b in range(len(bases)) for x in _grid(prob, x0, tests)]
+    rows = max(len(t) for t in tests) * max(1, len(tests))
+    per_call = max(1, _BATCH_ROW_SAMPLES // rows)
+    out = []
+    for k in range(0, len(points), per_call):
+        chunk = points[k:k + per_call]
+        r = prob.residuals([prob.params(x, bases[b]) for b, x in chunk])
+        for (b, x), rr in zip(chunk, r):
+            out.append((0.5 * float(rr @ rr), b, x))
+    out.sort(key=lambda c: c[0])
+    return out
+
+
+def _pick(ranked: list, n: int) -> list:
+    """Return the local fits' starts: the best, again (frictionless), the best of another base."""
+    picks = [ranked[0], ranked[0]]
+    other = next((c for c in ranked if c[1] != ranked[0][1]), None)
+    picks.append(other if other is not None else ranked[min(1, len(ranked) - 1)])
+    return picks[:n]
 
 
 def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
@@ -498,9 +664,9 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
     delays : sequence of int
         Values tried for an integer field (``command_delay``, ticks).
     max_nfev : int
-        Residual evaluations allowed per continuous fit.
+        Residual evaluations allowed per local fit.
     progress : callable, optional
-        Called as ``progress(nfev, cost)`` after every residual evaluation.
+        Called as ``progress(nfev, cost)`` after every residual evaluation of a local fit.
 
     Returns
     -------
@@ -509,8 +675,10 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
     Raises
     ------
     IdentificationError
-        When there are no recordings, they do not match the plant's rate, nothing is left to
-        fit, or the solver leaves the physical range.
+        Before the fit, for recordings that cannot identify what is asked
+        (:func:`check_recordings`), or nothing to fit.
+    FitError
+        When the recordings determine none of the continuous parameters asked for.
 
     Examples
     --------
@@ -523,7 +691,6 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
     """
     nominal = nominal if nominal is not None else PlantParams()
     tests = list(tests)
-    _check_tests(tests, nominal)
     params, skipped = free_parameters(list(free), nominal)
     cont = [f for f in params if not f.integer]
     ints = [f for f in params if f.integer]
@@ -533,65 +700,171 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
     if len(ints) > 1:
         raise IdentificationError(f'one integer parameter at a time, got '
                                   f'{[f.name for f in ints]}')
-    scales = _scales(tests)
+    check_recordings(tests, nominal, len(params))
     candidates = [None] if not ints else [int(d) for d in delays]
     if ints and not candidates:
         raise IdentificationError(f'{ints[0].name}: no values to search (delays is empty)')
-    best = None
-    search: dict = {}
-    nfev = 0
-    for d in candidates:
-        base = nominal if d is None else dataclasses.replace(nominal, **{ints[0].name: d})
-        prob = _Problem(tests, base, cont, scales, progress)
-        x0 = np.array([max(f.to_x(getattr(nominal, f.name)), f.x_lower) for f in cont])
-        if cont:
-            sol = scipy.optimize.least_squares(
-                prob.fun, x0, jac=prob.jac, bounds=(prob.lower, np.inf), method='trf',
-                x_scale=1.0, ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
-            x, r, message = sol.x, sol.fun, sol.message
-        else:
-            x, r, message = x0, prob.fun(x0), 'integer search only'
-        nfev += prob.nfev
-        cost = 0.5 * float(r @ r)
-        if d is not None:
-            search[d] = cost
-        if best is None or cost < best[0]:
-            best = (cost, d, x, r, prob, message)
-    cost, d, x, r, prob, message = best
-    estimates = _estimates(prob, x, r, nominal)
-    if d is not None:
+    if ints:
         f = ints[0]
-        estimates[f.name] = Estimate(f.name, d, getattr(nominal, f.name), 0.0, (d, d),
-                                     field_specs(PlantParams)[f.name]['unit'])
+        bad = [d for d in candidates if not f.lower <= d <= f.upper]
+        if bad:
+            raise IdentificationError(f'{f.name}: values {bad} are outside {f.lower:g} .. '
+                                      f'{f.upper:g}')
+    bases = [nominal if d is None else dataclasses.replace(nominal, **{ints[0].name: d})
+             for d in candidates]
+    scales = _scales(tests)
+    prob = _Problem(tests, nominal, cont, scales, progress)
+    x0 = np.array([f.to_x(_start_value(f, nominal)) for f in cont])
+    ranked = _global(prob, x0, bases, tests)
+    search = {}
+    for cost, b, _ in ranked:
+        search.setdefault(candidates[b], cost)
+    best, nfev = None, 0
+    names = [f.name for f in cont]
+    frictionless = {j: (cont[j].x_lower if f != 'stribeck_velocity' else None)
+                    for j, f in enumerate(names)
+                    if f in ('coulomb_friction', 'breakaway_friction', 'stribeck_velocity')}
+    fits = {}
+    for k, (_, b, xs) in enumerate(_pick(ranked, _LOCAL_FITS if cont else 1)):
+        local = prob.with_base(bases[b])
+        # The second fit is the frictionless model: friction can only trap the solver where
+        # the data have none (the breakaway acts through stick-slip events, not smoothly).
+        fixed = {j: xs[j] if v is None else v for j, v in frictionless.items()} \
+            if k == 1 and frictionless else {}
+        if cont:
+            x, r, message, active = local.solve(xs, fixed, max_nfev)
+        else:
+            x, r, message, active = xs, local.fun(xs), 'integer search only', np.zeros(0)
+        nfev += local.nfev
+        cost = 0.5 * float(r @ r)
+        fits[candidates[b]] = min(cost, fits.get(candidates[b], math.inf))
+        if best is None or cost < best[0]:
+            best = (cost, b, x, r, local, message, active)
+    cost, b, x, r, prob, message, active = best
+    estimates = _estimates(prob, x, r, nominal, active) if cont else {}
+    if ints:
+        f = ints[0]
+        d = candidates[b]
+        others = sorted((c, v) for v, c in fits.items() if v != d)
+        why = f'searched over {candidates}: the best fit (cost {cost:.4g})'
+        if others:
+            why += f'; the best with {others[0][1]}: {others[0][0]:.4g}'
+        estimates[f.name] = Estimate(f.name, d, getattr(nominal, f.name), math.nan,
+                                     (math.nan, math.nan),
+                                     field_specs(PlantParams)[f.name]['unit'], 'searched', why)
+    flagged = {k: f'{e.status}: {e.reason}' for k, e in estimates.items()
+               if e.status in ('at_bound', 'not_identifiable')}
+    if cont and all(estimates[f.name].status != 'identified' for f in cont):
+        raise FitError('these recordings identify none of ' + ', '.join(
+            f'{k} ({why})' for k, why in flagged.items()))
     plant = prob.params(x) if cont else prob.base
     sim = predict(plant, tests)
     return Identification(params=plant, nominal=nominal, estimates=estimates,
-                          fits=_fits(sim, tests, True), skipped=skipped,
+                          fits=_fits(sim, tests, True), skipped={**skipped, **flagged},
                           rms=math.sqrt(2.0 * cost / max(r.size, 1)), scales=scales,
                           nfev=nfev, search={ints[0].name: search} if ints else {},
-                          message=str(message))
+                          message=message, starts=len(ranked))
 
 
-def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParams) -> dict:
-    """Values, standard errors and 95 % intervals from the Jacobian at the solution."""
-    out = {}
-    if not prob.free:
-        return out
-    J = prob.jac(x)
-    dof = max(r.size - x.size, 1)
-    s2 = float(r @ r) / dof
-    cov = s2 * np.linalg.pinv(J.T @ J)
-    q = float(scipy.stats.t.ppf(0.975, dof))
+def _start_value(f: FreeParameter, nominal: PlantParams) -> float:
+    """Nominal value of a fitted coordinate (the excess over Coulomb, for breakaway)."""
+    if f.excess_of:
+        return nominal.breakaway - getattr(nominal, f.excess_of)
+    return float(getattr(nominal, f.name))
+
+
+def _bound_reason(f: FreeParameter, side: int, unit: str) -> str:
+    if f.excess_of:
+        return (f'equal to {f.excess_of} (the model\'s floor: breakaway >= Coulomb): no '
+                'static friction above it shows in these runs')
+    bound = f.lower if side < 0 else f.upper
+    if side < 0 and bound == 0.0:
+        return 'at 0, its lower bound: these runs show none of it'
+    return (f'at its {"lower" if side < 0 else "upper"} bound {bound:g} {unit} (the '
+            'schema\'s range): the data push past it')
+
+
+def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParams,
+               active: np.ndarray) -> dict:
+    """Values, flags and 95 % intervals from the Jacobian at the solution."""
+    free = prob.free
     units = field_specs(PlantParams)
-    for j, f in enumerate(prob.free):
-        sx = math.sqrt(max(float(cov[j, j]), 0.0))
-        value = f.to_value(float(x[j]))
-        if f.log:
-            std = value * sx
-            ci = (f.to_value(x[j] - q * sx), f.to_value(x[j] + q * sx))
-        else:
-            std = f.scale * sx
-            ci = (value - q * std, value + q * std)
+    values = prob.values(x)
+    flags: dict = {}
+    for j, f in enumerate(free):
+        side = int(active[j]) if active.size else 0
+        tol = 1e-9 * max(1.0, abs(x[j]))
+        if side == 0 and x[j] - prob.lower[j] <= tol:
+            side = -1
+        elif side == 0 and prob.upper[j] - x[j] <= tol:
+            side = 1
+        if side:
+            flags[j] = ('at_bound', _bound_reason(f, side, units[f.name]['unit']))
+    excess = next((values[f.name] - values.get(f.excess_of, getattr(prob.base, f.excess_of))
+                   for f in free if f.excess_of), None)
+    if excess is None:
+        excess = prob.base.breakaway - prob.base.coulomb_friction
+    for j, f in enumerate(free):
+        if f.name == 'stribeck_velocity' and excess <= 0.0 and j not in flags:
+            flags[j] = ('not_identifiable', 'shapes the friction only when breakaway_friction '
+                        'exceeds coulomb_friction; here they are equal')
+    J = prob.jac(x)
+    norms = np.linalg.norm(J, axis=0)
+    keep = [j for j in range(len(free)) if j not in flags]
+    top = max((norms[j] for j in keep), default=0.0)
+    for j in list(keep):
+        if not norms[j] > 1e-9 * top:
+            flags[j] = ('not_identifiable', 'the recordings do not depend on it (its '
+                        'Jacobian column is zero)')
+            keep.remove(j)
+    while keep:
+        Jn = J[:, keep] / norms[keep]
+        G = Jn.T @ Jn
+        try:
+            vif = np.diag(np.linalg.inv(G))
+        except np.linalg.LinAlgError:
+            vif = np.full(len(keep), np.inf)
+        w = int(np.argmax(np.where(np.isfinite(vif), vif, np.inf)))
+        if np.isfinite(vif[w]) and vif[w] <= COLLINEAR:
+            break
+        corr = np.abs(G[w]).copy()
+        corr[w] = -1.0
+        partner = free[keep[int(np.argmax(corr))]].name if len(keep) > 1 else ''
+        flags[keep[w]] = ('not_identifiable', f'confounded with {partner} in these runs '
+                          f'(correlation {corr.max():.6f})' if partner else
+                          'its Jacobian column is singular')
+        keep.pop(w)
+    dof = max(r.size - len(keep), 1)
+    s2 = max(float(r @ r) / dof, RESOLUTION ** 2)
+    q = float(scipy.stats.t.ppf(0.975, dof))
+    cov = s2 * np.linalg.inv(J[:, keep].T @ J[:, keep]) if keep else np.zeros((0, 0))
+    pos = {j: k for k, j in enumerate(keep)}
+    out = {}
+    for j, f in enumerate(free):
+        value = float(values[f.name])
+        status, reason = flags.get(j, ('identified', ''))
+        std, ci = math.nan, (math.nan, math.nan)
+        if status == 'identified':
+            grad = np.zeros(len(keep))
+            grad[pos[j]] = value if f.log else f.scale
+            if f.excess_of:
+                c = next((i for i, g in enumerate(free) if g.name == f.excess_of), None)
+                if c in pos:
+                    grad[pos[c]] = free[c].scale
+            std = math.sqrt(max(float(grad @ cov @ grad), 0.0))
+            width = q * std / value if value > 0.0 else math.nan
+            if value > 0.0 and width <= _WIDEST:
+                ci = (value * math.exp(-width), value * math.exp(width))
+            elif value <= 0.0:
+                ci = (value - q * std, value + q * std)
+            if value > 0.0 and width > _WIDEST:
+                status, reason = 'not_identifiable', (
+                    f'its 95 % interval would span more than a factor e^{2 * _WIDEST:g} '
+                    f'(relative standard error {std / value:.3g})')
+                std, ci = math.nan, (math.nan, math.nan)
+            elif not ci[0] < value < ci[1]:
+                status, reason = 'not_identifiable', 'no interval resolves it (zero width)'
+                std, ci = math.nan, (math.nan, math.nan)
         out[f.name] = Estimate(f.name, value, float(getattr(nominal, f.name)), std, ci,
-                               units[f.name]['unit'])
+                               units[f.name]['unit'], status, reason)
     return out
