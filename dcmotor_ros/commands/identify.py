@@ -110,13 +110,29 @@ def _read(paths: list[str], controller: cfg.ControllerParams, log) -> list[ident
     return tests
 
 
-def plant_yaml(plant: cfg.PlantParams, header: list[str]) -> str:
-    """Render a plant as a ``motor_sim`` parameter file, each field under its description."""
+def plant_yaml(plant: cfg.PlantParams, header: list[str],
+               notes: dict[str, str] | None = None) -> str:
+    """
+    Render a plant as a ``motor_sim`` parameter file, each field under its description.
+
+    ``notes``: field -> a comment line written under the description (the estimate).
+    """
+    notes = notes or {}
     lines = [f'# {h}' for h in header] + ["'/**/motor_sim':", '  ros__parameters:']
     for name, spec in cfg.field_specs(cfg.PlantParams).items():
         unit = f' [{spec["unit"]}]' if spec['unit'] else ''
-        lines += [f'    # {spec["doc"]}{unit}', f'    {name}: {getattr(plant, name)!r}']
+        lines.append(f'    # {spec["doc"]}{unit}')
+        if name in notes:
+            lines.append(f'    # {notes[name]}')
+        lines.append(f'    {name}: {getattr(plant, name)!r}')
     return '\n'.join(lines) + '\n'
+
+
+def estimate_note(e: ident.Estimate) -> str:
+    """Say an estimate in one line: its 95 % interval, or its status and why it has none."""
+    if e.status == 'identified':
+        return f'identified, 95 % interval [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}] {e.unit}'.rstrip()
+    return f'{e.status}, no interval: {e.reason}'
 
 
 def run(args: argparse.Namespace) -> int:
@@ -139,7 +155,10 @@ def run(args: argparse.Namespace) -> int:
     result = ident.identify(fitted, nominal, free, max_nfev=args.max_nfev,
                             progress=lambda n, c: log(f'simulation {n}: cost {c:.6g}'))
     for name, why in result.skipped.items():
-        log(f'note: {name} {why}')
+        if name in result.estimates:
+            print(f'dcmotor identify: warning: {name}: {why}', file=sys.stderr, flush=True)
+        else:
+            log(f'note: {name} {why}')
     fits = result.fits + ident.validate(result, held) if held else result.fits
     os.makedirs(args.out, exist_ok=True)
     doc = result.to_dict()
@@ -152,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
             'motor_sim parameters identified by dcmotor identify from '
             + ', '.join(os.path.basename(p.rstrip('/')) for p in args.inputs),
             'identified: ' + ', '.join(f'{k}' for k in result.estimates) + '; the rest nominal',
-            'Use with `dcmotor simulate --config identified.yaml`.']))
+            'Use with `dcmotor simulate --config identified.yaml`.'],
+            {k: estimate_note(e) for k, e in result.estimates.items()}))
     written.append(write_json(os.path.join(args.out, 'identify.json'), doc))
     if args.json:
         written.append(write_json(args.json, doc))
@@ -166,8 +186,9 @@ def run(args: argparse.Namespace) -> int:
 def _print(result: ident.Identification, fits: tuple) -> None:
     print(f'{"parameter":<22} {"nominal":>12} {"identified":>12} {"95 % interval":>27}')
     for e in result.estimates.values():
-        print(f'{e.name:<22} {e.nominal:>12.6g} {e.value:>12.6g}   [{e.ci95[0]:.6g}, '
-              f'{e.ci95[1]:.6g}] {e.unit}')
+        ci = (f'[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}] {e.unit}' if e.status == 'identified' else
+              f'none: {e.status} ({e.reason})')
+        print(f'{e.name:<22} {e.nominal:>12.6g} {e.value:>12.6g}   {ci}')
     for kind, flag in (('fitted', True), ('held out', False)):
         sel = [f for f in fits if f.fitted == flag]
         if sel:

@@ -168,13 +168,17 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
          'simulator\'s parameters were never read: the model starts from the nominal drive.',
          '', '| parameter | nominal | identified | 95 % interval | unit |',
          '|---|---|---|---|---|']
+    skipped = doc.get('identification_skipped', {})
     for name, value in doc['identified'].items():
         u = unc.get(name, {})
         ci = u.get('ci95') or [None, None]
+        interval = (f'none: {skipped[name]}' if name in skipped else
+                    'none' if ci[0] is None or ci[1] is None else f'{_f(ci[0])} .. {_f(ci[1])}')
         L.append(f'| `{name}` | {_f(doc["nominal_parameters"].get(name))} | {_f(value)} | '
-                 f'{_f(ci[0])} .. {_f(ci[1])} | {u.get("unit", "")} |')
-    for name, why in doc.get('identification_skipped', {}).items():
-        L.append(f'| `{name}` | | not identified: {why} | | |')
+                 f'{interval} | {u.get("unit", "")} |')
+    for name, why in skipped.items():
+        if name not in doc['identified']:
+            L.append(f'| `{name}` | | not identified: {why} | | |')
     noise = doc.get('identified_noise_std') or {}
     if noise:
         L += ['', f'Sensor noise estimated from the residuals (in the GA\'s model): velocity '
