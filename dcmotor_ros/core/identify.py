@@ -746,7 +746,7 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
         f = ints[0]
         d = candidates[b]
         others = sorted((c, v) for v, c in fits.items() if v != d)
-        why = f'searched over {candidates}: the best fit (cost {cost:.4g})'
+        why = f'the best fit of {candidates} (cost {cost:.4g})'
         if others:
             why += f'; the best with {others[0][1]}: {others[0][0]:.4g}'
         estimates[f.name] = Estimate(f.name, d, getattr(nominal, f.name), math.nan,
@@ -867,4 +867,13 @@ def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParam
                 std, ci = math.nan, (math.nan, math.nan)
         out[f.name] = Estimate(f.name, value, float(getattr(nominal, f.name)), std, ci,
                                units[f.name]['unit'], status, reason)
+    ws, brk = out.get('stribeck_velocity'), out.get('breakaway_friction')
+    if ws is not None and brk is not None and ws.status == 'not_identifiable' and \
+            brk.status == 'identified':
+        # Without the Stribeck fall the breakaway acts at standstill only, through stick and
+        # slip events whose timing is not smooth in it: the local derivative does not bound it.
+        out[brk.name] = dataclasses.replace(
+            brk, std=math.nan, ci95=(math.nan, math.nan), status='not_identifiable',
+            reason='acts at standstill only (the Stribeck velocity is not identified), through '
+            'stick-slip events the Jacobian does not see: no interval')
     return out
