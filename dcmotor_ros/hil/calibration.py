@@ -443,7 +443,10 @@ class Calibration:
             'identified_noise_std': dict(self.noise),
             'identified_adc': None if self.adc is None else {
                 'adc_bits': self.adc[0], 'sensor_full_scale': self.adc[1]},
-            'identified_uncertainty': {k: {'std': e.std, 'ci95': list(e.ci95), 'unit': e.unit}
+            'identified_uncertainty': {k: {'std': _finite(e.std),
+                                           'ci95': [_finite(v) for v in e.ci95],
+                                           'unit': e.unit, 'status': e.status,
+                                           'reason': e.reason}
                                        for k, e in est.items()},
             'identification_skipped': dict(ident.skipped),
             'fit_percent': [{'name': f.name, 'velocity': f.velocity, 'current': f.current,
@@ -562,3 +565,8 @@ def _g(x: Any) -> str:
 
 def _pct(x: Any) -> str:
     return 'n/a' if x is None else f'{100 * x:.3g} %'
+
+
+def _finite(x: float) -> float | None:
+    """Return ``x``, or None when it is not finite (no interval: JSON has no NaN)."""
+    return float(x) if x is not None and math.isfinite(x) else None
