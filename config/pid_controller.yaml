@@ -26,6 +26,12 @@
     current_slew_rate: 20000.0
     # Fraction of current_limit within which the current reference is not slew limited
     current_slew_band: 0.3
+    # Protection envelope: abs(measured current) above it latches the safe state in that tick (setpoint 0, brake, velocity PID integrator and filter reset) until a state reset; 0 = off [A]
+    trip_current: 0.0
+    # Protection envelope: abs(measured velocity) above it latches the safe state in that tick, as trip_current; 0 = off [rad/s]
+    trip_velocity: 0.0
+    # Braking current reference per rad/s of measured velocity in the safe state, clipped to half of the smaller of trip_current (when on) and current_limit (20 J / K of the drive: a 20 rad/s stop) [A/(rad/s)]
+    trip_brake_gain: 31.54471544715447
     # Anti-windup of both integrators
     antiwindup: 'conditional'
     # Back-calculation tracking time constant of the velocity PID (>= the sample period) [s]

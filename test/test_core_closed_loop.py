@@ -173,10 +173,10 @@ def test_default_step_is_saturated_and_leaves_the_linear_reference():
 # -- anti-windup ------------------------------------------------------------------------------
 
 def documented_tick(s, c: ControllerParams, gains, r, w_m, i_m):
-    """One tick of the controller docstring's equations, in plain Python; returns u, new s."""
+    """One tick of the controller docstring's equations, envelope off; returns u, new s."""
     kp, ki, kd, wd = gains
     dt = c.dt
-    integ, filt, integ_c, q = s
+    integ, filt, integ_c, q, *latch = s
     e = c.tacho_gain * (r - w_m)
     d_in = e if c.derivative_on == 'error' else -c.tacho_gain * w_m
     v = kp * e + integ + kd * wd * (d_in - filt)
@@ -200,7 +200,7 @@ def documented_tick(s, c: ControllerParams, gains, r, w_m, i_m):
     filt_new = filt + (1.0 - math.exp(-wd * dt)) * (d_in - filt)
     integ_new = aw(integ, ki * dt * e, v, v_s, e, c.tracking_time)
     integ_c_new = aw(integ_c, c.current_ki * dt * e_i, cc, u, e_i, c.current_tracking_time)
-    return u, (integ_new, filt_new, integ_c_new, v_s), (v, v_s, e, cc, e_i)
+    return u, (integ_new, filt_new, integ_c_new, v_s, *latch), (v, v_s, e, cc, e_i)
 
 
 # Gains and a current PI under which both loops spend 15-85 % of input_sequence saturated.
@@ -267,7 +267,7 @@ def test_conditional_never_integrates_further_into_saturation(input_sequence):
 
 
 def held_ticks(c: ControllerParams, gains, ticks, r, w_m=0.0, i_m=0.0):
-    """Run ``ticks`` controller ticks on held measurements; return the final state (4,)."""
+    """Run ``ticks`` controller ticks on held measurements; return the final state."""
     P = pack(c, [gains])
     S = np.zeros((1, N_CTRL_STATES))
     for _ in range(ticks):

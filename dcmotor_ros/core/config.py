@@ -316,6 +316,15 @@ def _back_emf_default() -> float:
 _KE = _back_emf_default()
 
 
+def _brake_gain_default(bandwidth: float = 20.0) -> float:
+    """Braking current per rad/s that stops the drive at ``bandwidth`` rad/s: J / K of it."""
+    p = PlantParams()
+    return bandwidth * p.inertia / p.motor_constant
+
+
+_KB = _brake_gain_default()
+
+
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
     """
@@ -355,6 +364,17 @@ class ControllerParams:
                                   ge=0.0, le=1e9)
     current_slew_band: float = _p(0.3, 'Fraction of current_limit within which the current '
                                   'reference is not slew limited', ge=0.0, le=1.0)
+    trip_current: float = _p(0.0, 'Protection envelope: abs(measured current) above it latches '
+                             'the safe state in that tick (setpoint 0, brake, velocity PID '
+                             'integrator and filter reset) until a state reset; 0 = off', 'A',
+                             ge=0.0, le=1e5)
+    trip_velocity: float = _p(0.0, 'Protection envelope: abs(measured velocity) above it '
+                              'latches the safe state in that tick, as trip_current; 0 = off',
+                              'rad/s', ge=0.0, le=1e6)
+    trip_brake_gain: float = _p(_KB, 'Braking current reference per rad/s of measured velocity '
+                                'in the safe state, clipped to half of the smaller of '
+                                'trip_current (when on) and current_limit (20 J / K of the '
+                                'drive: a 20 rad/s stop)', 'A/(rad/s)', ge=0.0, le=1e5)
     antiwindup: str = _p('conditional', 'Anti-windup of both integrators',
                          choices=ANTIWINDUP_MODES)
     tracking_time: float = _p(0.1, 'Back-calculation tracking time constant of the velocity '

@@ -28,7 +28,18 @@ increment is skipped while the output is limited and ``e`` drives it further), o
 continuous-time equivalent of the velocity PID is the Simulink parallel form
 ``C(s) = kp + ki / s + kd * wd * s / (s + wd)``.
 
-The same compiled function runs inside the batch simulator and, with N = 1, in the
+Protection envelope: before all this, a tick whose ``abs(i_m) > trip_current`` or
+``abs(w_m) > trip_velocity`` (0 = off) latches the safe state in that same tick, and a latched
+tick runs instead, the gains under test out of the loop (setpoint 0)::
+
+    I = f = 0
+    v_s   = clip(-Ks * trip_brake_gain * w_m, +-Ks * BRAKE_FRACTION * L_e)
+    then e_i, c, u, q and I_c as above
+
+with ``L_e = min(trip_current, current_limit)`` (``current_limit`` while ``trip_current`` is 0).
+
+The latch (which signal, and its value) is state, so only a reset of the state clears it.  The
+same compiled function runs inside the batch simulator and, with N = 1, in the
 ``pid_controller`` node.
 """
 
@@ -39,16 +50,25 @@ import numpy as np
 
 from .config import ANTIWINDUP_MODES, DERIVATIVE_MODES, ControllerParams
 
-__all__ = ['N_CTRL_STATES', 'pack', 'controller_step', 'GAIN_NAMES']
+__all__ = ['N_CTRL_STATES', 'CTRL_STATE_NAMES', 'TRIP_SIGNALS', 'BRAKE_FRACTION', 'pack',
+           'controller_step', 'trip_signal', 'trip_value', 'GAIN_NAMES']
 
 GAIN_NAMES = ('kp', 'ki', 'kd', 'wd')
-#: I (velocity integral term), f (derivative filter), I_c (current integral), q (current reference)
-N_CTRL_STATES = 4
+#: The columns of a controller state: I, f, I_c, q of the law, then the envelope's latch (the code
+#: of the signal that breached, 0 while armed, and its measured value).
+CTRL_STATE_NAMES = ('velocity_integral', 'derivative_filter', 'current_integral',
+                    'current_reference', 'trip_signal', 'trip_value')
+N_CTRL_STATES = len(CTRL_STATE_NAMES)
+_TRIP, _TRIP_VALUE = 4, 5
+#: The signal of a latch by its code: 0 none, 1 the measured current, 2 the measured velocity.
+TRIP_SIGNALS = ('', 'current', 'velocity')
+#: The braking current reference of the safe state is within this fraction of the envelope.
+BRAKE_FRACTION = 0.5
 
 # Columns of the packed parameter rows, one row per controller of a batch.
 (_KP, _KIDT, _KDWD, _ALPHA, _CKP, _CKIDT, _LIM_V, _LIM_U, _BT, _BTC, _KT, _KS, _AW,
- _DON, _KE, _SLEW, _BAND) = range(17)
-N_PACKED = 17
+ _DON, _KE, _SLEW, _BAND, _TRIP_I, _TRIP_W, _KB, _LIM_B) = range(21)
+N_PACKED = 21
 
 
 def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarray:
@@ -64,7 +84,7 @@ def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarra
 
     Returns
     -------
-    ndarray, shape (N, 17), C-contiguous
+    ndarray, shape (N, 21), C-contiguous
 
     """
     if gains is None:
@@ -91,6 +111,12 @@ def pack(params: ControllerParams, gains: np.ndarray | None = None) -> np.ndarra
     rows[:, _KE] = params.back_emf_gain
     rows[:, _SLEW] = params.current_sensor_gain * params.current_slew_rate * dt
     rows[:, _BAND] = params.current_sensor_gain * params.current_slew_band * params.current_limit
+    # An envelope that is off never trips: no finite measurement exceeds infinity.
+    rows[:, _TRIP_I] = params.trip_current or np.inf
+    rows[:, _TRIP_W] = params.trip_velocity or np.inf
+    rows[:, _KB] = params.current_sensor_gain * params.trip_brake_gain
+    rows[:, _LIM_B] = params.current_sensor_gain * BRAKE_FRACTION * min(
+        params.trip_current or params.current_limit, params.current_limit)
     return rows
 
 
@@ -106,22 +132,37 @@ def _integrate(integral: float, increment: float, unsat: float, sat: float, err:
 
 
 @numba.njit(cache=True, inline='always')
+def _current_loop(s: np.ndarray, p: np.ndarray, v_s: float, w_m: float, i_m: float) -> float:
+    """Run the current PI on reference ``v_s`` (sensor volts): updates I_c and q; returns u, V."""
+    e_i = v_s - p[_KS] * i_m
+    c = p[_CKP] * e_i + s[2] + p[_KE] * w_m
+    u = min(max(c, -p[_LIM_U]), p[_LIM_U])
+    s[3] = v_s
+    s[2] = _integrate(s[2], p[_CKIDT] * e_i, c, u, e_i, p[_BTC], p[_AW])
+    return u
+
+
+@numba.njit(cache=True, inline='always')
 def _control(s: np.ndarray, p: np.ndarray, r: float, w_m: float, i_m: float) -> float:
-    """One controller tick in place on state ``s`` (4,) with packed row ``p``; returns u, V."""
+    """One controller tick in place on state ``s`` (6,) with packed row ``p``; returns u, V."""
+    if s[_TRIP] == 0.0:
+        if abs(i_m) > p[_TRIP_I]:
+            s[_TRIP], s[_TRIP_VALUE] = 1.0, i_m
+        elif abs(w_m) > p[_TRIP_W]:
+            s[_TRIP], s[_TRIP_VALUE] = 2.0, w_m
+    if s[_TRIP] != 0.0:
+        s[0] = s[1] = 0.0
+        brake = min(max(-p[_KB] * w_m, -p[_LIM_B]), p[_LIM_B])
+        return _current_loop(s, p, brake, w_m, i_m)
     e = p[_KT] * (r - w_m)
     d_in = e if p[_DON] == 0.0 else -p[_KT] * w_m
     v = p[_KP] * e + s[0] + p[_KDWD] * (d_in - s[1])
     v_s = min(max(v, -p[_LIM_V]), p[_LIM_V])
     if p[_SLEW] > 0.0:
         v_s = min(max(v_s, min(s[3], -p[_BAND]) - p[_SLEW]), max(s[3], p[_BAND]) + p[_SLEW])
-    e_i = v_s - p[_KS] * i_m
-    c = p[_CKP] * e_i + s[2] + p[_KE] * w_m
-    u = min(max(c, -p[_LIM_U]), p[_LIM_U])
     s[1] += p[_ALPHA] * (d_in - s[1])
-    s[3] = v_s
     s[0] = _integrate(s[0], p[_KIDT] * e, v, v_s, e, p[_BT], p[_AW])
-    s[2] = _integrate(s[2], p[_CKIDT] * e_i, c, u, e_i, p[_BTC], p[_AW])
-    return u
+    return _current_loop(s, p, v_s, w_m, i_m)
 
 
 @numba.njit(cache=True)
@@ -138,9 +179,10 @@ def controller_step(S: np.ndarray, P: np.ndarray, r: np.ndarray, w_m: np.ndarray
 
     Parameters
     ----------
-    S : ndarray, shape (N, 4), C-contiguous float64
-        Controller states ``[I, f, I_c, q]``; zeros is the reset state.
-    P : ndarray, shape (N, 17)
+    S : ndarray, shape (N, 6), C-contiguous float64
+        Controller states (:data:`CTRL_STATE_NAMES`): ``[I, f, I_c, q]`` and the envelope's
+        latch; zeros is the reset state (the envelope armed).
+    P : ndarray, shape (N, 21)
         Packed parameters from :func:`pack`.
     r, w_m, i_m : array_like, shape (N,)
         Setpoint (rad/s), measured velocity (rad/s), measured current (A) of this tick.
@@ -167,3 +209,17 @@ def controller_step(S: np.ndarray, P: np.ndarray, r: np.ndarray, w_m: np.ndarray
 
     _control_batch(S, P, vec(r), vec(w_m), vec(i_m), u)
     return u
+
+
+def trip_signal(S: np.ndarray) -> np.ndarray:
+    """
+    Return the code of the signal that latched the envelope of each state (0: armed).
+
+    The code indexes :data:`TRIP_SIGNALS`; ``S`` has shape (N, 6); the result (N,) of int.
+    """
+    return S[:, _TRIP].astype(np.int64)
+
+
+def trip_value(S: np.ndarray) -> np.ndarray:
+    """Return the measured value that latched each envelope (A or rad/s; 0 while armed), (N,)."""
+    return S[:, _TRIP_VALUE].copy()

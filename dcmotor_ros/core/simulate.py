@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from .config import ControllerParams, PlantParams
-from .controller import N_CTRL_STATES, N_PACKED, _control, pack
+from .controller import _TRIP, N_CTRL_STATES, N_PACKED, _control, pack
 from .plant import DiscretePlant, SensorNoise, _measure, _step
 
 __all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SETPOINT',
@@ -121,6 +121,13 @@ class Response:
     current_peak : ndarray, shape (R,), optional
         Largest armature current ``|i_a|`` at the samples of each row, A: the true current, which
         the controller does not see (simulated responses only; None for a recording).
+    trip_tick : ndarray of int, shape (R,), optional
+        Sample of each row at which the controller's protection envelope latched (the first
+        measurement beyond ``trip_current`` or ``trip_velocity``), -1 when it did not
+        (simulated responses only).
+    trip_signal : ndarray of int, shape (R,), optional
+        Which signal latched it, a code of
+        :data:`~dcmotor_ros.core.controller.TRIP_SIGNALS` (1 current, 2 velocity; 0 none).
 
     """
 
@@ -135,6 +142,8 @@ class Response:
     individual: np.ndarray
     variant: np.ndarray
     current_peak: np.ndarray | None = None
+    trip_tick: np.ndarray | None = None
+    trip_signal: np.ndarray | None = None
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return iter((self.t, self.velocity))
@@ -147,15 +156,17 @@ class Response:
     def row(self, i: int) -> 'Response':
         """Return the response of row ``i`` alone (arrays of shape (1, T))."""
         sl = slice(i, i + 1)
+        rows = [None if a is None else a[sl]
+                for a in (self.current_peak, self.trip_tick, self.trip_signal)]
         return Response(self.t, self.velocity[sl], self.velocity_true[sl], self.current[sl],
                         self.voltage[sl], self.reference[sl], self.load_torque[sl],
-                        self.gains[sl], self.individual[sl], self.variant[sl],
-                        None if self.current_peak is None else self.current_peak[sl])
+                        self.gains[sl], self.individual[sl], self.variant[sl], *rows)
 
 
 @numba.njit(cache=True)
 def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_open_loop,
-                 X, S, w_m_out, w_out, i_m_out, u_out, i_peak):  # pragma: no cover - compiled
+                 X, S, w_m_out, w_out, i_m_out, u_out, i_peak, trip_tick,
+                 trip_signal):  # pragma: no cover - compiled
     tmp = np.empty(Ad.shape[1])
     for n in range(X.shape[0]):
         c = case[n]
@@ -169,6 +180,7 @@ def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_op
         sb = Sb[c]
         z = noise[c]
         peak = 0.0
+        trip_tick[n], trip_signal[n] = -1, 0
         for k in range(ref.shape[1]):
             peak = max(peak, abs(x[1]))
             w_m, i_m = _measure(x, q, z[k, 0], z[k, 1])
@@ -176,6 +188,8 @@ def _closed_loop(Ad, Bx, Sd, Sb, Q, case, P, ref, load, noise, open_loop, use_op
                 u = open_loop[n, k]
             else:
                 u = _control(s, p, ref[c, k], w_m, i_m)
+                if trip_tick[n] < 0 and s[_TRIP] != 0.0:
+                    trip_tick[n], trip_signal[n] = k, int(s[_TRIP])
             w_m_out[n, k] = w_m
             w_out[n, k] = x[2]
             i_m_out[n, k] = i_m
@@ -295,9 +309,12 @@ def simulate(plant: PlantParams | Sequence[PlantParams] | DiscretePlant,
     S = np.zeros((rows, N_CTRL_STATES))
     out = [np.empty((rows, n_t)) for _ in range(4)]
     peak = np.empty(rows)
+    trip_tick, trip_signal = np.empty(rows, dtype=np.int64), np.empty(rows, dtype=np.int64)
     _closed_loop(dplant.Ad, dplant.Bx, dplant.Sd, dplant.Sb, dplant.Q, variant, P, ref, load,
-                 noise, np.ascontiguousarray(u_rows), open_loop is not None, X, S, *out, peak)
+                 noise, np.ascontiguousarray(u_rows), open_loop is not None, X, S, *out, peak,
+                 trip_tick, trip_signal)
     return Response(t=np.arange(n_t) * dplant.dt, velocity=out[0], velocity_true=out[1],
                     current=out[2], voltage=out[3], reference=ref[variant],
                     load_torque=load[variant], gains=g[individual],
-                    individual=individual, variant=variant, current_peak=peak)
+                    individual=individual, variant=variant, current_peak=peak,
+                    trip_tick=trip_tick, trip_signal=trip_signal)
