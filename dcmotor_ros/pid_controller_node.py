@@ -33,6 +33,12 @@ that leaves a non-finite value in the state or the command faults the node: 0 V 
 the state is reset, the fault is counted and said once in the log and at once on
 ``/diagnostics`` (level ERROR, with the reason) until a tick is healthy again: the next valid
 input (or parameter set) resumes control, no ``~/reset`` needed.
+
+Protection envelope (``trip_current``, ``trip_velocity``; docs/controller.md): the compiled step
+latches its safe state in the tick of a breach; the node then says it at once on
+``/diagnostics`` (ERROR naming the signal, the value, the limit and the tick, ``envelope_*``
+values), counts it (``envelope_trips``) and keeps braking until the state is reset:
+``~/clear_fault``, ``~/reset``, or a successful parameter set that changes kp, ki, kd or wd.
 """
 
 import math
@@ -47,7 +53,8 @@ from std_srvs.srv import Trigger
 import numpy as np
 
 from dcmotor_ros.core.config import ControllerNodeParams, ControllerParams
-from dcmotor_ros.core.controller import N_CTRL_STATES, controller_step, pack
+from dcmotor_ros.core.controller import (CTRL_STATE_NAMES, N_CTRL_STATES, TRIP_SIGNALS,
+                                         controller_step, pack, trip_signal, trip_value)
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import (COMMAND_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
@@ -56,8 +63,9 @@ from dcmotor_ros.ros.runtime import run
 
 __all__ = ['PidController', 'main']
 
-_STATE_NAMES = ('velocity_integral', 'derivative_filter', 'current_integral',
-                'current_reference')
+#: The state of the law, published by name (the envelope's latch as ``envelope_*`` values).
+_STATE_NAMES = CTRL_STATE_NAMES[:4]
+_UNITS = {'current': 'A', 'velocity': 'rad/s'}
 
 
 class PidController(ScreenedParameters, Node):
@@ -80,6 +88,9 @@ class PidController(ScreenedParameters, Node):
         self._starved = False
         self._fault = ''  # why the last tick faulted ('' while healthy)
         self._faults = 0
+        self._gains = self._params[ControllerParams].gains
+        self._trips = 0
+        self._trip = {'signal': '', 'value': float('nan'), 'limit': float('nan'), 'tick': -1}
 
         self._pub_command = self.create_publisher(Float64, 'motor/voltage_command',
                                                   own(COMMAND_QOS), **OVERRIDABLE)
@@ -94,6 +105,7 @@ class PidController(ScreenedParameters, Node):
         self.create_subscription(Float64, 'setpoint', self._on_setpoint, own(COMMAND_SUB_QOS),
                                  **OVERRIDABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
         self._msg_command = Float64()
         self._msg_setpoint = Float64()
         self._watchdog_timer = None
@@ -124,14 +136,33 @@ class PidController(ScreenedParameters, Node):
             self._tick()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        latched = self._latched()
         self._state[:] = 0.0
         response.success = True
-        response.message = 'integrators and derivative filter zeroed'
+        response.message = 'integrators and derivative filter zeroed' + (
+            ', envelope re-armed' if latched else '')
+        if latched:
+            self._rearmed('~/reset')
+        return response
+
+    def _on_clear_fault(self, request: Trigger.Request, response: Trigger.Response):
+        response.success = True
+        if not self._latched():
+            response.message = 'no envelope trip to clear'
+            return response
+        self._state[:] = 0.0
+        response.message = 'envelope re-armed: state reset'
+        self._rearmed('~/clear_fault')
         return response
 
     def _on_params(self, changed: dict) -> None:
         if ControllerParams in changed:
-            self._packed = pack(changed[ControllerParams])
+            params = changed[ControllerParams]
+            self._packed = pack(params)
+            gains, self._gains = self._gains, params.gains
+            if gains != params.gains and self._latched():
+                self._state[:] = 0.0
+                self._rearmed('new gains')
         if ControllerNodeParams in changed:
             self._make_timers()
 
@@ -141,6 +172,7 @@ class PidController(ScreenedParameters, Node):
         """Answer a complete measurement tick once a setpoint is known."""
         if self._velocity is None or self._current is None or self._setpoint is None:
             return
+        armed = not self._latched()
         u = controller_step(self._state, self._packed, self._setpoint, self._velocity,
                             self._current)
         self._command = float(u[0])
@@ -154,6 +186,8 @@ class PidController(ScreenedParameters, Node):
         self._pub_command.publish(self._msg_command)
         self._msg_setpoint.data = self._setpoint
         self._pub_setpoint.publish(self._msg_setpoint)
+        if armed and self._latched():
+            self._on_trip()
         self._velocity = self._current = None
         self._ticks += 1
         self._last_tick = self.get_clock().now()
@@ -162,9 +196,33 @@ class PidController(ScreenedParameters, Node):
             self.get_logger().info('measurements resumed: control running')
             self._publish_diagnostics()
 
+    def _latched(self) -> bool:
+        return bool(trip_signal(self._state)[0])
+
+    def _on_trip(self) -> None:
+        """Say a breach of the envelope, latched by this tick, at once; count it."""
+        signal = TRIP_SIGNALS[trip_signal(self._state)[0]]
+        params = self._params[ControllerParams]
+        self._trips += 1
+        self._trip = {'signal': signal, 'value': float(trip_value(self._state)[0]),
+                      'limit': getattr(params, f'trip_{signal}'), 'tick': self._ticks}
+        self.get_logger().error(f'{self._trip_reason()}: braking, gains out of the loop until '
+                                '~/clear_fault or a new gain set')
+        self._publish_diagnostics()
+
+    def _trip_reason(self) -> str:
+        t = self._trip
+        unit = _UNITS[t['signal']]
+        return (f'envelope trip: measured {t["signal"]} {t["value"]!r} {unit} beyond '
+                f'trip_{t["signal"]} {t["limit"]!r} {unit} at tick {t["tick"]}')
+
+    def _rearmed(self, by: str) -> None:
+        self.get_logger().info(f'{by}: envelope re-armed, state reset')
+        self._publish_diagnostics()
+
     def _on_fault(self) -> None:
         """Fault on a non-finite state or command: 0 V, state reset, counted, ERROR."""
-        values = zip(_STATE_NAMES + ('voltage_command',),
+        values = zip(CTRL_STATE_NAMES + ('voltage_command',),
                      [*map(float, self._state[0]), self._command])
         bad = [f'{name} = {value!r}' for name, value in values if not math.isfinite(value)]
         reason = (f'non-finite {", ".join(bad)} after velocity {self._velocity!r} rad/s, '
@@ -217,6 +275,9 @@ class PidController(ScreenedParameters, Node):
         params = self._params[ControllerParams]
         if self._fault:
             level, message = diagnostics.ERROR, f'{self._fault}: 0 V commanded, state reset'
+        elif self._latched():
+            level, message = diagnostics.ERROR, (f'{self._trip_reason()}: braking until '
+                                                 '~/clear_fault')
         elif self._starved:
             level, message = diagnostics.WARN, 'no measurements: 0 V commanded'
         elif self._setpoint is None:
@@ -227,7 +288,9 @@ class PidController(ScreenedParameters, Node):
         values.update({'setpoint': float('nan') if self._setpoint is None else self._setpoint,
                        'voltage_command': self._command, 'ticks': self._ticks,
                        'starved': self._starved, 'faults': self._faults,
-                       'fault': self._fault})
+                       'fault': self._fault, 'envelope_latched': self._latched(),
+                       'envelope_trips': self._trips})
+        values.update({f'envelope_{k}': v for k, v in self._trip.items()})
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))
         values.update({f'invalid_{k.replace("motor/", "")}': v for k, v in self._invalid.items()})
         self._pub_diag.publish(diagnostics.status_array(
