@@ -1,15 +1,19 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Benchmark of the GA against scipy, PyGAD and DEAP on the seed paper's ITAE tuning problem.
+Benchmark of the GA against scipy, PyGAD and DEAP on an ITAE tuning problem.
 
 Every method minimizes the same batch objective (ITAE of the tacho-measured velocity, the
-paper's 36.652 rad/s step, 2 s at 1 kHz, gains in the paper's Table 2 bounds) through one
+paper's 36.652 rad/s step, by default 2 s at 1 kHz on the paper's plant with the gains in the
+paper's Table 2 bounds; ``--config`` reads the plant and controller from motor_sim /
+pid_controller parameter files as ``dcmotor simulate --config`` does, ``--bounds`` and
+``--horizon`` set the box and the simulated time as in ``dcmotor tune``) through one
 :class:`Budget` wrapper that counts evaluations, keeps the best point seen and refuses to
 evaluate past the budget, so "final cost" means the same for all: the best cost evaluated
 within the budget.  Budgets: the paper's 50 x 150 = 7 500 evaluations and a small one, 1 000.
 
-    python bench/bench_ga.py [--seeds 10] [--budgets 7500,1000] [--json]
+    python bench/bench_ga.py [--seeds 10] [--budgets 7500,1000] [--methods M,...]
+        [--config RIG_YAML ...] [--bounds GENE=LO:HI ...] [--horizon S] [--json]
 
 Prints a table per budget (median / best / worst final cost, gap of the median to the best
 known, median evaluations to reach within 1 % of the best known, median wall time).
@@ -34,10 +38,11 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution, minimize as sp_minimize
 
+from dcmotor_ros.commands.simulate import load_config
 from dcmotor_ros.core import ga
-from dcmotor_ros.core.config import PlantParams
 from dcmotor_ros.core.objective import Objective
-from dcmotor_ros.core.problem import TuningProblem
+from dcmotor_ros.core.problem import TuningProblem, parse_bounds
+from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario
 
 
 class BudgetExhausted(Exception):
@@ -229,13 +234,37 @@ def main(argv: list[str] | None = None) -> int:
                         help='comma-separated evaluation budgets (default 7500,1000)')
     parser.add_argument('--methods', default=','.join(METHODS),
                         help='comma-separated subset of: ' + ', '.join(METHODS))
+    parser.add_argument('--config', metavar='RIG_YAML', action='append', default=[],
+                        help='motor_sim / pid_controller parameter file (repeatable, later '
+                        'files win), read as dcmotor simulate --config; default: the paper')
+    parser.add_argument('--bounds', metavar='GENE=LO:HI', action='append', default=[],
+                        help="gene ranges over the paper's, as dcmotor tune --bounds")
+    parser.add_argument('--horizon', type=float, default=2.0, metavar='S',
+                        help='simulated time per evaluation [s] (default: 2)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     args = parser.parse_args(argv)
     budgets = [int(b) for b in args.budgets.split(',')]
     names = [m.strip() for m in args.methods.split(',')]
+    unknown = sorted(set(names) - set(METHODS))
+    if unknown:
+        parser.error(f'--methods: unknown {", ".join(unknown)} (known: {", ".join(METHODS)})')
+    if not args.horizon > 0:
+        parser.error(f'--horizon: must be > 0 s, got {args.horizon!r}')
+    try:
+        bounds = parse_bounds(args.bounds)
+    except ValueError as exc:
+        parser.error(f'--bounds: {exc}')
     log = sys.stderr
 
-    problem = TuningProblem(Objective.parse('itae'), PlantParams())
+    try:
+        plant, ctrl = load_config(args.config)
+    except (ValueError, OSError) as exc:
+        parser.error(f'--config: {exc}')
+    problem = TuningProblem(Objective.parse('itae'), plant,
+                            Scenario(setpoint=DEFAULT_SETPOINT, horizon=args.horizon), ctrl,
+                            bounds)
+    what = (f'ITAE over {args.horizon:g} s, plant {", ".join(args.config) or "of the paper"}, '
+            'bounds ' + ', '.join(f'{k} {lo:g}..{hi:g}' for k, (lo, hi) in bounds.items()))
     problem.evaluate(np.array([[1.0, 1.0, 1.0, 1.0]]))  # compile outside any timing
     t0 = time.perf_counter()
     known, known_x, source = best_known(problem)
@@ -264,10 +293,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f'{b:5d} {name:<30} median {np.median(costs):.6g}', file=log)
 
     # The best known is the better of the reference search and everything any run found.
-    ref_known = known
-    best_run, best_name = min((r['cost'], n) for n in names for b in budgets for r in raw[n][b])
+    ref_known, ref_x = known, known_x
+    best_run, best_name, best_obj = min(((r['cost'], n, r['budget']) for n in names
+                                         for b in budgets for r in raw[n][b]),
+                                        key=lambda t: t[0])
     if best_run < known:
-        known, source = best_run, f'a {best_name} run; reference search: {ref_known:.10g}'
+        known, known_x = best_run, np.clip(best_obj.best_x, problem.lower, problem.upper)
+        source = f'a {best_name} run; reference search: {ref_known:.10g}'
     for n in names:
         for b in budgets:
             for r in raw[n][b]:
@@ -288,8 +320,10 @@ def main(argv: list[str] | None = None) -> int:
 
     table = {n: {b: summary(raw[n][b]) for b in budgets} for n in names}
     if args.json:
-        doc = {'best_known': known, 'best_known_source': source,
-               'reference_search': ref_known, 'reference_search_x': known_x.tolist(),
+        doc = {'problem': what, 'config': args.config, 'bounds': bounds,
+               'horizon': args.horizon, 'best_known': known, 'best_known_source': source,
+               'best_known_x': known_x.tolist(), 'reference_search': ref_known,
+               'reference_search_x': ref_x.tolist(),
                'budgets': budgets, 'seeds': args.seeds,
                'paper_scale_run_s': paper_scale_s,
                'methods': {n: {**table[n][budgets[0]],
@@ -297,8 +331,8 @@ def main(argv: list[str] | None = None) -> int:
                            for n in names}}
         print(json.dumps(doc, indent=1))
         return 0
-    print(f'ITAE of the seed plant, paper bounds; {args.seeds} seeds per method; best known '
-          f'{known:.10g} rad s ({source})')
+    print(f'{what}; {args.seeds} seeds per method; best known {known:.10g} rad s ({source}) '
+          f'at {np.round(known_x, 6).tolist()}')
     print(f'paper-scale run (matlab profile, 50 x 150, stall off): {paper_scale_s:.2f} s wall')
     for b in budgets:
         print(f'\nbudget {b} evaluations')
