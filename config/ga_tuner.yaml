@@ -5,7 +5,7 @@
     fitness: 'itae'
     # Standard deviation of the white noise of the measured velocity the objective scores: a sustained oscillation must swing more than 9 times it, so that noise is not taken for a limit cycle; calibrated mode: the velocity noise identified replaces it [rad/s]
     measurement_noise_std: 0.0
-    # GA profile: 'default' (tournament, SBX, polynomial mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)
+    # GA profile: 'default' (differential variation, one-to-one survival, polish) or 'matlab' (MATLAB ga as the paper ran it)
     profile: 'default'
     # Individuals per generation
     population_size: 20

@@ -70,9 +70,40 @@ def test_no_operator_leaves_the_bounds(seed):
         c1, c2 = ga.sbx(X, Y, LO, HI, eta, g, prob=1.0, gene_prob=1.0)
         assert inside(c1) and inside(c2)
         assert inside(ga.polynomial_mutation(X, LO, HI, eta, 1.0, g))
+    for weight in (0.5, 1.0, 2.0):
+        assert inside(ga.de_best1bin(X, 0, weight, 0.7, LO, HI, g))
+    directions = np.linalg.qr(g.normal(size=(4, 4)))[0] * (HI - LO)
     for x in X[:20]:
+        assert inside(ga.compass_points(x, np.full(4, 0.7), LO, HI, directions))
         assert inside(ga.compass_points(x, 0.7 * (HI - LO), LO, HI))
         assert inside(ga.face_points(x, LO, HI))
+
+
+def test_de_best1bin_mixes_the_best_and_a_difference_of_two_others():
+    # Members on a line x_i = i e: every trial gene from the mutant is best + F (r1 - r2) with
+    # r1 != r2 != i, i.e. a non-zero multiple of F; genes from the member keep its value, and
+    # each trial takes at least one gene from the mutant.
+    n, best, weight = 12, 3, 0.5
+    lo, hi = np.full(4, -1e3), np.full(4, 1e3)
+    X = np.arange(n, dtype=float)[:, None] * np.ones(4)
+    T = ga.de_best1bin(X, best, weight, 0.5, lo, hi, rng())
+    from_mutant = T != X
+    assert from_mutant.any(axis=1).all()
+    diff = (T[from_mutant] - best) / weight
+    assert np.all(diff == np.round(diff)) and np.all(diff != 0)
+    assert np.all(np.abs(diff) <= n - 1)
+    # A mutant gene outside the bounds is redrawn inside them.
+    assert inside(ga.de_best1bin(points(), 0, 2.0, 1.0, LO, HI, rng()))
+
+
+def test_compass_points_follow_the_given_directions():
+    x = np.array([5.0, 50.0, 5.0, 25.0])
+    d = np.array([[1.0, 1.0, 0.0, 0.0]])
+    P = ga.compass_points(x, np.array([2.0]), LO, HI, d)
+    assert P.tolist() == [[7.0, 52.0, 5.0, 25.0], [3.0, 48.0, 5.0, 25.0]]
+    # Projected onto the box and without repeats: both moves of a long step clip to faces.
+    P = ga.compass_points(x, np.array([100.0]), LO, HI, d)
+    assert P.tolist() == [[10.0, 100.0, 5.0, 25.0], [0.0, 0.0, 5.0, 25.0]]
 
 
 def test_lhs_puts_one_point_in_every_stratum():
@@ -405,6 +436,8 @@ def test_checkpoint_round_trips_the_rng_state(tmp_path):
     (dict(crossover_fraction=1.5), 'crossover_fraction'),
     (dict(time_limit=0.0), 'time_limit'),
     (dict(max_evaluations=3), 'max_evaluations'),
+    (dict(differential_weight=(1.0, 0.5)), 'differential_weight'),
+    (dict(crossover_rate=1.5), 'crossover_rate'),
 ])
 def test_config_is_validated(bad, match):
     with pytest.raises(ValueError, match=match):

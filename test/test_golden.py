@@ -5,13 +5,16 @@ Golden results: the headline figures of the project, pinned so a refactor that m
 
 - ``dcmotor tune`` with every default (seed 0, the default profile, ITAE on the tacho-measured
   velocity, the paper's bounds kp 0..10, ki 0..100, kd 0..10, wd 1..50): cost 0.302899 at
-  kp = 10, ki ~ 0, kd = 0, wd = 1, after 80 generations and 19 polish steps (4228 evaluations);
+  kp = 10, ki ~ 0, kd = 0, wd ~ 1, after 119 generations and 28 polish steps (6447 evaluations);
 - ``dcmotor simulate`` with every default (the paper's ITAE gains 9.917, 7.689, 3.804, 2.019 on
   the paper's plant): ITAE 1.14723, overshoot 1.45026 %.
 
 The values were produced by the commands themselves (``dcmotor tune --json F``, ``dcmotor
-simulate --json F``).  The run is deterministic; the relative tolerance of 1e-6 only leaves room
-for the last bits of floating point on another machine or numba version.  A change of any
+simulate --json F``); the gains and the run shape of ``tune`` are those of the default profile's
+differential variation and rotated compass polish (``dcmotor tune --quiet --json F``), the cost
+is the known optimum every default profile must keep.  The run is deterministic; the relative
+tolerance of 1e-6 only leaves room for the last bits of floating point on another machine or
+numba version.  A change of any
 default (seed, profile, bounds, horizon, objective, plant, the GA's operators or its polish)
 moves them: such a change must update this file on purpose, with the new figures in the docs.
 """
@@ -28,8 +31,8 @@ RTOL = 1e-6
 
 #: ``dcmotor tune`` with every default.
 TUNE_COST = 0.30289860365163307
-TUNE_GAINS = {'kp': 10.0, 'ki': 0.00012207031250000003, 'kd': 0.0, 'wd': 1.0000000002729557}
-TUNE_RUN = {'generations': 80, 'polish_steps': 19, 'evaluations': 4228,
+TUNE_GAINS = {'kp': 10.0, 'ki': 0.00012223135528619637, 'kd': 0.0, 'wd': 1.0011460640256051}
+TUNE_RUN = {'generations': 119, 'polish_steps': 28, 'evaluations': 6447,
             'stop_reason': 'converged'}
 
 #: ``dcmotor simulate`` with every default: metrics of the paper's ITAE gains.

@@ -41,9 +41,9 @@ def add_run_arguments(parser: argparse.ArgumentParser, profile: bool = True) -> 
     g = parser.add_argument_group('genetic algorithm')
     if profile:
         g.add_argument('--profile', choices=ga.PROFILES, default=None,
-                       help="'default' (tournament + SBX + polynomial mutation, (mu+lambda), "
-                       "then a bound-projected polish) or 'matlab' (MATLAB ga as the paper ran "
-                       "it); default: default")
+                       help="'default' (differential evolution's best/1/bin, one-to-one "
+                       "survival, then a bound-projected polish) or 'matlab' (MATLAB ga as "
+                       "the paper ran it); default: default")
     g.add_argument('--seed', type=number(int, 0), default=None, metavar='N',
                    help='seed of the random generator; same seed, same result (default: 0)')
     g.add_argument('--population', type=number(int, 4), default=None, metavar='N',

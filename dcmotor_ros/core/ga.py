@@ -23,18 +23,19 @@ Two profiles (:func:`make_config`):
     generations, stop when the average relative change of the best cost over 50 stall
     generations is <= 1e-6 (the R2014a+ definition).
 ``default``
-    The strongest configuration we could justify for this 4-gene problem: pymoo's GA defaults
-    (binary tournament, simulated binary crossover eta 15 with probability 0.9, polynomial
-    mutation eta 20 at rate 1/D, (mu + lambda) survival so that no good point is ever lost, and
-    no child identical to a member) from a Latin-hypercube start; then, within the same
-    evaluation budget (like MATLAB's ``HybridFcn`` but batched), for the last 20 % of it or as
-    soon as the GA stalls: a *bound probe* -- the best point with every combination of genes
+    Built to find the basin of the optimum in a box of any size: differential evolution's
+    best/1/bin variation (:func:`de_best1bin`: F dithered in [0.5, 1] per generation, CR 0.7,
+    scipy's defaults) with one-to-one survival (a trial replaces its own member when no
+    worse, which keeps several basins alive) from a Latin-hypercube start.  Then, within the
+    same evaluation budget (like MATLAB's ``HybridFcn`` but batched), for the last 20 % of it or
+    as soon as the GA stalls: a *bound probe* -- the best point with every combination of genes
     moved to their lower or upper bound (:func:`face_points`, 80 points for 4 genes) -- and a
-    bound-projected compass search from the best point, halving its steps until they are below
-    ``polish_xtol`` of the ranges.  Optima of PID tuning often sit on bounds (kp at its maximum,
-    ki and kd at 0 for the paper's ITAE); the GA only approaches a bound asymptotically and the
-    probe and the projection reach it exactly.  The probe is an explicit use of that prior
-    (``bound_probe=False`` switches it off; the benchmark shows both).
+    compass search projected onto the box along the axes and the principal axes of the better
+    half of the population (a ridge across the axes is followed), doubling the step of a
+    direction that gains and halving every step after a step without gain, until they are below
+    ``polish_xtol`` of the ranges.  The probe and the projection reach a bound exactly (kp at
+    its maximum, ki and kd at 0 for the paper's ITAE); the probe is an explicit use of that
+    prior (``bound_probe=False`` switches it off; the benchmark shows both).
 
 Costs that are not finite are replaced by :data:`PENALTY` before any ranking.  After every
 generation the whole state (population, costs, RNG state, history) can be written to a JSON
@@ -53,14 +54,14 @@ import numpy as np
 
 from . import checkpoint
 from .errors import CheckpointError
-from .operators import (compass_points, face_points, lhs_init, polynomial_mutation,
-                        rank_scaling, sbx, scattered_crossover, stochastic_uniform, tournament,
-                        uniform_init, uniform_mutation)
+from .operators import (compass_points, de_best1bin, face_points, lhs_init,
+                        polynomial_mutation, rank_scaling, sbx, scattered_crossover,
+                        stochastic_uniform, tournament, uniform_init, uniform_mutation)
 
 __all__ = ['PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA', 'make_config',
            'minimize', 'uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform',
            'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
-           'polynomial_mutation', 'compass_points', 'face_points']
+           'polynomial_mutation', 'de_best1bin', 'compass_points', 'face_points']
 
 #: Cost given to individuals whose cost is NaN or infinite; finite, so it can be ranked.
 PENALTY = 1e9
@@ -91,10 +92,12 @@ class GAConfig:
     crossover_fraction : float
         ``matlab``: fraction of the non-elite children made by crossover.
     mutation_rate : float or None
-        Per-gene mutation probability (``matlab``: uniform, 0.01; ``default``: polynomial,
-        None meaning 1/D).
-    sbx_eta, sbx_prob, mutation_eta, tournament_size
-        ``default`` operator settings.
+        ``matlab``: per-gene probability of the uniform mutation (0.01).
+    differential_weight : tuple of float
+        ``default``: the differential weight F of each generation, drawn uniformly in this
+        range (dither).
+    crossover_rate : float
+        ``default``: probability CR that a trial gene comes from the mutant.
     polish_fraction : float
         ``default``: share of the budget kept for the compass-search polish.
     stall_generations : int
@@ -120,10 +123,8 @@ class GAConfig:
     elite_count: int
     crossover_fraction: float
     mutation_rate: float | None
-    sbx_eta: float = 15.0
-    sbx_prob: float = 0.9
-    mutation_eta: float = 20.0
-    tournament_size: int = 2
+    differential_weight: tuple = (0.5, 1.0)
+    crossover_rate: float = 0.7
     polish_fraction: float = 0.0
     stall_generations: int = 50
     tolerance: float = 1e-6
@@ -137,18 +138,22 @@ class GAConfig:
         if self.profile not in PROFILES:
             raise ValueError(f'profile: must be one of {", ".join(PROFILES)}, '
                              f'got {self.profile!r}')
-        for name, low in (('population', 4), ('max_generations', 1), ('stall_generations', 1),
-                          ('tournament_size', 1)):
+        for name, low in (('population', 4), ('max_generations', 1), ('stall_generations', 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f'{name}: must be an integer >= {low}, got {v!r}')
         if not 0 <= self.elite_count < self.population:
             raise ValueError(f'elite_count: must be in [0, population), got {self.elite_count}')
-        for name in ('crossover_fraction', 'mutation_rate', 'sbx_prob', 'polish_fraction'):
+        for name in ('crossover_fraction', 'mutation_rate', 'crossover_rate', 'polish_fraction'):
             if getattr(self, name) is None and name == 'mutation_rate':
                 continue
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f'{name}: must be in [0, 1], got {getattr(self, name)!r}')
+        w = tuple(self.differential_weight)
+        if len(w) != 2 or not 0 < w[0] <= w[1] <= 2:
+            raise ValueError('differential_weight: must be (low, high) with 0 < low <= high <= '
+                             f'2, got {self.differential_weight!r}')
+        object.__setattr__(self, 'differential_weight', (float(w[0]), float(w[1])))
         if self.tolerance < 0:
             raise ValueError('tolerance: must be >= 0')
         if self.time_limit is not None and not self.time_limit > 0:
@@ -333,7 +338,9 @@ class GA:
         self._pending: np.ndarray | None = None
         self._elite: tuple[np.ndarray, np.ndarray] | None = None
         self._step = np.zeros(self.lower.size)
+        self._directions = np.eye(self.lower.size)
         self._polish_cost: float | None = None
+        self._polish_x = self.best_x
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -373,7 +380,9 @@ class GA:
             X = face_points(self.best_x, self.lower, self.upper,
                             None if self.lower.size <= 6 else 2)
         else:
-            X = compass_points(self.best_x, self._step, self.lower, self.upper)
+            self._polish_x = self.best_x.copy()
+            X = compass_points(self.best_x, self._step, self.lower, self.upper,
+                               self._directions * (self.upper - self.lower))
         remaining = cfg.budget - self.evaluations if cfg.budget is not None else X.shape[0]
         self._pending = X[:max(remaining, 0)]
         return self._pending.copy()
@@ -452,42 +461,45 @@ class GA:
         return np.vstack([kids_x, kids_m])
 
     def _default_children(self) -> np.ndarray:
-        cfg, rng, X = self.config, self.rng, self.X
-        n = cfg.population
-        parents = tournament(self.cost, n + n % 2, rng, cfg.tournament_size)
-        c1, c2 = sbx(X[parents[0::2]], X[parents[1::2]], self.lower, self.upper, cfg.sbx_eta,
-                     rng, cfg.sbx_prob)
-        kids = np.vstack([c1, c2])[:n]
-        rate = cfg.mutation_rate if cfg.mutation_rate is not None else 1.0 / self.lower.size
-        kids = polynomial_mutation(kids, self.lower, self.upper, cfg.mutation_eta, rate, rng)
-        pool = np.vstack([X, kids])
-        clone = np.array([np.any(np.all(pool[:n + j] == k, axis=1)) for j, k in enumerate(kids)])
-        if clone.any():
-            kids[clone] = polynomial_mutation(kids[clone], self.lower, self.upper,
-                                              cfg.mutation_eta, 1.0, rng)
-        return kids
+        cfg, rng = self.config, self.rng
+        weight = rng.uniform(*cfg.differential_weight)
+        return de_best1bin(self.X, int(np.argmin(self.cost)), weight, cfg.crossover_rate,
+                           self.lower, self.upper, rng)
 
     def _survive(self, X: np.ndarray, cost: np.ndarray) -> None:
         if self.config.profile == 'matlab':
             ex, ec = self._elite
             self.X, self.cost = np.vstack([ex, X]), np.concatenate([ec, cost])
             return
-        X = np.vstack([self.X, X])
-        cost = np.concatenate([self.cost, cost])
-        keep = np.argsort(cost, kind='stable')[:self.config.population]
-        self.X, self.cost = X[keep], cost[keep]
+        # One-to-one: trial i replaces member i when it is no worse.
+        m = X.shape[0]
+        better = np.flatnonzero(cost <= self.cost[:m])
+        self.X, self.cost = self.X.copy(), self.cost.copy()
+        self.X[better], self.cost[better] = X[better], cost[better]
 
     def _start_polish(self) -> None:
+        # Search the axes (to reach bounds exactly) and the principal axes of the better half
+        # of the population (to follow a ridge that runs across the axes); steps are fractions
+        # of the ranges.
         span = self.upper - self.lower
         top = self.X[np.argsort(self.cost, kind='stable')[:max(2, self.X.shape[0] // 2)]]
-        self._step = np.clip(top.std(axis=0), 1e-3 * span, 0.1 * span)
+        z = (top - self.lower) / span
+        spread, axes = np.linalg.eigh(np.cov(z, rowvar=False).reshape(span.size, span.size))
+        self._directions = np.vstack([np.eye(span.size), axes.T])
+        self._step = np.clip(np.concatenate([z.std(axis=0), np.sqrt(np.abs(spread))]),
+                             1e-3, 0.1)
         self._polish_cost = self.best_cost
         self.phase = 'probe' if self.config.bound_probe else 'polish'
 
     def _polish_update(self, X: np.ndarray, cost: np.ndarray) -> None:
-        # best_x was already moved to the best candidate if it improved.
+        # best_x was already moved to the best candidate if it improved: the step along the
+        # direction of that move doubles, every step halves after a step without progress.
         if X.shape[0] == 0 or np.min(cost) >= self._polish_cost:
             self._step = self._step * 0.5
+        else:
+            move = (X[int(np.argmin(cost))] - self._polish_x) / (self.upper - self.lower)
+            k = int(np.argmax(np.abs(self._directions @ move)))
+            self._step[k] = min(2.0 * self._step[k], 0.5)
         self._polish_cost = self.best_cost
 
     # -- stopping ---------------------------------------------------------------------------
@@ -504,7 +516,6 @@ class GA:
     def _check_stop(self) -> None:
         cfg = self.config
         budget = cfg.budget
-        span = self.upper - self.lower
         if self.stop_reason is not None:
             return
         if cfg.target_cost is not None and self.best_cost <= cfg.target_cost:
@@ -515,7 +526,7 @@ class GA:
             self.stop_reason = 'max_evaluations' if cfg.max_evaluations is not None and \
                 budget == cfg.max_evaluations else 'max_generations'
         elif self.phase in ('probe', 'polish'):
-            if np.all(self._step <= cfg.polish_xtol * span):
+            if np.all(self._step <= cfg.polish_xtol):
                 self.stop_reason = 'converged'
         elif cfg.profile == 'matlab':
             if self.generation >= cfg.max_generations:
@@ -543,7 +554,8 @@ class GA:
             'evaluations': self.evaluations, 'phase': self.phase,
             'stop_reason': self.stop_reason, 'history': self.history,
             'best_x': self.best_x.tolist(), 'best_cost': self.best_cost,
-            'step': self._step.tolist(), 'polish_cost': self._polish_cost,
+            'step': self._step.tolist(), 'directions': self._directions.tolist(),
+            'polish_cost': self._polish_cost,
             'elapsed': self.elapsed,
         }
 
@@ -607,6 +619,7 @@ class GA:
             ga.best_x = np.asarray(s['best_x'], dtype=float)
             ga.best_cost = float(s['best_cost'])
             ga._step = np.asarray(s['step'], dtype=float)
+            ga._directions = np.asarray(s['directions'], dtype=float).reshape(-1, ga.lower.size)
             ga._polish_cost = None if s['polish_cost'] is None else float(s['polish_cost'])
             ga._elapsed0 = float(s['elapsed'])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:

@@ -11,6 +11,7 @@ the bounds (the tests check every one); none touches a global random state.
   :func:`tournament`;
 * crossover: :func:`scattered_crossover` (MATLAB), :func:`sbx` (simulated binary, Deb & Agrawal);
 * mutation: :func:`uniform_mutation` (MATLAB's "Uniform"), :func:`polynomial_mutation` (Deb);
+* differential variation: :func:`de_best1bin` (differential evolution's best/1/bin);
 * local points of the polish: :func:`compass_points`, :func:`face_points` (the bound probe).
 """
 
@@ -20,7 +21,7 @@ import numpy as np
 
 __all__ = ['uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform', 'tournament',
            'scattered_crossover', 'uniform_mutation', 'sbx', 'polynomial_mutation',
-           'compass_points', 'face_points']
+           'de_best1bin', 'compass_points', 'face_points']
 
 
 def uniform_init(n: int, lower: np.ndarray, upper: np.ndarray,
@@ -157,26 +158,75 @@ def polynomial_mutation(X: np.ndarray, lower: np.ndarray, upper: np.ndarray, eta
     return np.where(mask, np.clip(X + delta * span, lower, upper), X)
 
 
-def compass_points(x: np.ndarray, step: np.ndarray, lower: np.ndarray,
-                   upper: np.ndarray) -> np.ndarray:
+def compass_points(x: np.ndarray, step: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                   directions: np.ndarray | None = None) -> np.ndarray:
     """
-    Return the points ``x +- step_i e_i`` projected onto the box, without repeats or ``x``.
+    Return the points ``x +- step_k d_k`` projected onto the box, without repeats or ``x``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (D,)
+        The centre.
+    step : ndarray, shape (K,)
+        Step along each direction.
+    lower, upper : ndarray, shape (D,)
+        Bounds.
+    directions : ndarray, shape (K, D), optional
+        The directions ``d_k`` (default: the K = D axes).
 
     Returns
     -------
-    ndarray, shape (M, D), M <= 2 D
+    ndarray, shape (M, D), M <= 2 K
 
     """
-    d = x.size
-    pts = np.repeat(x[None, :], 2 * d, axis=0)
-    idx = np.arange(d)
-    pts[2 * idx, idx] += step
-    pts[2 * idx + 1, idx] -= step
-    pts = np.clip(pts, lower, upper)
-    keep = np.any(pts != x, axis=1)
-    pts = pts[keep]
+    d = np.eye(x.size) if directions is None else np.asarray(directions, dtype=float)
+    moves = np.asarray(step, dtype=float)[:, None] * d
+    pts = np.clip(x + np.concatenate([moves, -moves])[np.argsort(
+        np.tile(np.arange(len(d)), 2), kind='stable')], lower, upper)
+    pts = pts[np.any(pts != x, axis=1)]
     _, first = np.unique(pts, axis=0, return_index=True)
     return pts[np.sort(first)]
+
+
+def de_best1bin(X: np.ndarray, best: int, weight: float, crossover: float,
+                lower: np.ndarray, upper: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """
+    Return differential evolution's "best/1/bin" trial points, one per member of ``X``.
+
+    Trial i takes each gene with probability ``crossover`` (and one gene always) from the
+    mutant ``X[best] + weight (X[r1] - X[r2])``, r1, r2 and i distinct, and the others from
+    ``X[i]`` (Storn and Price; scipy's default strategy).  A gene the mutant puts outside the
+    bounds is redrawn uniformly within them, as scipy does.
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, D), N >= 3
+        The population.
+    best : int
+        Row of the best member.
+    weight : float
+        Differential weight F.
+    crossover : float
+        Crossover probability CR.
+    lower, upper : ndarray, shape (D,)
+        Bounds.
+    rng : numpy.random.Generator
+        Source of randomness.
+
+    Returns
+    -------
+    ndarray, shape (N, D)
+
+    """
+    n, d = X.shape
+    r = np.argsort(rng.random((n, n - 1)), axis=1)[:, :2]
+    r = r + (r >= np.arange(n)[:, None])  # skip the member itself
+    mutant = X[best] + weight * (X[r[:, 0]] - X[r[:, 1]])
+    take = rng.random((n, d)) < crossover
+    take[np.arange(n), rng.integers(0, d, n)] = True
+    trial = np.where(take, mutant, X)
+    fresh = lower + rng.random((n, d)) * (upper - lower)
+    return np.where((trial < lower) | (trial > upper), fresh, trial)
 
 
 def face_points(x: np.ndarray, lower: np.ndarray, upper: np.ndarray,

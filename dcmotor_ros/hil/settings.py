@@ -63,8 +63,8 @@ PARAMETERS: dict[str, Param] = {
                                    'so that noise is not taken for a limit cycle; calibrated '
                                    'mode: the velocity noise identified replaces it',
                                    'finite >= 0'),
-    'profile': Param('default', '', "GA profile: 'default' (tournament, SBX, polynomial "
-                     "mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)",
+    'profile': Param('default', '', "GA profile: 'default' (differential variation, "
+                     "one-to-one survival, polish) or 'matlab' (MATLAB ga as the paper ran it)",
                      'one of ' + ', '.join(ga.PROFILES)),
     'population_size': Param(20, '', 'Individuals per generation', _INT(4)),
     'max_generations': Param(10, '', 'Maximum generations (default profile: the budget is '
