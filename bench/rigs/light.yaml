@@ -1,7 +1,8 @@
-# Benchmark rig "light": a small, fast drive: 1/40 of the paper's inertia (0.0485 kg m^2), no
-# friction, one period of command delay.  Its mechanical time constants are short against the
-# tacho's 25 ms lag, so the optimum gains sit far inside any box that fits it.
+# Benchmark rig "light": the paper's drive with a 40 x lighter rotor and no friction at all
+# (bench_ga.py --config bench/rigs/light.yaml with opened --bounds).
 /**/motor_sim:
   ros__parameters:
-    inertia: 0.0485
-    command_delay: 1
+    inertia: 0.05
+    viscous_friction: 0.0
+    coulomb_friction: 0.0
+    breakaway_friction: 0.0

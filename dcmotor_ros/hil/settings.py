@@ -63,8 +63,8 @@ PARAMETERS: dict[str, Param] = {
                                    'so that noise is not taken for a limit cycle; calibrated '
                                    'mode: the velocity noise identified replaces it',
                                    'finite >= 0'),
-    'profile': Param('default', '', "GA profile: 'default' (tournament, SBX, polynomial "
-                     "mutation, polish) or 'matlab' (MATLAB ga as the paper ran it)",
+    'profile': Param('default', '', "GA profile: 'default' (differential variation, "
+                     "one-to-one survival, polish) or 'matlab' (MATLAB ga as the paper ran it)",
                      'one of ' + ', '.join(ga.PROFILES)),
     'population_size': Param(10, '', 'The live GA (mode hil, every individual scored on '
                              'the live loop): individuals per generation', _INT(4)),
