@@ -87,8 +87,8 @@ def test_full_reproduction(tmp_path):
     data = json.loads((tmp_path / 'd.json').read_text())
     assert all(r['matlab']['stop_reason'] in ('stall', 'max_generations')
                for r in data['runs'].values())
-    # The default profile reaches the ITAE corner the paper's bounds allow.
-    assert data['runs']['itae']['default']['cost'] == pytest.approx(0.3029, abs=1e-4)
+    # The default profile reaches the ITAE optimum of the paper's bounds (test_golden's).
+    assert data['runs']['itae']['default']['cost'] == pytest.approx(0.2032, abs=1e-4)
 
 
 # -- the conclusions check -------------------------------------------------------------------
