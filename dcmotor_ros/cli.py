@@ -3,9 +3,11 @@
 """
 The ``dcmotor`` command: simulate, tune, reproduce the paper, run the HIL system.
 
-Each subcommand lives in :mod:`dcmotor_ros.commands`.  Bad flags or values print one clear line
-and exit with code 2; a failure of the work itself (another :class:`DcMotorError`) exits with
-code 1, an interruption with 130.
+Each subcommand lives in :mod:`dcmotor_ros.commands`.  Exit codes (docs/cli.md): 0 done; 1 the
+work failed (any other :class:`DcMotorError`, or an ``OSError`` while it wrote), the reason in
+one line; 2 bad input, refused in one line before anything starts (a :class:`UsageError`, a
+:class:`ConfigError`, a :class:`CheckpointError`, or a core ``ValueError`` of a setting);
+130 Ctrl-C (the HIL commands: 128 + SIGINT, SIGTERM, SIGHUP).
 """
 
 from __future__ import annotations
@@ -50,13 +52,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except (UsageError, ConfigError, CheckpointError, ValueError) as exc:
+    except (UsageError, ConfigError, CheckpointError) as exc:
         print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except (KeyboardInterrupt, Interrupted):
         print(f'dcmotor {args.command}: interrupted', file=sys.stderr)
         return 130
-    except DcMotorError as exc:
+    except DcMotorError as exc:  # before ValueError: an IdentificationError is a failed fit
+        print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
+        return 1
+    except ValueError as exc:  # the core's rule of a setting, before the work starts
+        print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:  # a write that failed although its place was checked first
         print(f'dcmotor {args.command}: error: {exc}', file=sys.stderr)
         return 1
 

@@ -4,9 +4,11 @@
 The argument helpers every ``dcmotor`` subcommand shares.
 
 :class:`UsageError` is the error of a bad flag or value (``dcmotor`` prints it on one line and
-exits with code 2); :func:`number` builds the argparse ``type=`` of a numeric flag.  Every
-message names the flag (argparse prefixes ``argument --flag:``), the value given and the rule
-it breaks, e.g. ``argument --population: must be >= 4, got '2'``.
+exits with code 2); :func:`number` builds the argparse ``type=`` of a numeric flag;
+:func:`check_outputs` refuses, before any work starts, an output path the command could not
+write or that holds an earlier run's results.  Every message names the flag (argparse prefixes
+``argument --flag:``), the value given and the rule it breaks, e.g. ``argument --population:
+must be >= 4, got '2'``.
 
 This module starts with ``_``: it is not a subcommand (see ``cli.build_parser``).
 """
@@ -16,7 +18,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
-from typing import Callable, Sequence
+import tempfile
+from typing import Callable, Mapping, Sequence
 
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
@@ -24,7 +27,15 @@ from dcmotor_ros.core.errors import ConfigError, DcMotorError
 from dcmotor_ros.core.simulate import ARRAYS, memory_bytes
 
 __all__ = ['UsageError', 'number', 'finite', 'check_gains', 'check_memory', 'available_memory',
-           'size_text']
+           'size_text', 'Given', 'given', 'add_overwrite_argument', 'check_outputs',
+           'EARLIER_RESULTS', 'MIN_FREE']
+
+#: What a run of a ``dcmotor`` command leaves in its ``--out`` directory: a directory that
+#: holds one of these holds an earlier run's results, which a new run there would overwrite.
+EARLIER_RESULTS = ('results.json', 'result.json', 'checkpoint.json', 'bag', 'report.md',
+                   'identify.json', 'identified.yaml')
+#: Bytes that must be free where a command writes (its reports, figures and JSON files).
+MIN_FREE = 1 << 20
 
 
 class UsageError(DcMotorError, ValueError):
@@ -150,3 +161,101 @@ def check_memory(what: str, rows: int, samples: int, available: int | None = Non
         raise UsageError(f'{what}: needs {size_text(need)} ({ARRAYS} arrays of {rows} x '
                          f'{samples} samples of 8 bytes), more than the {size_text(have)} of '
                          'memory available')
+
+
+class Given(argparse.Action):
+    """
+    Store a flag's value, as ``store`` does, and note that it was given (see :func:`given`).
+
+    For the flags whose default is a real value, so that a run can tell ``--seed 0`` from no
+    ``--seed`` (``dcmotor hil --resume`` refuses flags that contradict the checkpoint).
+    """
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values, option_string: str | None = None) -> None:  # noqa: D102
+        setattr(namespace, self.dest, values)
+        if not isinstance(getattr(namespace, '_given', None), dict):
+            namespace._given = {}
+        namespace._given[self.dest] = option_string
+
+
+def given(args: argparse.Namespace) -> dict[str, str]:
+    """Return ``{dest: the option string used}`` of the :class:`Given` flags on the line."""
+    return dict(getattr(args, '_given', None) or {})
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--overwrite``: write into an ``--out`` that holds an earlier run's results."""
+    parser.add_argument('--overwrite', action='store_true',
+                        help='write into an --out directory that holds the results of an '
+                        'earlier run (refused without it)')
+
+
+def _writable_dir(flag: str, path: str, where: str) -> None:
+    """Refuse ``path`` unless files can be written in directory ``where`` (made as needed)."""
+    base = os.path.abspath(where)
+    while not os.path.lexists(base):
+        base = os.path.dirname(base)
+    if not os.path.isdir(base):
+        raise UsageError(f'{flag}: {path}: {base} is not a directory')
+    try:  # the kernel's answer (root, read-only and immutable included), leaving nothing
+        fd, probe = tempfile.mkstemp(prefix='.dcmotor-probe-', dir=base)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as exc:
+        raise UsageError(f'{flag}: {path}: cannot write in {base} ({exc.strerror})') from None
+    vfs = os.statvfs(base)
+    free = vfs.f_bavail * vfs.f_frsize
+    if free < MIN_FREE:
+        raise UsageError(f'{flag}: {path}: only {size_text(free)} free in {base} (at least '
+                         f'{size_text(MIN_FREE)} needed)')
+
+
+def check_outputs(out: str | None, files: Mapping[str, str | None] | None = None, *,
+                  overwrite: bool = False, resume: str | None = None,
+                  out_flag: str = '--out') -> None:
+    """
+    Refuse every output path a command would write, before any work or process starts.
+
+    Parameters
+    ----------
+    out
+        The results directory (created as needed), or None.
+    files
+        ``{flag: path}`` of the files written besides (None: not given).
+    overwrite
+        Allow an ``out`` that holds an earlier run's results (:data:`EARLIER_RESULTS`).
+    resume
+        The checkpoint a resumed run continues: an ``out`` that holds it is its own run's.
+    out_flag
+        The flag that names ``out``.
+
+    Raises
+    ------
+    UsageError
+        One line naming the flag and the path: a directory that is a file, a path under a file,
+        a place where no file can be created (read-only, immutable, no permission), less than
+        :data:`MIN_FREE` bytes free, or an earlier run's results in ``out``.
+
+    """
+    if out is not None:
+        if os.path.lexists(out) and not os.path.isdir(out):
+            raise UsageError(f'{out_flag}: {out} exists and is not a directory')
+        _writable_dir(out_flag, out, out)
+        found = [n for n in EARLIER_RESULTS if os.path.lexists(os.path.join(out, n))]
+        own = resume is not None and \
+            os.path.realpath(os.path.dirname(os.path.abspath(resume))) == os.path.realpath(out)
+        if found and not overwrite and not own:
+            raise UsageError(f'{out_flag}: {out} holds the results of an earlier run '
+                             f'({", ".join(found)}): give another directory, or --overwrite')
+    for flag, path in (files or {}).items():
+        if path is None:
+            continue
+        if os.path.isdir(path):
+            raise UsageError(f'{flag}: {path} is a directory')
+        if os.path.lexists(path):
+            try:  # opened for appending and closed: the file is left as it is
+                open(path, 'a').close()
+            except OSError as exc:
+                raise UsageError(f'{flag}: {path}: cannot write ({exc.strerror})') from None
+        _writable_dir(flag, path, os.path.dirname(os.path.abspath(path)))

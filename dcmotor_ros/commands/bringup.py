@@ -12,7 +12,7 @@ The nodes are children of :class:`~dcmotor_ros.hil.supervisor.Supervisor` (the o
 ``dcmotor hil``): they cannot outlive this command, even when it is SIGKILLed.  Ctrl-C, SIGTERM
 and SIGHUP stop every node cleanly (exit code 130, 143, 129: 128 + the signal, as a shell
 reports it); a node that ends by itself is named in one line and the others are stopped (exit
-code 1).
+code 1).  The namespaces are checked before any node starts: valid ROS names, each once.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import argparse
 import os
 import sys
 
+from dcmotor_ros.commands._args import UsageError
 from dcmotor_ros.hil import supervisor as sv
 
 HELP = 'start motor_sim and pid_controller (one pair per --ns) as processes; Ctrl-C stops all'
@@ -41,7 +42,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _namespaces(args: argparse.Namespace) -> list[str]:
-    return ['/' + ns.strip('/') for ns in args.ns] or ['/']
+    """
+    Return the rigs' namespaces (``rig1``, ``/rig1`` and ``/rig1/`` alike), checked.
+
+    Raises
+    ------
+    UsageError
+        For a namespace that is not a valid ROS name (rclpy's own rule) or one given twice.
+
+    """
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+    seen: dict[str, str] = {}
+    for given in args.ns:
+        ns = '/' + given.strip('/')
+        try:
+            validate_namespace(ns)
+        except InvalidNamespaceException as exc:
+            # Its first line is the rule ('Invalid namespace: ... must not ...:'); then the name.
+            rule = str(exc).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
+            raise UsageError(f'--ns {given!r}: not a valid ROS namespace ({ns!r}): {rule}'
+                             ) from None
+        if ns in seen:
+            raise UsageError(f'--ns {given!r}: the namespace {ns} is given twice (as '
+                             f'{seen[ns]!r} before): one rig per namespace')
+        seen[ns] = given
+    return list(seen) or ['/']
 
 
 def commands(args: argparse.Namespace) -> list[list[str]]:
@@ -56,11 +82,12 @@ def run(args: argparse.Namespace) -> int:
     def log(text: str) -> None:
         print(f'dcmotor bringup: {text}', file=sys.stderr, flush=True)
 
+    namespaces = _namespaces(args)
     # No restarts: a node that ends by itself ends the bringup, as ``ros2 launch`` does.
     system = sv.Supervisor(dict(os.environ), max_restarts=0, log=log)
     with sv.handle_signals():
         try:
-            for ns in _namespaces(args):
+            for ns in namespaces:
                 system.start_rig(ns, args.lockstep, args.sim_params, args.controller_params)
             print(f'dcmotor bringup: {len(system.children)} nodes started; Ctrl-C stops them',
                   flush=True)

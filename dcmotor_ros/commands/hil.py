@@ -27,12 +27,14 @@ import threading
 import time
 from typing import Any
 
-from dcmotor_ros.commands._args import UsageError, check_gains, check_memory, number
+from dcmotor_ros.commands._args import (add_overwrite_argument, check_gains, check_memory,
+                                        check_outputs, Given, given, number, UsageError)
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND
+from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.problem import parse_bounds
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import processes as pr
@@ -58,78 +60,98 @@ MAX_DOMAIN_ID = 232
 #: raw messages (5 topics a tick, about 60-150 bytes each as Python objects) and their arrays;
 #: an upper estimate, not measured.
 LIVE_ARRAYS = 8
+#: The flags of the ga_tuner's settings: flag dest -> setting (a resumed run keeps the
+#: checkpoint's problem settings, so such a flag must agree with it).
+SETTINGS = {'fitness': 'fitness', 'noise_std': 'measurement_noise_std', 'mode': 'mode',
+            'profile': 'profile', 'population': 'population_size',
+            'generations': 'max_generations', 'model_population_size': 'model_population_size',
+            'model_generations': 'model_generations', 'seed': 'seed', 'setpoint': 'setpoint',
+            'horizon': 'horizon', 'top_k': 'hybrid_top_k',
+            'calibration_tolerance': 'calibration_tolerance',
+            'calibration_rounds': 'calibration_rounds', 'storage': 'storage'}
+#: Flags of a GA run that one live evaluation (``--gains``) has no use for.
+GA_ONLY = ('mode', 'rigs', 'population', 'generations', 'model_population_size',
+           'model_generations', 'profile', 'seed', 'top_k', 'calibration_tolerance',
+           'calibration_rounds', 'storage')
+#: The results directory when neither --out nor --resume names one.
+DEFAULT_OUT = 'hil_results'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the flags of ``dcmotor hil``."""
     d = {k: v[0] for k, v in st.PARAMETERS.items()}
-    parser.add_argument('--fitness', default=d['fitness'], metavar='SPEC',
+    parser.add_argument('--fitness', default=d['fitness'], action=Given, metavar='SPEC',
                         help='objective: a metric or a weighted sum such as itae+10*overshoot; '
                         f'metrics: {", ".join(metric_names())} (default: itae)')
-    parser.add_argument('--noise-std', type=number(float, 0), metavar='RAD_S',
+    parser.add_argument('--noise-std', type=number(float, 0), action=Given, metavar='RAD_S',
                         default=d['measurement_noise_std'],
                         help='standard deviation of the measured velocity\'s noise: a '
                         f'sustained oscillation must swing more than {NOISE_BAND:g} times it '
                         '(calibrated mode: the identified noise instead) (default: 0)')
-    parser.add_argument('--mode', choices=st.MODES, default='hil',
+    parser.add_argument('--mode', choices=st.MODES, action=Given, default='hil',
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
                         "model read from the simulator, top k re-scored live; 'calibrated': the "
                         'rig identified from live experiments (its parameters never read), GA '
                         "on that model, top k verified live, in rounds; 'model': GA on the "
                         'model only (default: hil)')
-    parser.add_argument('--rigs', type=number(int, 1), default=DEMO['rigs'], metavar='N',
-                        help='simulator + controller pairs, evaluated concurrently (default: 2)')
-    parser.add_argument('--max-generations', '--generations', dest='generations',
+    parser.add_argument('--rigs', type=number(int, 1), action=Given, default=DEMO['rigs'],
+                        metavar='N', help='simulator + controller pairs, evaluated '
+                        f'concurrently (default: {DEMO["rigs"]})')
+    parser.add_argument('--max-generations', '--generations', dest='generations', action=Given,
                         type=number(int, 1), default=d['max_generations'], metavar='N',
                         help='the live GA (mode hil): maximum generations (default: '
                         f'{d["max_generations"]}; --generations: its former name)')
-    parser.add_argument('--population-size', '--population', dest='population',
+    parser.add_argument('--population-size', '--population', dest='population', action=Given,
                         type=number(int, 4), default=d['population_size'], metavar='N',
                         help='the live GA: individuals per generation (default: '
                         f'{d["population_size"]}; --population: its former name)')
-    parser.add_argument('--model-generations', type=number(int, 1),
+    parser.add_argument('--model-generations', type=number(int, 1), action=Given,
                         default=d['model_generations'], metavar='N',
                         help='the GA on a model (modes model, hybrid, calibrated): maximum '
                         f'generations (default: {d["model_generations"]})')
-    parser.add_argument('--model-population-size', type=number(int, 4),
+    parser.add_argument('--model-population-size', type=number(int, 4), action=Given,
                         default=d['model_population_size'], metavar='N',
                         help='the GA on a model: individuals per generation (default: '
                         f'{d["model_population_size"]})')
-    parser.add_argument('--profile', choices=PROFILES, default=d['profile'],
+    parser.add_argument('--profile', choices=PROFILES, action=Given, default=d['profile'],
                         help='GA profile (default: default)')
-    parser.add_argument('--seed', type=number(int, 0), default=d['seed'], metavar='N',
-                        help='GA seed (default: 0)')
-    parser.add_argument('--horizon', type=number(float, 0, True), default=DEMO['horizon'],
-                        metavar='S', help=f'recorded time per evaluation [s] (default: '
-                        f'{DEMO["horizon"]:g})')
-    parser.add_argument('--setpoint', type=number(float), default=d['setpoint'],
+    parser.add_argument('--seed', type=number(int, 0), action=Given, default=d['seed'],
+                        metavar='N', help='GA seed (default: 0)')
+    parser.add_argument('--horizon', type=number(float, 0, True), action=Given,
+                        default=DEMO['horizon'], metavar='S',
+                        help=f'recorded time per evaluation [s] (default: {DEMO["horizon"]:g})')
+    parser.add_argument('--setpoint', type=number(float), action=Given, default=d['setpoint'],
                         metavar='RAD_S', help='setpoint step [rad/s] (default: 36.652)')
     parser.add_argument('--bounds', action='append', default=[], metavar='GENE=LO:HI',
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                         'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20; calibrated '
                         'mode widens the default bounds its model\'s best sits on, never bounds '
                         'given here')
-    parser.add_argument('--top-k', type=number(int, 1), default=d['hybrid_top_k'],
+    parser.add_argument('--top-k', type=number(int, 1), action=Given, default=d['hybrid_top_k'],
                         metavar='K', help='hybrid, calibrated: individuals of the model verified '
                         'live (per round) (default: 3)')
-    parser.add_argument('--calibration-tolerance', type=number(float, 0, True),
+    parser.add_argument('--calibration-tolerance', type=number(float, 0, True), action=Given,
                         default=d['calibration_tolerance'], metavar='REL',
                         help='calibrated: relative model-vs-live gap that ends the calibration '
                         '(default: 0.02)')
-    parser.add_argument('--calibration-rounds', type=number(int, 0),
+    parser.add_argument('--calibration-rounds', type=number(int, 0), action=Given,
                         default=d['calibration_rounds'], metavar='N',
                         help='calibrated: re-identifications after the first round, at most '
                         '(default: 3)')
-    parser.add_argument('--out', default='hil_results', metavar='DIR',
-                        help='results directory (default: hil_results)')
-    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+    parser.add_argument('--out', metavar='DIR',
+                        help='results directory; one that holds an earlier run\'s results is '
+                        'refused without --overwrite (default: the --resume checkpoint\'s '
+                        f'directory, else {DEFAULT_OUT})')
+    add_overwrite_argument(parser)
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), action=Given, default='mcap',
                         help='bag storage (default: mcap)')
     parser.add_argument('--realtime', action='store_true',
                         help='run the simulators in real time (1 kHz timer) instead of lockstep')
     parser.add_argument('--apply-best', action='store_true',
                         help='set the best gains on the controllers at the end')
     parser.add_argument('--resume', metavar='CHECKPOINT',
-                        help='continue an interrupted run (DIR/checkpoint.json)')
+                        help='continue an interrupted run (DIR/checkpoint.json) with its '
+                        'settings: a flag that contradicts them is refused; not a calibrated run')
     parser.add_argument('--domain-id', type=number(int, 0, high=MAX_DOMAIN_ID), default=None,
                         metavar='N',
                         help='use this ROS domain instead of a free one')
@@ -236,47 +258,71 @@ def _adopt(env: dict) -> None:
             os.environ.pop(key, None)
 
 
-def _params_file(args: argparse.Namespace, rigs: list[str], out: str) -> str:
-    values = {
-        'fitness': args.fitness, 'measurement_noise_std': args.noise_std,
-        'profile': args.profile, 'population_size': args.population,
-        'max_generations': args.generations,
-        'model_population_size': args.model_population_size,
-        'model_generations': args.model_generations, 'seed': args.seed,
-        'setpoint': args.setpoint,
-        'horizon': args.horizon, 'mode': args.mode, 'hybrid_top_k': args.top_k,
-        'calibration_tolerance': args.calibration_tolerance,
-        'calibration_rounds': args.calibration_rounds,
+def _settings(args: argparse.Namespace) -> dict:
+    """Return the ga_tuner's parameters of this run, checked by the node's own rules."""
+    values = {key: getattr(args, dest) for dest, key in SETTINGS.items()}
+    values.update({
         # Bounds given are kept as given; the calibration widens only its default ones.
         'widen_bounds': not args.bounds,
-        'rigs': rigs, 'storage': args.storage, 'output_dir': os.path.abspath(out),
+        'rigs': [f'/rig{i}' for i in range(args.rigs)], 'output_dir': os.path.abspath(args.out),
         'apply_best': args.apply_best, 'resume': os.path.abspath(args.resume) if args.resume
         else '', 'wait_timeout': args.wait_timeout, 'abort_current': args.abort_current,
         'abort_velocity': args.abort_velocity,
-    }
+    })
     try:
         bounds = parse_bounds(args.bounds)
     except ValueError as exc:
         raise UsageError(f'--bounds: {exc}') from None
-    values.update({f'bounds.{g}': [float(lo), float(hi)] for g, (lo, hi) in bounds.items()})
+    values['bounds'] = {g: [float(lo), float(hi)] for g, (lo, hi) in bounds.items()}
     st.from_mapping(values)  # the same checks as the node, before anything starts
-    import yaml
-    path = os.path.join(out, 'ga_tuner_params.yaml')
-    params = {k: v for k, v in values.items() if not k.startswith('bounds.')}
-    params['bounds'] = {k[len('bounds.'):]: v for k, v in values.items()
-                        if k.startswith('bounds.')}
-    with open(path, 'w', encoding='utf-8') as fh:
-        fh.write('# Parameters dcmotor hil gave the ga_tuner (--ros-args --params-file).\n')
-        yaml.safe_dump({'/**/ga_tuner': {'ros__parameters': params}}, fh, sort_keys=False)
-    return path
+    return values
 
 
-def check(args: argparse.Namespace) -> None:
+def _resumed(args: argparse.Namespace, values: dict) -> None:
+    """
+    Take the ``--resume`` checkpoint's problem settings into ``values`` and ``args``.
+
+    Raises
+    ------
+    UsageError
+        For a flag given with another value than the checkpoint's.
+    CheckpointError
+        For a file that is not a ga_tuner checkpoint, or one of a calibrated run.
+
+    """
+    from dcmotor_ros.hil.tuning import resumed_settings
+    saved, changes, _, _ = resumed_settings(st.from_mapping(values))
+    if saved.mode == 'calibrated':
+        raise CheckpointError(f'{args.resume}: a calibrated run cannot be resumed (its '
+                              'identification recordings are not in the checkpoint): start it '
+                              'again without --resume')
+    flags = {**given(args), **({'bounds': '--bounds'} if args.bounds else {})}
+    for dest, key in (*SETTINGS.items(), ('bounds', 'bounds')):
+        if key in changes and dest in flags:
+            was = saved.to_dict()[key]
+            raise UsageError(f'{flags[dest]}: the checkpoint was started with {was!r}; '
+                             f'--resume continues that run as it was, so drop {flags[dest]} or '
+                             'start a new run')
+        if key in changes:
+            values[key] = saved.to_dict()[key]
+            if dest != 'bounds':
+                setattr(args, dest, values[key])
+
+
+def check(args: argparse.Namespace) -> dict | None:
     """
     Refuse what would fail later, before any process starts (one line each, exit code 2).
 
-    The gains with the pid_controller's own rules, the ``--resume`` checkpoint parsed and
-    checked, the memory that the recordings (and the model of the population) need.
+    Flags of a GA run with ``--gains``; the gains with the pid_controller's own rules; the
+    ``--resume`` checkpoint parsed and checked (a calibrated run's is refused, a flag that
+    contradicts it too); the settings with the ga_tuner's own rules; every output path
+    (:func:`~dcmotor_ros.commands._args.check_outputs`); the memory that the recordings (and
+    the model of the population) need.
+
+    Returns
+    -------
+    dict or None
+        The ga_tuner's parameters of a GA run (None with ``--gains``).
 
     Raises
     ------
@@ -286,38 +332,58 @@ def check(args: argparse.Namespace) -> None:
     """
     if args.json and args.gains is None:
         raise UsageError('--json: only with --gains (a tuning run writes DIR/results.json)')
+    if args.gains is not None:
+        idle = [f for dest, f in given(args).items() if dest in GA_ONLY]
+        idle += ['--bounds'] * bool(args.bounds) + ['--apply-best'] * args.apply_best + \
+            ['--resume'] * bool(args.resume)
+        if idle:
+            them = 'them' if len(idle) > 1 else 'it'
+            raise UsageError(f'{", ".join(idle)}: no use with --gains (one live evaluation on '
+                             f'one rig, no GA): drop {them}, or drop --gains')
     if args.setpoint == 0.0:
         raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
+    if args.out is None:
+        args.out = os.path.dirname(args.resume) or '.' if args.resume else DEFAULT_OUT
     if args.sim_params:
         # Checked here, so that a bad file fails at once and not in N rig processes; the tuner
         # never reads it (it meets the rig through its topics and parameters only).
         read_params_file(args.sim_params, 'motor_sim', (PlantParams, SimNodeParams))
         args.sim_params = os.path.abspath(args.sim_params)
+    values = _settings(args)
     if args.gains is not None:
         args.gains = list(check_gains('--gains', args.gains))
-    horizon, population = args.horizon, args.population
-    if args.resume and args.gains is None:
-        from dcmotor_ros.hil.tuning import resumed_settings
-        s, _, _, _ = resumed_settings(st.TunerSettings(resume=args.resume))
-        horizon, population = s.horizon, s.population_size
-    samples = Scenario(horizon=horizon).samples(1.0 / PlantParams().rate_hz)
+    elif args.resume:
+        _resumed(args, values)
+    check_outputs(args.out, {'--json': args.json}, overwrite=args.overwrite, resume=args.resume)
+    samples = Scenario(horizon=args.horizon).samples(1.0 / PlantParams().rate_hz)
     # A generation's recordings are held together (and scored, and in hybrid mode modelled).
-    rows = (1 if args.gains is not None else population) * (1 + LIVE_ARRAYS)
-    what = f'--horizon {horizon:g} s'
-    check_memory(what if args.gains is not None else f'{what} with --population {population}',
-                 rows, samples)
+    rows = (1 if args.gains is not None else args.population) * (1 + LIVE_ARRAYS)
+    what = f'--horizon {args.horizon:g} s'
+    check_memory(what if args.gains is not None else f'{what} with --population '
+                 f'{args.population}', rows, samples)
+    return None if args.gains is not None else values
+
+
+def _params_file(values: dict, out: str) -> str:
+    """Write the ga_tuner's parameters to ``out/ga_tuner_params.yaml``; return its path."""
+    import yaml
+    path = os.path.join(out, 'ga_tuner_params.yaml')
+    with open(path, 'w', encoding='utf-8') as fh:
+        fh.write('# Parameters dcmotor hil gave the ga_tuner (--ros-args --params-file).\n')
+        yaml.safe_dump({'/**/ga_tuner': {'ros__parameters': values}}, fh, sort_keys=False)
+    return path
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``dcmotor hil``."""
-    check(args)
+    values = check(args)
     os.makedirs(args.out, exist_ok=True)
     env = pr.isolated_env(args.domain_id, args.network)
     where = (f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
              f'{"network" if args.network else "localhost only"}')
-    if args.gains is not None:
+    if values is None:
         return _single(args, env, where)
-    return _tune(args, env, where)
+    return _tune(args, values, env, where)
 
 
 def _log(text: str) -> None:
@@ -342,11 +408,37 @@ def _stop_tuner(tuner: sv.Child) -> int:
     return tuner.returncode
 
 
-def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
-    rigs = [f'/rig{i}' for i in range(args.rigs)]
-    params = _params_file(args, rigs, args.out)
+def _resumable(args: argparse.Namespace, started: float) -> str:
+    """Say what an interrupted run leaves to ``--resume``, from the mode and ``--out``."""
+    if args.mode == 'calibrated':
+        return ('a calibrated run cannot be resumed (its identification recordings are in no '
+                'checkpoint): nothing to continue, start it again')
+    checkpoint = os.path.join(args.out, 'checkpoint.json')
+    if os.path.isfile(checkpoint) and os.path.getmtime(checkpoint) >= started:
+        return (f'{checkpoint} holds the last complete generation: continue with --resume '
+                f'{checkpoint}')
+    if args.resume:
+        return (f'no generation completed since {args.resume}: continue from it again with '
+                f'--resume {args.resume}')
+    return 'no generation was completed, so there is no checkpoint: nothing to resume'
+
+
+def _work_code(code: int) -> int:
+    """
+    Return the exit code of a run whose ga_tuner ended with ``code`` (its ``returncode``).
+
+    A tuner killed by a signal, or one that refused a setting after the rigs had started (its
+    code 2), is a failure of the work (1): code 2 means input refused before anything started.
+    """
+    return 1 if code < 0 or code == 2 else code
+
+
+def _tune(args: argparse.Namespace, values: dict, env: dict, where: str) -> int:
+    rigs = values['rigs']
+    params = _params_file(values, args.out)
     system = _supervisor(args, env)
     t0 = time.monotonic()
+    started = time.time()  # a checkpoint older than this is not of this run
     mode = 'real time' if args.realtime else 'lockstep'
     if not args.quiet:
         budget = (f'population {args.population}, {args.generations} generations live'
@@ -382,19 +474,18 @@ def _tune(args: argparse.Namespace, env: dict, where: str) -> int:
     if interrupted is not None:
         code = sv.exit_code(interrupted)
     if args.quiet:
-        return code if code >= 0 else 1
+        return _work_code(code)
     if code == 0:
         _summary(args.out, wall)
     elif interrupted is not None or code == 130:
         why = f' by {interrupted}' if interrupted is not None else ''
-        print(f'dcmotor hil: interrupted{why} after {wall:.0f} s; the bag is closed and '
-              f'{os.path.join(args.out, "checkpoint.json")} holds the last complete '
-              f'generation: continue with --resume {os.path.join(args.out, "checkpoint.json")}',
-              file=sys.stderr)
+        closed = 'the bag is closed; ' if tuner is not None and tuner.returncode == 130 else ''
+        print(f'dcmotor hil: interrupted{why} after {wall:.0f} s; {closed}'
+              f'{_resumable(args, started)}', file=sys.stderr)
     else:
         print(f'dcmotor hil: the ga_tuner failed ({sv.exit_text(code)}); its last lines:\n'
               + (tuner.tail() if tuner else ''), file=sys.stderr)
-    return code if code >= 0 else 1  # a tuner killed by a signal: a failure of the work
+    return _work_code(code)
 
 
 def _summary(out: str, wall: float) -> None:

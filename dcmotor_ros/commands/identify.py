@@ -7,6 +7,9 @@ Reads the tuner's bags (every valid evaluation) and ``dcmotor hil --gains --json
 the plant by simulation error (:mod:`dcmotor_ros.core.identify`), holds every K-th recording
 out to validate on, and writes to ``--out``: ``identified.yaml`` (a motor_sim parameter file,
 for ``dcmotor simulate --config``), ``identify.json`` and ``identify.png``.
+
+Flags, output paths and the recordings are checked before the fit (exit code 2 for one that
+is refused); a fit that cannot be made is a failure of the work (exit code 1).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import sys
 
 import numpy as np
 
-from dcmotor_ros.commands._args import UsageError
+from dcmotor_ros.commands._args import add_overwrite_argument, check_outputs, UsageError
 from dcmotor_ros.commands.simulate import add_config_argument, load_config
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import identify as ident
@@ -39,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='write identified.yaml, identify.json, identify.png there '
                         '(default: identify_results)')
     parser.add_argument('--json', metavar='FILE', help='also write identify.json to FILE')
+    add_overwrite_argument(parser)
     parser.add_argument('--free', default=','.join(ident.DEFAULT_FREE), metavar='NAMES',
                         help='comma-separated PlantParams fields to fit (default: '
                         f'{",".join(ident.DEFAULT_FREE)}; names not in this version are '
@@ -105,7 +109,7 @@ def _read(paths: list[str], controller: cfg.ControllerParams, log) -> list[ident
         elif os.path.isfile(path):
             tests.append(read_json(path, controller))
         else:
-            raise IdentificationError(f'{path}: no such bag directory or JSON file')
+            raise UsageError(f'{path}: no such bag directory or JSON file')
         log(f'read {path}: {len(tests)} recording(s) so far')
     return tests
 
@@ -130,14 +134,29 @@ def run(args: argparse.Namespace) -> int:
             print(f'dcmotor identify: {text}', file=sys.stderr, flush=True)
 
     nominal, controller = load_config(args.config, args.namespace)
-    tests = _read(args.inputs, controller, log)
+    try:  # what the fit is given, refused before it starts
+        params, _ = ident.free_parameters(free, nominal)
+        if not params:
+            raise IdentificationError(f'none of {", ".join(free) or "()"} is a PlantParams '
+                                      'field: nothing to identify')
+    except IdentificationError as exc:
+        raise UsageError(f'--free: {exc}') from None
+    check_outputs(args.out, {'--json': args.json}, overwrite=args.overwrite)
+    try:
+        tests = _read(args.inputs, controller, log)
+    except IdentificationError as exc:
+        raise UsageError(str(exc)) from None
     k = args.validate_every
     out = {i for i in range(len(tests)) if k and len(tests) >= k and (i + 1) % k == 0}
     held = [t for i, t in enumerate(tests) if i in out]
     fitted = [t for i, t in enumerate(tests) if i not in out]
     log(f'fitting {", ".join(free)} to {len(fitted)} recording(s), {len(held)} held out')
-    result = ident.identify(fitted, nominal, free, max_nfev=args.max_nfev,
-                            progress=lambda n, c: log(f'simulation {n}: cost {c:.6g}'))
+    try:
+        result = ident.identify(fitted, nominal, free, max_nfev=args.max_nfev,
+                                progress=lambda n, c: log(f'simulation {n}: cost {c:.6g}'))
+    except IdentificationError as exc:  # a failure of the work: exit code 1
+        raise IdentificationError(f'the fit failed: {exc} (change --free, --config or the '
+                                  'recordings)') from None
     for name, why in result.skipped.items():
         log(f'note: {name} {why}')
     fits = result.fits + ident.validate(result, held) if held else result.fits

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from dcmotor_ros.outputs import reproduce_report as report
-from dcmotor_ros.commands._args import UsageError, number
+from dcmotor_ros.commands._args import add_overwrite_argument, check_outputs, number, UsageError
 from dcmotor_ros.commands.simulate import load_config
 from dcmotor_ros.commands.tune import DEFAULTS, add_run_arguments, build, run_ga
 from dcmotor_ros.core import baseline, metrics
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='score the error models as literally coded in the paper '
                         '(the *_paper metrics) instead of as intended')
     parser.add_argument('--json', metavar='FILE', help='write all the data of the report')
+    add_overwrite_argument(parser)
 
 
 def _metrics(resp) -> list[dict]:
@@ -67,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
                 population=args.population or 50, generations=args.generations or 150,
                 horizon=args.horizon)
     scenario = Scenario(setpoint=DEFAULT_SETPOINT, horizon=args.horizon)
+    check_outputs(args.out, {'--json': args.json}, overwrite=args.overwrite)
 
     runs: dict = {}
     for model in models:

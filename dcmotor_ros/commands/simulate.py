@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 
-from dcmotor_ros.commands._args import check_memory, finite, number
+from dcmotor_ros.commands._args import check_memory, check_outputs, finite, number, UsageError
 from dcmotor_ros.core import config
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
@@ -123,8 +123,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = Scenario(setpoint=args.setpoint, horizon=args.horizon,
                         load_torque=args.load_torque, load_time=args.load_time)
     if args.setpoint == 0.0:
-        raise ValueError('--setpoint: must be non-zero (the metrics are relative to it)')
+        raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
     check_memory(f'--horizon {args.horizon:g} s', 1, scenario.samples(1.0 / plant.rate_hz))
+    check_outputs(None, {'--json': args.json, '--plot': args.plot})
     resp = simulate(plant, ctrl, scenario=scenario, open_loop=args.open_loop)
     metrics = step_info(resp.t, resp.velocity, resp.reference, resp.voltage)
     gains = None if args.open_loop is not None else dict(zip(('kp', 'ki', 'kd', 'wd'),

@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from dcmotor_ros.commands._args import UsageError, check_memory, number
+from dcmotor_ros.commands._args import (add_overwrite_argument, check_memory, check_outputs,
+                                        number, UsageError)
 from dcmotor_ros.commands.simulate import add_config_argument, format_metrics, load_config
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
@@ -101,6 +102,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help='write pid_controller.yaml (and its ros2-param-load-safe variant '
                    'pid_controller.load.yaml), response.png, convergence.png, result.json '
                    'and checkpoint.json there')
+    add_overwrite_argument(g)
     g.add_argument('--json', metavar='FILE', help='write the result as JSON')
     g.add_argument('--checkpoint', metavar='FILE',
                    help='checkpoint after every generation (default: the --resume file, else '
@@ -247,6 +249,10 @@ def run(args: argparse.Namespace) -> int:
         settings = {**DEFAULTS, **explicit_settings(args)}
         plant, ctrl = load_config(settings['config'], args.namespace)
     problem, config, scenario = build(settings, plant, ctrl)
+    check_outputs(args.out, {'--json': args.json,
+                             '--checkpoint' if args.checkpoint else '--resume':
+                             args.checkpoint or args.resume},
+                  overwrite=args.overwrite, resume=args.resume)
     if resumed is not None and (not np.array_equal(resumed.lower, problem.lower) or
                                 not np.array_equal(resumed.upper, problem.upper)):
         raise CheckpointError(f'{args.resume}: the checkpoint has other gene bounds')
