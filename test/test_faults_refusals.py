@@ -12,12 +12,13 @@ command creates it before it starts anything) and no process carries this proces
 
 import os
 import re
+import signal
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from rosutil import REPO
+from rosutil import REPO, wait_until
 from test_faults_processes import assert_none_left, children, dcmotor
 
 from dcmotor_ros import cli
@@ -128,5 +129,28 @@ def test_dcmotor_hil_gains_says_why_its_cost_is_penalized(tmp_path):
         assert re.search(r'cost itae +1e\+09 \(penalized: oscillates without decaying after '
                          r't = 0 s\) \(model: 1e\+09 \(penalized: oscillates', text), text
         assert_none_left(proc.proc.pid)
+    finally:
+        proc.close()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_an_interrupted_calibrated_run_says_that_nothing_can_be_resumed(tmp_path):
+    # Its last line said to continue with --resume DIR/checkpoint.json: there was no checkpoint,
+    # and a calibrated run cannot be resumed.
+    out = tmp_path / 'run'
+    proc = dcmotor('hil', '--mode', 'calibrated', '--horizon', '0.3', '--out', str(out))
+    try:
+        log = out / 'logs' / 'ga_tuner.log'
+        wait_until(lambda: log.is_file() and 'identification experiments' in log.read_text(),
+                   180, 'the identification experiments of round 0', alive=proc)
+        assert proc.stop(signal.SIGINT, timeout=90) == 130, proc.output()
+        assert_none_left(proc.proc.pid)
+        last = proc.output().strip().splitlines()[-1]
+        assert re.fullmatch(r'dcmotor hil: interrupted by SIGINT after \d+ s; (the bag is '
+                            r'closed; )?a calibrated run cannot be resumed \(its identification '
+                            r'recordings are in no checkpoint\): nothing to continue, start it '
+                            r'again', last), proc.output()
+        assert not (out / 'results.json').exists()
     finally:
         proc.close()
