@@ -175,8 +175,8 @@ def test_an_immutable_directory_is_refused_though_root_may_write_anywhere(place,
     if subprocess.run(['chattr', '+i', str(locked)], capture_output=True).returncode:
         pytest.skip('chattr +i is not available here')
     try:
-        for argv in (['tune', '--out', 'P/locked/run'], ['hil', *GAINS, '--json',
-                                                          'P/locked/r.json', '--out', 'P/o']):
+        for argv in (['tune', '--out', 'P/locked/run'],
+                     ['hil', *GAINS, '--json', 'P/locked/r.json', '--out', 'P/o']):
             line = refused(argv, place, capsys)
             assert re.fullmatch(r'dcmotor \w+: error: --(out|json): P/locked/\S+: cannot write '
                                 r'in P/locked \(Operation not permitted\)', line), line
