@@ -50,7 +50,7 @@ def hil_checkpoint(path, **settings) -> None:
 
 @pytest.fixture
 def place(tmp_path):
-    """A file, an earlier run's directory, checkpoints of a hil and of a calibrated run."""
+    """Make a file, an earlier run's directory, checkpoints of a hil and a calibrated run."""
     (tmp_path / 'file').write_text('not a directory\n')
     (tmp_path / 'earlier').mkdir()
     (tmp_path / 'earlier' / 'results.json').write_text('{}\n')
