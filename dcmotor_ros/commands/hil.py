@@ -31,10 +31,10 @@ from dcmotor_ros.commands._args import (add_overwrite_argument, check_gains, che
                                         check_outputs, Given, given, number, UsageError)
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
+from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND
-from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.problem import parse_bounds
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import processes as pr
