@@ -24,6 +24,9 @@ from dcmotor_ros.core.identify import StepTest, identify
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, simulate
 from dcmotor_ros.hil.calibration import experiments
 
+#: Slow (identifications of three rigs: about 90 s of CPU): make test, not make check.
+pytestmark = pytest.mark.slow
+
 CTRL = ControllerParams()
 RIGS = {
     'light': PlantParams(inertia=0.05),

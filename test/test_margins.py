@@ -22,6 +22,9 @@ from dcmotor_ros.core.margins import (frequency_grid, loop_response, loop_state_
                                       MARGIN_KEYS, margins)
 from dcmotor_ros.core.simulate import Scenario, simulate
 
+#: Slow (python-control references, simulations: about 60 s of CPU): make test, not make check.
+pytestmark = pytest.mark.slow
+
 GAIN_SETS = {**PAPER_GAINS, 'fast_filter': (2.0, 20.0, 0.5, 40.0),
              'pi_only': (6.0, 4.0, 0.0, 2.0), 'stiff': (30.0, 60.0, 1.0, 20.0)}
 DELAYS = (0, 1, 2)
