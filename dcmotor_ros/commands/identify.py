@@ -158,14 +158,16 @@ def run(args: argparse.Namespace) -> int:
     except IdentificationError as exc:
         raise UsageError(f'--free: {exc}') from None
     check_outputs(args.out, {'--json': args.json}, overwrite=args.overwrite)
+    k = args.validate_every
     try:
         tests = _read(args.inputs, controller, log)
+        out = {i for i in range(len(tests)) if k and len(tests) >= k and (i + 1) % k == 0}
+        held = [t for i, t in enumerate(tests) if i in out]
+        fitted = [t for i, t in enumerate(tests) if i not in out]
+        # Too few samples or no excitation: the input is refused, before the fit.
+        ident.check_recordings(fitted, nominal, len(params))
     except IdentificationError as exc:
         raise UsageError(str(exc)) from None
-    k = args.validate_every
-    out = {i for i in range(len(tests)) if k and len(tests) >= k and (i + 1) % k == 0}
-    held = [t for i, t in enumerate(tests) if i in out]
-    fitted = [t for i, t in enumerate(tests) if i not in out]
     log(f'fitting {", ".join(free)} to {len(fitted)} recording(s), {len(held)} held out')
     try:
         result = ident.identify(fitted, nominal, free, max_nfev=args.max_nfev,
