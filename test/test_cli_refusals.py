@@ -227,8 +227,11 @@ def test_tune_refuses_its_own_earlier_run_unless_resumed_or_overwritten(tmp_path
     assert json.loads((out / 'result.json').read_text())['seed'] == 3
 
 
-def test_identify_of_recordings_that_cannot_be_fitted_is_a_failed_work(tmp_path, capsys):
-    # A recording of a controller at 500 Hz for the 1 kHz plant: read, then the fit fails.
+def test_identify_of_recordings_that_cannot_be_fitted_is_refused_before_the_fit(tmp_path,
+                                                                                capsys):
+    # A recording of a controller at 500 Hz for the 1 kHz plant: the recordings do not fit the
+    # plant they are to identify, which is bad input, refused before the fit (a fit that runs
+    # and determines nothing is the failure of the work: test_identify_rigs.py).
     ctrl = cfg.ControllerParams()
     r = simulate(cfg.PlantParams(), ctrl, [ctrl.gains], Scenario(setpoint=25.0, horizon=0.3))
     doc = response_json(r, {}, dict(zip(('kp', 'ki', 'kd', 'wd'), ctrl.gains)))
@@ -236,10 +239,9 @@ def test_identify_of_recordings_that_cannot_be_fitted_is_a_failed_work(tmp_path,
     (tmp_path / 'slow.json').write_text(json.dumps(doc))
     out = tmp_path / 'out'
     assert cli.main(['identify', str(tmp_path / 'slow.json'), '--out', str(out),
-                     '--quiet']) == 1
+                     '--quiet']) == 2
     err = capsys.readouterr().err.strip()
-    assert err == ('dcmotor identify: error: the fit failed: slow.json: sampled at 500 Hz, the '
-                   'plant at 1000 Hz (change --free, --config or the recordings)')
+    assert err == 'dcmotor identify: error: slow.json: sampled at 500 Hz, the plant at 1000 Hz'
     assert not out.exists()
     # What the fit is given is refused before it starts.
     assert cli.main(['identify', str(tmp_path / 'slow.json'), '--free', 'rate_hz', '--out',
