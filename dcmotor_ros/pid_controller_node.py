@@ -12,8 +12,9 @@ volatile, writer depth 5000).  The two topics are published once each per comman
 order, by one process, so the n-th sample of one answers the same tick as the n-th of the other
 (equal publication sequence numbers): a recorder finds the first tick of a setpoint step
 exactly, from the setpoint applied, whatever the command was (0 V, noise, a dead zone).  The
-watchdog's 0 V is followed by its setpoint too.  Until the first setpoint arrives a complete
-tick is held unanswered and answered when it does: in lockstep the loop therefore starts on the
+watchdog's 0 V is followed by its setpoint too; a command of the envelope's safe state by 0
+(the setpoint it is computed with), from the tick of the breach on.  Until the first setpoint
+arrives a complete tick is held unanswered and answered when it does: in lockstep the loop therefore starts on the
 first setpoint, and the run equals :func:`~dcmotor_ros.core.simulate.simulate` with that
 setpoint from t = 0.
 
@@ -182,11 +183,13 @@ class PidController(ScreenedParameters, Node):
             self._fault = ''
             self.get_logger().info('state finite again: control resumed')
             self._publish_diagnostics()
+        latched = self._latched()
         self._msg_command.data = self._command
         self._pub_command.publish(self._msg_command)
-        self._msg_setpoint.data = self._setpoint
+        # The safe state's commands are computed with the setpoint 0: that is what is said.
+        self._msg_setpoint.data = 0.0 if latched else self._setpoint
         self._pub_setpoint.publish(self._msg_setpoint)
-        if armed and self._latched():
+        if armed and latched:
             self._on_trip()
         self._velocity = self._current = None
         self._ticks += 1

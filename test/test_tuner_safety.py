@@ -27,7 +27,7 @@ from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
 from dcmotor_ros.ros.trip_counter import TripCounter
-from rosutil import NodeProcess
+from rosutil import NodeProcess, START_TIMEOUT
 
 pytestmark = pytest.mark.ros
 
@@ -62,6 +62,16 @@ def live():
         lv.close()
 
 
+@pytest.fixture(autouse=True)
+def restored(request):
+    """Give the controllers their own gains, limit and envelope back after a test's runners."""
+    live = request.getfixturevalue('live') if 'live' in request.fixturenames else None
+    before = len(live.runners) if live else 0
+    yield
+    for r in reversed(live.runners[before:] if live else ()):
+        r.restore()
+
+
 def runner(live, rig, **kw):
     """Return a runner of ``live``'s node with the RigRunner options ``kw``."""
     r = RigRunner(live.node, live.rec, rig, '/motor_sim', '/pid_controller',
@@ -92,6 +102,10 @@ def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
     assert ev.cost == pytest.approx(PENALTY * (1.0 + (1.0 - breach / samples) + excess),
                                     rel=1e-9)
     assert ev.end_tick == len(rec) - 1 and 0 <= ev.end_tick - ev.breach_tick <= 5
+    # The controller's envelope, armed with the same limits in the gains' atomic call, braked
+    # from the breach tick: the rig ran the safe state's command from the next tick on.
+    assert ev.safe_tick == ev.breach_tick + 1, ev
+    assert r.rig_envelope == {'trip_current': 0.0, 'trip_velocity': 0.0}
     # The recording is the live step up to the breach: the model's, sample for sample.
     np.testing.assert_allclose(rec.velocity, ref.velocity[0, :len(rec)], rtol=0, atol=1e-9)
     assert abs(rec.velocity[-1]) > ABORT_VELOCITY >= np.abs(rec.velocity[:-1]).max()
@@ -103,6 +117,41 @@ def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
     ev2, rec2 = evaluate(r, PAPER)
     assert ev2.valid and ev2.initial_velocity == 0.0, ev2.reason
     np.testing.assert_allclose(rec2.velocity, model(PAPER, 0.3).velocity[0], rtol=0, atol=1e-9)
+
+
+def test_the_gains_call_arms_the_envelope_and_the_end_gives_the_rigs_own_back(rig, live):
+    r = runner(live, '/s0', safety=Safety(abort_velocity=ABORT_VELOCITY))
+    r.wait_ready()
+    ev, _ = evaluate(r, PAPER)
+    assert ev.valid, ev.reason
+    names = ['trip_current', 'trip_velocity', 'kp']
+    assert r._get(r.params, names) == {'trip_current': 3 * 523.0,
+                                       'trip_velocity': ABORT_VELOCITY, 'kp': PAPER[0]}
+    assert r.restore() == ''
+    assert r._get(r.params, names[:2]) == {'trip_current': 0.0, 'trip_velocity': 0.0}
+
+
+def test_a_tighter_envelope_of_the_rig_aborts_the_step_where_it_latched(rig, live):
+    own = runner(live, '/s0')
+    own.wait_ready()
+    assert own.params.set_parameters_atomically({'trip_velocity': 30.0}).successful
+    r = runner(live, '/s0', safety=Safety(abort_velocity=ABORT_VELOCITY))
+    r.wait_ready()
+    assert r.rig_envelope['trip_velocity'] == 30.0
+    ev, rec = evaluate(r, DIVERGING)
+    # The rig's own 30 rad/s stays (tighter than the 45 rad/s abort limit): the controller
+    # latches where the model with that envelope does, and brakes before the supervisor's
+    # limit is reached.  The braked step is no valid response: aborted at the latch.
+    params = cfg.replace(cfg.ControllerParams(), trip_velocity=30.0, trip_current=3 * 523.0)
+    ref = simulate(cfg.PlantParams(), params, np.array([DIVERGING]), Scenario(horizon=0.3))
+    k = int(ref.trip_tick[0])
+    assert 0 < k and np.abs(ref.velocity[0]).max() < ABORT_VELOCITY
+    assert ev.status == 'aborted' and "envelope latched at tick" in ev.reason, ev.reason
+    assert ev.breach_tick == k and ev.safe_tick == k + 1 and ev.end_tick == k
+    assert 'trip_velocity 30 rad/s' in ev.reason, ev.reason
+    np.testing.assert_allclose(rec.velocity, ref.velocity[0, :k + 1], rtol=0, atol=1e-9)
+    assert ev.cost > PENALTY
+    assert r._get(r.params, ['trip_velocity']) == {'trip_velocity': 30.0}
 
 
 def test_the_runner_never_calls_the_simulators_parameter_services(rig, live):
@@ -313,11 +362,12 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
         'seed': 2, 'wait_timeout': 60.0, 'rigs': ['/s3'], 'output_dir': str(out)}}}))
     proc = None
     try:
-        before = counter.read()
+        # The first status after start-up: discovery on a loaded machine may take a while.
+        before = counter.read(timeout=START_TIMEOUT)
         proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
                             '--params-file', str(params)], ros_env)
         assert proc.wait_exit(timeout=120) == 0, proc.output()
-        after = counter.read()
+        after = counter.read(timeout=START_TIMEOUT)
     finally:
         counter.close()
         if proc is not None:

@@ -109,7 +109,8 @@ _INT_KEYS = ('generation', 'individual', 'attempts', 'start_ns', 'end_ns', 'samp
 _FLOAT_KEYS = ('cost', 'wall_s')
 _STR_KEYS = ('status', 'reason', 'rig', 'source')
 #: Keys later than the first bags: read with their defaults when absent.
-_OPTIONAL_KEYS = {'initial_velocity': float, 'breach_tick': int, 'end_tick': int}
+_OPTIONAL_KEYS = {'initial_velocity': float, 'breach_tick': int, 'end_tick': int,
+                  'safe_tick': int}
 
 
 def _topic(rig: str, name: str) -> str:

@@ -179,6 +179,11 @@ class Evaluation:
     breach_tick, end_tick : int
         Aborted: the tick of the breach and the recording's last tick, counted from the step's
         first tick (-1 otherwise).
+    safe_tick : int
+        Aborted: the first tick the rig ran with a command of the safe state (the controller's
+        envelope or the supervisor's setpoint 0), counted from the step's first tick; the abort
+        latency is ``safe_tick - breach_tick`` ticks (1: the command answering the breach
+        sample itself was safe).  -1 otherwise or when not recorded.
 
     """
 
@@ -199,6 +204,7 @@ class Evaluation:
     initial_velocity: float = math.nan
     breach_tick: int = -1
     end_tick: int = -1
+    safe_tick: int = -1
 
     @property
     def valid(self) -> bool:

@@ -110,6 +110,8 @@ NOTICE = 5.0
 CALL_TIMEOUT = 5.0
 #: The controller's parameters that the rest holds at 0 (then it commands exactly 0 V).
 HOLD = ('current_kp', 'current_ki', 'back_emf_gain')
+#: The controller's protection envelope, armed with each step's abort limits.
+ENVELOPE = ('trip_current', 'trip_velocity')
 #: Seconds a failed call or wait waits for the notice of a death of the rig's process (sent by
 #: ``dcmotor hil`` within milliseconds of the death) before the failure is its own reason.
 FAULT_GRACE = 0.5
@@ -211,6 +213,9 @@ class RigRunner:
         self.safe_gains: tuple | None = None
         #: The controller's current_limit when the runner first saw it, A (the rig's own).
         self.rig_current_limit: float | None = None
+        #: The controller's trip_current and trip_velocity when first seen (its own envelope).
+        self.rig_envelope: dict[str, float] | None = None
+        self._limits = (math.inf, math.inf)  # the abort limits of the step in hand (A, rad/s)
         self.period_ns = 1_000_000
         self.lockstep = True
         self.plant = cfg.PlantParams()
@@ -360,6 +365,8 @@ class RigRunner:
             self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
         if self.rig_current_limit is None:
             self.rig_current_limit = self.controller_params.current_limit
+        if self.rig_envelope is None:
+            self.rig_envelope = {n: getattr(self.controller_params, n) for n in ENVELOPE}
         has_reset = self.rest == 'auto' and self.sim.service_ready('reset', wait=2.0)
         if has_reset != self._rest_said:  # on first sight and on a change only
             self._rest_said = has_reset
@@ -563,9 +570,36 @@ class RigRunner:
         rig = self.rig_current_limit or self.controller_params.current_limit
         return run_current_limit(self.safety.abort_current, rig)
 
+    def _arm(self, setpoint: float) -> None:
+        """Derive the abort limits of a step to ``setpoint`` (the envelope's and supervisor's)."""
+        current_limit = self.rig_current_limit or self.controller_params.current_limit
+        self._limits = abort_limits(self.safety.abort_current, self.safety.abort_velocity,
+                                    current_limit, setpoint)
+
+    def _envelope(self) -> dict[str, float]:
+        """
+        Return the controller's envelope for the step in hand: the abort limits.
+
+        A limit of the rig's own envelope that is tighter stays (0 there means off).
+        """
+        own = self.rig_envelope or {}
+        out = {}
+        for name, limit in zip(ENVELOPE, self._limits):
+            mine = own.get(name, 0.0)
+            out[name] = float(min(mine, limit) if mine > 0 else limit)
+        return out
+
     def _gain_call(self, gains: Sequence[float]) -> dict[str, float]:
-        """Return the parameters of one gain set's atomic call (the run's current limit too)."""
+        """
+        Return the parameters of one gain set's atomic call.
+
+        The four gains, the controller's envelope armed with the step's abort limits, and the
+        run's current limit where it is lowered: one call, so no tick runs the gains under test
+        without the envelope that guards them.
+        """
         values = {n: float(v) for n, v in zip(GAIN_NAMES, gains)}
+        if math.isfinite(self._limits[0]):
+            values.update(self._envelope())
         if self.run_current_limit != self.rig_current_limit:
             values['current_limit'] = self.run_current_limit
         return values
@@ -577,7 +611,7 @@ class RigRunner:
 
     def restore(self, timeout: float = 2.0) -> str:
         """
-        Give the controller back the safe gains and its own current limit (at a run's end).
+        Give the controller back the safe gains, its own current limit and envelope (at the end).
 
         Best effort, not interruptible, bounded by ``timeout`` s: returns '' or the problem.
         """
@@ -586,6 +620,7 @@ class RigRunner:
         values = {n: float(v) for n, v in zip(GAIN_NAMES, self.safe_gains)}
         if self.rig_current_limit is not None:
             values['current_limit'] = self.rig_current_limit
+        values.update(self.rig_envelope or {})
         try:
             res = self.params.set_parameters_atomically(values, timeout=timeout,
                                                         interruptible=False)
@@ -641,6 +676,7 @@ class RigRunner:
         if self.status().get('level') == diagnostics.ERROR:  # a trip seen after the last one
             self._clear_fault(self.status().get('message') or 'level ERROR')
         self._settle_trips()  # every trip so far is outside this run's step
+        self._arm(scenario.setpoint)
         if not self.has_reset:
             self._rest_by_control()
         ok, reason = self.set_gains(gains)
@@ -681,6 +717,8 @@ class RigRunner:
         if breach is not None:
             ev.status, ev.reason = 'aborted', breach['reason']
             ev.breach_tick, ev.end_tick = breach['tick'], len(rec) - 1
+            if breach['latency'] > 0:
+                ev.safe_tick = breach['tick'] + breach['latency']
             # Graded: the GA learns towards gains that stay within the limits longer.
             ev.cost = aborted_penalty(breach['tick'], scenario.samples(self.period_ns * 1e-9),
                                       breach['value'], breach['limit'])
@@ -699,9 +737,10 @@ class RigRunner:
         -------
         recording, breach
             The recording (cut at the breach tick when the supervisor aborted the step) and
-            the breach (``reason``, ``tick`` from the step's first tick, ``intervention``: the
-            ticks from the breach to the first command computed with the supervisor's setpoint
-            0, -1 if not recorded) or None.
+            the breach (``reason``, ``tick`` from the step's first tick, ``latency``: the
+            ticks from the breach to the first tick the rig ran with a command computed with
+            the setpoint 0, the controller's envelope or the supervisor's, -1 if not recorded)
+            or None.
 
         """
         samples = scenario.samples(self.period_ns * 1e-9)
@@ -717,9 +756,7 @@ class RigRunner:
             mark = rec.count('motor/voltage_command')
             self._wait_commands(mark + 2)
             self._step_from = rec.last_stamp()
-            current_limit = self.rig_current_limit or self.controller_params.current_limit
-            self.supervisor.arm(*abort_limits(self.safety.abort_current,
-                                              self.safety.abort_velocity, current_limit, r))
+            self.supervisor.arm(*self._limits)
             self._publish_setpoint(r)
             first, ticks_then = self._wait_first_applied(mark, r, samples)
             fired = self.supervisor.fired
@@ -743,6 +780,7 @@ class RigRunner:
                                                     self.supervisor.breach))
             else:
                 cut = self._complete_cut(lambda ticks: self._cut(ticks, samples, mark, first))
+                breach = cut.pop('latched', None)
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
@@ -774,11 +812,14 @@ class RigRunner:
         """
         In the recorder's take thread: safe gains (one atomic call) and setpoint 0, now.
 
+        The second layer: the controller's envelope, armed with the same limits, has braked
+        since the breach tick unless it missed the sample (a tick skipped in real time).  The
+        setpoint 0 goes first, so the safe gains (which re-arm a latched envelope) meet it.
         The call is only started here (the take thread must not block); :meth:`_finish_abort`
         waits for its answer.
         """
-        self._abort_future = self.params.set_parameters_atomically_async(self._safe_parameters())
         self.setpoint_pub.publish(Float64(data=0.0))
+        self._abort_future = self.params.set_parameters_atomically_async(self._safe_parameters())
 
     def _finish_abort(self) -> None:
         """Wait for the supervisor's calls to be answered and acknowledged; RigFault if not."""
@@ -791,7 +832,7 @@ class RigRunner:
         if not self._acked(STALL):
             raise self._failure(f'{rig_topic(self.rig, "setpoint")}: setpoint 0 not '
                                 'acknowledged')
-        # Let the commands computed with setpoint 0 come in (the measured intervention).
+        # Let the commands computed with setpoint 0 come in (the measured latency).
         self._wait_commands(self.recorder.count('motor/voltage_command') + 2)
 
     def _cut_aborted(self, ticks: Any, samples: int, mark: int, first: int,
@@ -811,12 +852,13 @@ class RigRunner:
             raise
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
-        sp = ticks.values('controller/setpoint', slice(kb + 1, None))
+        # Row k holds the command the rig runs with from tick k + 1 on.
+        sp = ticks.values('controller/setpoint', slice(kb, None))
         zero = np.flatnonzero(sp == 0.0)
         after = int(zero[0]) + 1 if zero.size else -1
-        reason = breach.reason(kb - k0) + (f' (setpoint 0 in effect {after} ticks later)'
+        reason = breach.reason(kb - k0) + (f' (the safe state in effect {after} ticks later)'
                                            if after > 0 else '')
-        return cut, {'reason': reason, 'tick': kb - k0, 'intervention': after,
+        return cut, {'reason': reason, 'tick': kb - k0, 'latency': after,
                      'value': breach.value, 'limit': breach.limit}
 
     # -- rest ----------------------------------------------------------------------------------
@@ -1099,11 +1141,41 @@ class RigRunner:
         k0 = ticks.tick_of_command(first)
         self._check_rest(ticks, k0, mark)
         try:
-            return ticks.window(k0, samples, self.period_ns, self.lockstep)
+            cut = ticks.window(k0, samples, self.period_ns, self.lockstep)
         except Incomplete:
             raise
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
+        return self._cut_latched(ticks, cut, k0) or cut
+
+    def _cut_latched(self, ticks: Any, cut: dict, k0: int) -> dict | None:
+        """
+        Cut a window at the tick the controller's envelope latched, if it did (else None).
+
+        The supervisor did not fire (the rig's own envelope is tighter than the abort limits,
+        or a sample the supervisor saw within them): the commands computed with the setpoint 0
+        from a tick of the step on say the latch.  The cut window carries the breach as
+        ``latched`` (as :meth:`_cut_aborted`'s), the measured signal beyond the envelope named.
+        """
+        sp = ticks.values('controller/setpoint', slice(k0, k0 + len(cut['stamps'])))
+        if not sp.size or sp[0] == 0.0:
+            return None
+        zero = np.flatnonzero(sp == 0.0)
+        if not zero.size:
+            return None
+        kb = int(zero[0])
+        envelope = self._envelope()
+        value, limit, name = float(cut['velocity'][kb]), envelope['trip_velocity'], 'velocity'
+        if abs(cut['current'][kb]) > envelope['trip_current'] > 0:
+            value, limit, name = float(cut['current'][kb]), envelope['trip_current'], 'current'
+        unit = 'A' if name == 'current' else 'rad/s'
+        out = ticks.window(k0, kb + 1, self.period_ns, self.lockstep)
+        out['latched'] = {
+            'reason': f'{self.controller}\'s envelope latched at tick {kb} of the step '
+                      f'(measured {name} {value:.6g} {unit}, trip_{name} {limit:g} {unit}): '
+                      'braked from that tick on',
+            'tick': kb, 'latency': 1, 'value': value, 'limit': limit}
+        return out
 
     # -- bag time ------------------------------------------------------------------------------
 
