@@ -14,9 +14,9 @@ order, by one process, so the n-th sample of one answers the same tick as the n-
 exactly, from the setpoint applied, whatever the command was (0 V, noise, a dead zone).  The
 watchdog's 0 V is followed by its setpoint too; a command of the envelope's safe state by 0
 (the setpoint it is computed with), from the tick of the breach on.  Until the first setpoint
-arrives a complete tick is held unanswered and answered when it does: in lockstep the loop therefore starts on the
-first setpoint, and the run equals :func:`~dcmotor_ros.core.simulate.simulate` with that
-setpoint from t = 0.
+arrives a complete tick is held unanswered and answered when it does: in lockstep the loop
+therefore starts on the first setpoint, and the run equals
+:func:`~dcmotor_ros.core.simulate.simulate` with that setpoint from t = 0.
 
 Gains and every other control parameter change through the ROS parameter services: a set is
 checked with the core's rules (a bad one is rejected with the parameter and the rule named, and
