@@ -19,6 +19,8 @@
     stall_generations: 50
     # Seed of the GA random generator
     seed: 0
+    # The GA on a model (modes model, hybrid, calibrated): smallest phase margin of the velocity loop on the model; gains with a smaller one are penalized like a violated constraint; 0: off; mode hil (no model) refuses a value > 0 [deg]
+    min_phase_margin: 0.0
     # Gene ranges [low, high] (parameters bounds.kp ... bounds.wd)
     bounds:
       # Range [low, high] of kp [V/V]

@@ -3,19 +3,21 @@
 """``dcmotor tune``: outputs, JSON fields, parameter file, progress modes, resume, errors."""
 
 import json
+import re
 import sys
 
 import numpy as np
 import pytest
-from pngs import assert_png, RESPONSE, WIDE
+from pngs import assert_png, BODE, RESPONSE, WIDE
 
 from dcmotor_ros.cli import main
 from dcmotor_ros.core import config, ga
+from dcmotor_ros.core.margins import margins
 
 SMALL = ['--population', '8', '--generations', '4']
 JSON_FIELDS = {'gains', 'cost', 'objective', 'profile', 'seed', 'generations', 'polish_steps',
                'evaluations', 'stop_reason', 'stop_message', 'wall_time_s', 'metrics',
-               'bound_flags', 'variant_costs', 'settings', 'history'}
+               'bound_flags', 'variant_costs', 'margins', 'settings', 'history'}
 
 
 def tune(*argv):
@@ -42,6 +44,7 @@ def test_small_run_writes_every_output(tmp_path, capsys):
         assert (out / name).stat().st_size > 0
     assert_png(out / 'response.png', RESPONSE)
     assert_png(out / 'convergence.png', WIDE)
+    assert_png(out / 'margins.png', BODE)
     g = doc['gains']
     assert f'kp={g["kp"]:.6g}' in stdout and 'stopped' in stdout and 'rise_time' in stdout
     # The parameter file is a valid pid_controller file holding the tuned gains.
@@ -146,3 +149,57 @@ def test_matlab_profile_reports_its_generations(tmp_path):
     doc = json.loads(path.read_text())
     assert doc['generations'] == 3 and doc['evaluations'] == 10 + 3 * 9
     assert doc['stop_reason'] == 'max_generations' and doc['polish_steps'] == 0
+
+
+def _margins_of(doc, plant=None):
+    gains = {k: doc['gains'][k] for k in ('kp', 'ki', 'kd', 'wd')}
+    ctrl = config.replace(config.ControllerParams(), **gains)
+    return margins(plant or config.PlantParams(), ctrl).as_dict()
+
+
+def test_result_holds_the_margins_of_the_best_gains_on_the_config(tmp_path, capsys):
+    rig = tmp_path / 'rig.yaml'
+    rig.write_text("motor_sim:\n  ros__parameters:\n    command_delay: 2\n    inertia: 2.5\n")
+    assert tune(*SMALL, '--quiet', '--config', str(rig), '--json', str(tmp_path / 'r.json')) == 0
+    doc = json.loads((tmp_path / 'r.json').read_text())
+    want = _margins_of(doc, config.PlantParams(command_delay=2, inertia=2.5))
+    assert list(doc['margins']) == list(want)
+    for key, value in want.items():
+        if value is None or not np.isfinite(value):
+            assert doc['margins'][key] is None, key
+        else:
+            assert doc['margins'][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+    assert 'phase_margin_deg' in capsys.readouterr().out
+
+
+# Measured: with this budget the unconstrained best has a phase margin of 65.0 deg (seed 0);
+# 75 deg is above it, so the constraint must move the result.
+BUDGET = ['--population', '12', '--generations', '15', '--quiet']
+
+
+def test_min_phase_margin_moves_the_best_gains_above_it(tmp_path):
+    assert tune(*BUDGET, '--json', str(tmp_path / 'free.json')) == 0
+    free = json.loads((tmp_path / 'free.json').read_text())
+    assert free['margins']['phase_margin_deg'] < 75.0
+    assert tune(*BUDGET, '--min-phase-margin', '75', '--json', str(tmp_path / 'pm.json')) == 0
+    held = json.loads((tmp_path / 'pm.json').read_text())
+    assert held['settings']['min_phase_margin'] == 75.0
+    assert held['margins']['phase_margin_deg'] >= 75.0
+    assert _margins_of(held)['phase_margin_deg'] >= 75.0
+    assert held['cost'] < 1e6  # feasible: not a penalty
+    assert held['cost'] > free['cost']  # the constraint costs ITAE
+
+
+@pytest.mark.parametrize('value, match', [
+    ('-1', r'--min-phase-margin: must be a finite number >= 0 and < 180 deg'),
+    ('180', r'--min-phase-margin: must be a finite number >= 0 and < 180 deg'),
+    ('nan', r'argument --min-phase-margin: must be finite'),
+    ('inf', r'argument --min-phase-margin: must be finite'),
+])
+def test_bad_min_phase_margin_is_refused_before_any_work(tmp_path, value, match, capsys):
+    out = tmp_path / 'out'
+    assert tune('--min-phase-margin', value, '--out', str(out)) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(match, err), err
+    assert not out.exists()

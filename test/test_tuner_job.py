@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import pytest
-from pngs import assert_png, RESPONSE, WIDE
+from pngs import assert_png, BODE, RESPONSE, WIDE
 
 from dcmotor_ros.core.errors import CheckpointError, ConfigError
 from dcmotor_ros.core.objective import Objective
@@ -93,6 +93,28 @@ def test_model_mode_outputs(tmp_path):
     assert 'Mode **model**' in report and '![response](response.png)' in report
     yaml_text = (out / 'pid_controller.yaml').read_text()
     assert f'kp: {doc["gains"]["kp"]!r}' in yaml_text
+
+
+def test_model_mode_reports_the_margins_and_holds_the_phase_margin(tmp_path):
+    from dcmotor_ros.core.config import ControllerParams, PlantParams, replace
+    from dcmotor_ros.core.margins import margins
+    doc = TuningJob(_settings(tmp_path, min_phase_margin=60.0)).run()
+    out = tmp_path / 'out'
+    saved = json.loads((out / 'results.json').read_text())
+    want = margins(PlantParams(), replace(ControllerParams(), **doc['gains']))
+    assert saved['margins_model'] == 'model' and saved['settings']['min_phase_margin'] == 60.0
+    assert saved['margins']['phase_margin_deg'] == pytest.approx(want.phase_margin_deg,
+                                                                 rel=1e-12)
+    assert want.phase_margin_deg >= 60.0 and saved['cost'] < 1e6
+    assert_png(out / 'margins.png', BODE)
+    report = (out / 'report.md').read_text()
+    assert '## Stability margins' in report and '![margins](margins.png)' in report
+    assert 'penalized a phase margin below 60 deg' in report
+
+
+def test_a_constraint_the_live_mode_cannot_apply_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match='min_phase_margin: 30 deg constrains the GA on a model'):
+        TuningJob(_settings(tmp_path, mode='hil', min_phase_margin=30.0), live=object())
 
 
 def test_interrupted_model_run_resumes_to_the_same_result(tmp_path):

@@ -65,14 +65,15 @@ LIVE_ARRAYS = 8
 SETTINGS = {'fitness': 'fitness', 'noise_std': 'measurement_noise_std', 'mode': 'mode',
             'profile': 'profile', 'population': 'population_size',
             'generations': 'max_generations', 'model_population_size': 'model_population_size',
-            'model_generations': 'model_generations', 'seed': 'seed', 'setpoint': 'setpoint',
+            'model_generations': 'model_generations', 'seed': 'seed',
+            'min_phase_margin': 'min_phase_margin', 'setpoint': 'setpoint',
             'horizon': 'horizon', 'top_k': 'hybrid_top_k',
             'calibration_tolerance': 'calibration_tolerance',
             'calibration_rounds': 'calibration_rounds', 'storage': 'storage'}
 #: Flags of a GA run that one live evaluation (``--gains``) has no use for.
 GA_ONLY = ('mode', 'rigs', 'population', 'generations', 'model_population_size',
-           'model_generations', 'profile', 'seed', 'top_k', 'calibration_tolerance',
-           'calibration_rounds', 'storage')
+           'model_generations', 'profile', 'seed', 'min_phase_margin', 'top_k',
+           'calibration_tolerance', 'calibration_rounds', 'storage')
 #: The results directory when neither --out nor --resume names one.
 DEFAULT_OUT = 'hil_results'
 
@@ -117,6 +118,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='GA profile (default: default)')
     parser.add_argument('--seed', type=number(int, 0), action=Given, default=d['seed'],
                         metavar='N', help='GA seed (default: 0)')
+    parser.add_argument('--min-phase-margin', type=number(float), action=Given,
+                        default=d['min_phase_margin'], metavar='DEG',
+                        help='the GA on a model (modes model, hybrid, calibrated): smallest '
+                        'phase margin of the velocity loop on the model [deg], 0 <= DEG < 180; '
+                        'refused in mode hil (default: 0, off)')
     parser.add_argument('--horizon', type=number(float, 0, True), action=Given,
                         default=DEMO['horizon'], metavar='S',
                         help=f'recorded time per evaluation [s] (default: {DEMO["horizon"]:g})')
@@ -274,7 +280,7 @@ def _settings(args: argparse.Namespace) -> dict:
     except ValueError as exc:
         raise UsageError(f'--bounds: {exc}') from None
     values['bounds'] = {g: [float(lo), float(hi)] for g, (lo, hi) in bounds.items()}
-    st.from_mapping(values)  # the same checks as the node, before anything starts
+    st.check_run(st.from_mapping(values))  # the node's checks, before anything starts
     return values
 
 

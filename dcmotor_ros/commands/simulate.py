@@ -17,6 +17,7 @@ from dcmotor_ros.core import config
 from dcmotor_ros.core.margins import MARGIN_KEYS, Margins, margins
 from dcmotor_ros.core.metrics import step_info
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
+from dcmotor_ros.outputs.files import margins_json
 
 HELP = 'Simulate a step response of the drive and print its metrics.'
 
@@ -131,12 +132,6 @@ def format_margins(m: Margins) -> str:
         lines.append('  the loop has poles outside the unit circle (the current loop is '
                      'unstable): the margins are not distances to instability')
     return '\n'.join(lines)
-
-
-def margins_json(m: Margins) -> dict:
-    """Shape the margins as the ``margins`` of ``dcmotor simulate --json`` (null: inf, none)."""
-    return {k: None if v is None or not math.isfinite(v) else float(v)
-            for k, v in m.as_dict().items()}
 
 
 def bode_path(plot: str) -> str:

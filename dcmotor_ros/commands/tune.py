@@ -14,16 +14,19 @@ import numpy as np
 
 from dcmotor_ros.commands._args import (add_overwrite_argument, check_memory, check_outputs,
                                         number, UsageError)
-from dcmotor_ros.commands.simulate import add_config_argument, format_metrics, load_config
+from dcmotor_ros.commands.simulate import (add_config_argument, format_margins, format_metrics,
+                                           load_config)
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import CheckpointError
 from dcmotor_ros.core.metrics import metric_names, step_info
 from dcmotor_ros.core.objective import AGGREGATES, Objective
-from dcmotor_ros.core.problem import (TuningProblem, bound_flags, make_variants, parse_bounds,
-                                      parse_variation)
+from dcmotor_ros.core.margins import Margins
+from dcmotor_ros.core.problem import (TuningProblem, bound_flags, check_min_phase_margin,
+                                      make_variants, parse_bounds, parse_variation)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, Scenario, simulate
-from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import (LOAD_SAFE, gains_margins, tune_record, write_json,
+                                       write_params_file)
 
 HELP = 'Tune the velocity PID (kp, ki, kd, wd) with the genetic algorithm.'
 
@@ -33,7 +36,7 @@ DEFAULTS: dict[str, Any] = {
     'seed': 0, 'population': 50, 'generations': 150, 'max_evaluations': None,
     'time_limit': None, 'target_cost': None, 'stall_generations': 50, 'tolerance': 1e-6,
     'bounds': [], 'horizon': 2.0, 'setpoint': DEFAULT_SETPOINT, 'load_torque': 0.0,
-    'load_time': None, 'vary': [], 'aggregate': 'worst', 'config': [],
+    'load_time': None, 'vary': [], 'aggregate': 'worst', 'config': [], 'min_phase_margin': 0.0,
 }
 
 
@@ -66,6 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='penalty constraint, e.g. settling_time<=0.5 (repeatable)')
     parser.add_argument('--max-overshoot', type=number(float, 0), default=None, metavar='PCT',
                         help='shorthand for --constraint overshoot<=PCT [%%]')
+    parser.add_argument('--min-phase-margin', type=number(float), default=None, metavar='DEG',
+                        help='smallest phase margin of the velocity loop on the model [deg], '
+                        '0 <= DEG < 180; gains below it are penalized like a violated '
+                        '--constraint (default: 0, off)')
     add_run_arguments(parser)
     g = parser.add_argument_group('stopping (besides --generations)')
     g.add_argument('--max-evaluations', type=number(int, 1), default=None, metavar='N',
@@ -100,8 +107,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group('output')
     g.add_argument('--out', metavar='DIR',
                    help='write pid_controller.yaml (and its ros2-param-load-safe variant '
-                   'pid_controller.load.yaml), response.png, convergence.png, result.json '
-                   'and checkpoint.json there')
+                   'pid_controller.load.yaml), response.png, convergence.png, margins.png (the '
+                   'Bode plot of the best gains), result.json and checkpoint.json there')
     add_overwrite_argument(g)
     g.add_argument('--json', metavar='FILE', help='write the result as JSON')
     g.add_argument('--checkpoint', metavar='FILE',
@@ -145,9 +152,13 @@ def build(settings: dict[str, Any], plant: cfg.PlantParams,
                          f'got {load_time:g}')
     scenario = Scenario(setpoint=settings['setpoint'], horizon=horizon, load_torque=load,
                         load_time=load_time)
+    try:
+        min_pm = check_min_phase_margin(settings.get('min_phase_margin', 0.0))
+    except ValueError as exc:
+        raise UsageError(f'--min-phase-margin: {str(exc).partition(": ")[2]}') from None
     variations = [parse_variation(v, plant) for v in settings['vary']]
     plants, scenarios = make_variants(plant, scenario, variations)
-    problem = TuningProblem(objective, plants, scenarios, ctrl, bounds)
+    problem = TuningProblem(objective, plants, scenarios, ctrl, bounds, min_pm)
     config = ga.make_config(settings['profile'], population=settings['population'],
                             max_generations=settings['generations'],
                             max_evaluations=settings['max_evaluations'],
@@ -272,16 +283,18 @@ def run(args: argparse.Namespace) -> int:
         variants.t, variants.velocity, variants.reference, variants.voltage,
         problem.event_time).tolist() if variants is not None else []
     objective = str(problem.objective)
-    print_summary(result, settings, objective, scenario, problem, info, flags, variant_costs)
+    loop = gains_margins(plant, ctrl, result.x)
+    print_summary(result, settings, objective, scenario, problem, info, flags, variant_costs,
+                  loop)
 
     record = tune_record(result, objective=objective, settings=settings, metrics=info,
-                         bound_flags=flags, variant_costs=variant_costs)
+                         bound_flags=flags, variant_costs=variant_costs, margins=loop)
     written = []
     if args.json:
         written.append(write_json(args.json, record))
     if args.out:
         written += write_outputs(args.out, result, record, ctrl, objective, settings,
-                                 nominal, variants)
+                                 nominal, variants, loop)
     if checkpoint:
         written.append(checkpoint)
     if not args.quiet:
@@ -292,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_summary(result: ga.GAResult, settings: dict, objective: str, scenario: Scenario,
                   problem: TuningProblem, info: dict, flags: list[str],
-                  variant_costs: list[float]) -> None:
+                  variant_costs: list[float], loop: Margins) -> None:
     """Print the outcome of a tuning run on stdout."""
     kp, ki, kd, wd = result.x
     what = f'step to {scenario.setpoint:g} rad/s over {scenario.horizon:g} s'
@@ -313,13 +326,16 @@ def print_summary(result: ga.GAResult, settings: dict, objective: str, scenario:
         print('variants     ' + ', '.join(f'{c:.6g}' for c in variant_costs))
     print('step metrics of the best gains (nominal plant):')
     print(format_metrics(info))
+    print('margins of the best gains (nominal plant, velocity loop linearized):')
+    print(format_margins(loop))
     for flag in flags:
         print(f'note: {flag}')
 
 
 def write_outputs(out: str, result: ga.GAResult, record: dict, ctrl: cfg.ControllerParams,
-                  objective: str, settings: dict, nominal: Any, variants: Any) -> list[str]:
-    """Write pid_controller.yaml, result.json, response.png and convergence.png to ``out``."""
+                  objective: str, settings: dict, nominal: Any, variants: Any,
+                  loop: Margins) -> list[str]:
+    """Write pid_controller.yaml, result.json, response.png, convergence.png, margins.png."""
     from dcmotor_ros.outputs import plots
     os.makedirs(out, exist_ok=True)
     tuned = cfg.replace(ctrl, **dict(zip(('kp', 'ki', 'kd', 'wd'),
@@ -345,6 +361,8 @@ def write_outputs(out: str, result: ga.GAResult, record: dict, ctrl: cfg.Control
     paths.append(plots.plot_convergence(os.path.join(out, 'convergence.png'),
                                         {settings['profile']: result.history},
                                         title=f'{objective}, profile {settings["profile"]}'))
+    paths.append(plots.plot_margins(os.path.join(out, 'margins.png'), loop,
+                                    title=f'{title} (nominal plant)'))
     return paths
 
 

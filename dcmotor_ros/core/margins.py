@@ -29,7 +29,7 @@ from .errors import ConfigError
 from .plant import check_discrete, discretize
 
 __all__ = ['Margins', 'MARGIN_KEYS', 'loop_state_space', 'loop_response', 'margins',
-           'frequency_grid']
+           'frequency_grid', 'PhaseMargins']
 
 #: The scalar margins, in the order :meth:`Margins.as_dict` gives them.
 MARGIN_KEYS = ('gain_margin', 'gain_margin_db', 'phase_margin_deg', 'crossover_rad_s',
@@ -43,6 +43,8 @@ _I, _F, _IC = _N_X, _N_X + 1, _N_X + 2  # velocity integral, derivative filter, 
 _N = _N_X + 3
 _CHUNK = 4096  # frequencies solved at once
 _SLACK = 1e-9  # on the unit circle: the velocity integral and the shaft put poles at z = 1
+_REFINEMENTS = 20  # secant steps on a gain crossover, at most (3 or 4 are needed)
+_FTOL = 1e-13  # |log |L|| at a gain crossover refined
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,11 +116,12 @@ def _check_rates(plant: PlantParams, controller: ControllerParams) -> None:
 
 def _delay_free(plant: PlantParams, controller: ControllerParams) -> tuple:
     """
-    Return the loop with its delay channel open, ``(A (8, 8), B (8, 2), C (2, 8), D (2, 2))``.
+    Return the loop with its delay channel open, ``(A (8, 8), B (8, 3), C (2, 8), D (2, 3))``.
 
-    States ``[v_c, i_a, w, i_m, w_m, I, f, I_c]``; inputs ``[w_in, u]`` (the velocity the PID
-    reads, the converter command applied); outputs ``[w_m, c]`` (the measured velocity, the
-    command computed).  Every signal below is a row over ``[state, input]``.
+    States ``[v_c, i_a, w, i_m, w_m, I, f, I_c]``; inputs ``[w_in, u, r]`` (the velocity the PID
+    reads, the converter command applied, a current reference added to the PID's); outputs
+    ``[w_m, c]`` (the measured velocity, the command computed).  Every signal below is a row
+    over ``[state, input]``.
     """
     Ad, Bd = discretize(plant)
     why = check_discrete(Ad, Bd)
@@ -126,17 +129,17 @@ def _delay_free(plant: PlantParams, controller: ControllerParams) -> tuple:
         raise ConfigError(f'plant discretized at {plant.rate_hz:g} Hz is {why}: {plant}')
     c = controller
     dt = c.dt
-    unit = np.eye(_N + 2)
-    x, w_in, u = unit[:_N_X], unit[_N], unit[_N + 1]
+    unit = np.eye(_N + 3)
+    x, w_in, u, r = unit[:_N_X], unit[_N], unit[_N + 1], unit[_N + 2]
     e = -c.tacho_gain * w_in                      # the error, with the setpoint at 0
     d_in = e                                      # both derivative_on modes at setpoint 0
     kdwd = c.kd * c.wd
     alpha = -math.expm1(-c.wd * dt)
-    v = c.kp * e + unit[_I] + kdwd * (d_in - unit[_F])
+    v = c.kp * e + unit[_I] + kdwd * (d_in - unit[_F]) + r
     e_i = v - c.current_sensor_gain * x[_IM]
     # The back-emf compensation belongs to the current loop: it stays closed, on w_m.
     cmd = c.current_kp * e_i + unit[_IC] + c.back_emf_gain * x[_WM]
-    rows = np.zeros((_N, _N + 2))
+    rows = np.zeros((_N, _N + 3))
     a = Ad[np.ix_(_PLANT_ROWS, _PLANT_ROWS)]
     rows[:_N_X, :_N_X] = a
     rows[:_N_X] += np.outer(Bd[_PLANT_ROWS, 0], u)
@@ -210,26 +213,38 @@ def frequency_grid(dt: float, decades: float = 6.0, per_decade: int = 400) -> np
     return w
 
 
-def _evaluator(plant: PlantParams, controller: ControllerParams):
-    """Return ``omega (F,) -> L(exp(j omega dt)) (F,)``, the matrices built once."""
+def _paths(plant: PlantParams, controller: ControllerParams):
+    """
+    Return ``omega (F,) -> (F, 2)``: to the measured velocity from ``w_in`` and from ``r``.
+
+    The delay-free loop is solved at each frequency (the matrices built once) and the
+    command delay closed on it as the exact factor ``z^-d``.  The path from ``r`` (the current
+    reference) is the current loop ``T(z)``, which the velocity gains do not change.
+    """
     _check_rates(plant, controller)
     a, b, c, d = _delay_free(plant, controller)
     eye = np.eye(a.shape[0])
     dt, ticks = controller.dt, float(plant.command_delay)
 
-    def response(omega: np.ndarray) -> np.ndarray:
-        out = np.empty(omega.size, dtype=complex)
+    def paths(omega: np.ndarray) -> np.ndarray:
+        out = np.empty((omega.size, 2), dtype=complex)
         for start in range(0, omega.size, _CHUNK):
             z = np.exp(1j * omega[start:start + _CHUNK] * dt)
             M = c @ np.linalg.solve(z[:, None, None] * eye - a,
                                     np.broadcast_to(b, (z.size,) + b.shape)) + d
             delay = z ** -ticks
-            # u = delay * c closed: L = -(M00 + M01 delay M10 / (1 - M11 delay))
-            out[start:start + _CHUNK] = -(M[:, 0, 0] + M[:, 0, 1] * delay * M[:, 1, 0]
-                                          / (1.0 - M[:, 1, 1] * delay))
+            # u = delay * c closed: y_j = M0j + M01 delay M1j / (1 - M11 delay), j = w_in, r
+            g = M[:, 0, 1] * delay / (1.0 - M[:, 1, 1] * delay)
+            out[start:start + _CHUNK] = M[:, 0, ::2] + g[:, None] * M[:, 1, ::2]
         return out
 
-    return response
+    return paths
+
+
+def _evaluator(plant: PlantParams, controller: ControllerParams):
+    """Return ``omega (F,) -> L(exp(j omega dt)) (F,)``, the matrices built once."""
+    paths = _paths(plant, controller)
+    return lambda omega: -paths(omega)[:, 0]
 
 
 def loop_response(plant: PlantParams, controller: ControllerParams,
@@ -318,7 +333,11 @@ def margins(plant: PlantParams, controller: ControllerParams,
         gm, w180 = float(gms[i]), phases[i]
         gm_db = 20.0 * math.log10(gm)
     A, B, C, _ = loop_state_space(plant, controller)
-    stable = bool(np.max(np.abs(np.linalg.eigvals(A - B @ C))) < 1.0)
+    closed = A - B @ C
+    if controller.ki == 0.0:  # the velocity integral holds, seen by nothing: not a loop pole
+        keep = np.arange(closed.shape[0]) != _I
+        closed = closed[np.ix_(keep, keep)]
+    stable = bool(np.max(np.abs(np.linalg.eigvals(closed))) < 1.0)
     pm, wc, dm = math.inf, None, math.inf if stable else 0.0
     if gains:
         pms = np.array([np.remainder(np.angle(at(x), deg=True), 360.0) - 180.0 for x in gains])
@@ -332,3 +351,103 @@ def margins(plant: PlantParams, controller: ControllerParams,
                    closed_loop_stable=stable,
                    open_loop_stable=bool(radius <= 1.0 + _SLACK), omega=w, response=resp,
                    dt=dt)
+
+
+def _pid(X: np.ndarray, dt: float, z: np.ndarray) -> np.ndarray:
+    """
+    Return the velocity PID ``C_v(z)`` of gains ``X`` (N, 4) at ``z``, shape (N, F) or (N,).
+
+    ``kp + ki dt / (z - 1) + kd wd (z - 1) / (z - 1 + alpha)``, ``alpha = 1 - exp(-wd dt)``:
+    the controller's forward-Euler integral and exactly discretized derivative filter.
+    """
+    kp, ki, kd, wd = (X[:, i] for i in range(4))
+    if z.ndim == 2:
+        kp, ki, kd, wd = (g[:, None] for g in (kp, ki, kd, wd))
+    alpha = -np.expm1(-wd * dt)
+    return kp + ki * dt / (z - 1.0) + kd * wd * (z - 1.0) / (z - 1.0 + alpha)
+
+
+class PhaseMargins:
+    """
+    The phase margin of many velocity gains on one loop, as :func:`margins` reports it.
+
+    The loop factors as ``L = tacho_gain C_v(z) T(z)``: ``T`` (the current loop with the
+    command delay, from the current reference to the measured velocity) is evaluated once on
+    :func:`margins`' grid, so a population costs one array product, a bracketing of the gain
+    crossovers and batched secant steps on them (one 8 x 8 solve per crossover and step).
+
+    Parameters
+    ----------
+    plant : PlantParams
+        The drive (with its ``command_delay``).
+    controller : ControllerParams
+        Everything of the controller but the four gains; ``rate_hz`` must equal the plant's.
+
+    Examples
+    --------
+    >>> pm = PhaseMargins(PlantParams(), ControllerParams())
+    >>> X = np.array([[9.917, 7.689, 3.804, 2.019], [9.039, 3.734, 8.223, 3.086]])
+    >>> np.round(pm(X), 2)
+    array([54.25, 40.78])
+
+    """
+
+    def __init__(self, plant: PlantParams, controller: ControllerParams) -> None:
+        self._paths = _paths(plant, controller)
+        self.dt = controller.dt
+        self.tacho_gain = controller.tacho_gain
+        self.omega = frequency_grid(self.dt, per_decade=400 + 80 * plant.command_delay)
+        self._z = np.exp(1j * self.omega * self.dt)
+        with np.errstate(divide='ignore'):
+            self._log_t = np.log(np.abs(self.tacho_gain * self._paths(self.omega)[:, 1]))
+        self._t2 = np.exp(2.0 * self._log_t)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """
+        Return the phase margin of each row of ``X`` (N, 4: kp, ki, kd, wd), deg, shape (N,).
+
+        In [-180, 180) at the gain crossover of the smallest ``|phase margin|``; ``inf`` for
+        gains whose loop has no gain crossover on the grid.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        w = self.omega
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            c = _pid(X, self.dt, self._z[None, :])
+            s = np.sign((c.real ** 2 + c.imag ** 2) * self._t2[None, :] - 1.0)  # |L|^2 - 1
+        rows, cols = np.nonzero(s[:, :-1] * s[:, 1:] < 0)
+        zr, zc = np.nonzero(s == 0.0)
+        # Each bracket refined on x = log omega by secant steps from its two ends (log |L| is
+        # smooth on one grid step), kept inside the bracket.
+        a, b = np.log(w[cols]), np.log(w[cols + 1])
+        with np.errstate(divide='ignore'):
+            fa = np.log(np.abs(c[rows, cols])) + self._log_t[cols]
+            fb = np.log(np.abs(c[rows, cols + 1])) + self._log_t[cols + 1]
+        lo, hi = a, b
+        x = b
+        for _ in range(_REFINEMENTS):
+            if not rows.size:
+                break
+            with np.errstate(divide='ignore', invalid='ignore'):
+                x = np.clip(np.where(fb != fa, b - fb * (b - a) / (fb - fa), b), lo, hi)
+            a, fa = b, fb
+            b, fb = x, self._log_gain(X[rows], np.exp(x))
+            if np.all(np.abs(fb) < _FTOL):
+                break
+        rows = np.concatenate([rows, zr])
+        at = np.concatenate([np.exp(x), w[zc]])
+        loop = self.tacho_gain * _pid(X[rows], self.dt, np.exp(1j * at * self.dt)) * \
+            self._paths(at)[:, 1]
+        pms = np.remainder(np.angle(loop, deg=True), 360.0) - 180.0
+        out = np.full(X.shape[0], np.inf)
+        order = np.lexsort((np.abs(pms), rows))  # by row, the smallest |pm| first
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = rows[order][1:] != rows[order][:-1]
+        out[rows[order][first]] = pms[order][first]
+        return out
+
+    def _log_gain(self, X: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """Return ``log |L|`` of each row of ``X`` at its own frequency ``omega`` (N,)."""
+        z = np.exp(1j * omega * self.dt)
+        with np.errstate(divide='ignore'):
+            return np.log(np.abs(self.tacho_gain * _pid(X, self.dt, z) *
+                                 self._paths(omega)[:, 1]))

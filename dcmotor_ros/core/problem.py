@@ -21,13 +21,14 @@ import numpy as np
 
 from .config import ControllerParams, PlantParams, field_specs, replace
 from .controller import GAIN_NAMES
-from .objective import Objective
+from .margins import PhaseMargins
+from .objective import CONSTRAINT_OFFSET, PENALTY, Objective
 from .plant import DiscretePlant
 from .simulate import DEFAULT_SETPOINT, Response, Scenario, simulate
 
 __all__ = ['PAPER_BOUNDS', 'parse_bounds', 'parse_variation', 'make_variants', 'bound_flags',
-           'widen_bounds', 'gain_limits', 'WIDEN_FACTOR',
-           'TuningProblem']
+           'widen_bounds', 'gain_limits', 'WIDEN_FACTOR', 'check_min_phase_margin',
+           'phase_margin_penalty', 'TuningProblem']
 
 PAPER_BOUNDS = {'kp': (0.0, 10.0), 'ki': (0.0, 100.0), 'kd': (0.0, 10.0), 'wd': (1.0, 50.0)}
 
@@ -240,6 +241,55 @@ def widen_bounds(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
     return out, reasons
 
 
+def check_min_phase_margin(value: float) -> float:
+    """
+    Return the smallest phase margin a tuning accepts, deg, checked (0: no constraint).
+
+    Raises
+    ------
+    ValueError
+        Naming ``min_phase_margin`` unless the value is a finite number in [0, 180).
+
+    Examples
+    --------
+    >>> check_min_phase_margin(45)
+    45.0
+
+    """
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if isinstance(value, bool) or not (math.isfinite(x) and 0.0 <= x < 180.0):
+        raise ValueError('min_phase_margin: must be a finite number >= 0 and < 180 deg '
+                         f'(0: off), got {value!r}')
+    return x
+
+
+def phase_margin_penalty(cost: np.ndarray, phase_margin: np.ndarray,
+                         min_phase_margin: float) -> np.ndarray:
+    """
+    Return ``cost`` with the constraint ``phase_margin >= min_phase_margin`` enforced, shape (N,).
+
+    A violation counts as one of the objective's constraints (``violation = (min - pm) /
+    max(min, 1)``): a feasible cost becomes ``CONSTRAINT_OFFSET * (1 + violation)``, a cost that
+    violates another constraint already gains ``CONSTRAINT_OFFSET * violation``; a cost at
+    :data:`PENALTY` or beyond (an unstable response) stays.
+
+    Examples
+    --------
+    >>> phase_margin_penalty(np.array([0.2, 0.3]), np.array([60.0, 36.0]), 45.0) / 1e6
+    array([2.0e-07, 1.2e+00])
+
+    """
+    cost = np.asarray(cost, dtype=float)
+    pm = np.nan_to_num(np.asarray(phase_margin, dtype=float), nan=-180.0)
+    violation = np.maximum(min_phase_margin - pm, 0.0) / max(min_phase_margin, 1.0)
+    penalized = np.where(cost < CONSTRAINT_OFFSET, CONSTRAINT_OFFSET * (1.0 + violation),
+                         cost + CONSTRAINT_OFFSET * violation)
+    return np.where((violation > 0) & (cost < PENALTY), penalized, cost)
+
+
 class TuningProblem:
     """
     The GA's problem: gene bounds and ``evaluate(X) -> cost`` by batch simulation.
@@ -256,6 +306,11 @@ class TuningProblem:
         Everything of the controller but the four genes.
     bounds : mapping, optional
         ``gene -> (low, high)`` for kp, ki, kd, wd (default: :data:`PAPER_BOUNDS`).
+    min_phase_margin : float, optional
+        Smallest phase margin of the velocity loop, deg (0: off): gains whose loop on a plant
+        variant has a smaller one (:class:`~dcmotor_ros.core.margins.PhaseMargins`, the phase
+        margin :func:`~dcmotor_ros.core.margins.margins` reports) are penalized
+        (:func:`phase_margin_penalty`, on the smallest over the variants).
 
     Examples
     --------
@@ -270,9 +325,12 @@ class TuningProblem:
     def __init__(self, objective: Objective, plants: PlantParams | Sequence[PlantParams],
                  scenarios: Scenario | Sequence[Scenario] | None = None,
                  controller: ControllerParams | None = None,
-                 bounds: Mapping[str, tuple[float, float]] | None = None) -> None:
+                 bounds: Mapping[str, tuple[float, float]] | None = None,
+                 min_phase_margin: float = 0.0) -> None:
         self.objective = objective
+        self.min_phase_margin = check_min_phase_margin(min_phase_margin)
         plants = [plants] if isinstance(plants, PlantParams) else list(plants)
+        self.plants = plants
         self.plant = DiscretePlant.from_params(*plants)
         self.n_variants = len(plants)
         if scenarios is None:
@@ -286,6 +344,8 @@ class TuningProblem:
         self.lower = np.array([self.bounds[n][0] for n in GAIN_NAMES], dtype=float)
         self.upper = np.array([self.bounds[n][1] for n in GAIN_NAMES], dtype=float)
         self.evaluations = 0
+        self._margins = [PhaseMargins(p, self.controller) for p in plants] \
+            if self.min_phase_margin > 0 else []
 
     def simulate(self, X: np.ndarray) -> Response:
         """Simulate individuals ``X`` (N, 4) on every variant: a Response of N * V rows."""
@@ -303,12 +363,24 @@ class TuningProblem:
         Returns
         -------
         ndarray, shape (N,)
-            Finite costs (see :class:`Objective`).
+            Finite costs (see :class:`Objective`), with :meth:`constrain` applied.
 
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[0] == 0:
             return np.empty(0)
         self.evaluations += X.shape[0]
-        return self.objective.score_response(self.simulate(X), self.n_variants,
-                                             self.event_time)
+        return self.constrain(X, self.objective.score_response(
+            self.simulate(X), self.n_variants, self.event_time))
+
+    def phase_margins(self, X: np.ndarray) -> np.ndarray:
+        """Return the smallest phase margin over the variants of each row of ``X``, deg (N,)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        margins = self._margins or [PhaseMargins(p, self.controller) for p in self.plants]
+        return np.min([m(X) for m in margins], axis=0)
+
+    def constrain(self, X: np.ndarray, cost: np.ndarray) -> np.ndarray:
+        """Return the costs of ``X`` (N, 4) with ``min_phase_margin`` enforced (when > 0)."""
+        if self.min_phase_margin <= 0:
+            return np.asarray(cost, dtype=float)
+        return phase_margin_penalty(cost, self.phase_margins(X), self.min_phase_margin)

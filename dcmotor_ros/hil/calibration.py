@@ -48,6 +48,7 @@ from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
 from dcmotor_ros.core.problem import TuningProblem, widen_bounds
 from dcmotor_ros.core.simulate import Scenario
+from dcmotor_ros.outputs.files import gains_margins, margins_json
 
 from . import settings as st
 from .records import Evaluation, Recording
@@ -225,7 +226,8 @@ class Calibration:
         bounds = job.settings.bounds_dict
         reasons: list[str] = []
         for _ in range(MAX_WIDENINGS + 1):
-            problem = TuningProblem(job.objective, plant, job.scenario, job.controller, bounds)
+            problem = TuningProblem(job.objective, plant, job.scenario, job.controller, bounds,
+                                    job.settings.min_phase_margin)
             result = self._minimize(problem, progress)
             if not job.settings.widen_bounds:
                 break
@@ -456,6 +458,8 @@ class Calibration:
                 'gains': dict(zip(GAIN_NAMES, (float(v) for v in nominal_gains))),
                 'nominal_model_cost': float(self.nominal_result.cost),
                 'identified_model_cost': float(self.problem.evaluate(nominal_gains[None])[0]),
+                'margins': margins_json(gains_margins(self.problem.plants[0],
+                                                      self.job.controller, nominal_gains)),
                 'live_cost': nominal_live[0].live_cost if nominal_live else None},
             'safe_gains': dict(zip(GAIN_NAMES, (float(v) for v in self.safe_gains))),
         }

@@ -22,11 +22,11 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND, Objective
-from dcmotor_ros.core.problem import PAPER_BOUNDS
+from dcmotor_ros.core.problem import PAPER_BOUNDS, check_min_phase_margin
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
 __all__ = ['Param', 'PARAMETERS', 'SCHEMA', 'TunerSchema', 'MODES', 'TunerSettings',
-           'from_mapping', 'rig_node', 'rig_topic', 'params_yaml', 'parse_gains']
+           'from_mapping', 'check_run', 'rig_node', 'rig_topic', 'params_yaml', 'parse_gains']
 
 MODES = ('model', 'hil', 'hybrid', 'calibrated')
 STORAGES = ('mcap', 'sqlite3')
@@ -82,6 +82,11 @@ PARAMETERS: dict[str, Param] = {
                                'profile stops and the default profile starts its polish',
                                _INT(1)),
     'seed': Param(0, '', 'Seed of the GA random generator', _INT(0)),
+    'min_phase_margin': Param(0.0, 'deg', 'The GA on a model (modes model, hybrid, '
+                              'calibrated): smallest phase margin of the velocity loop on the '
+                              'model; gains with a smaller one are penalized like a violated '
+                              'constraint; 0: off; mode hil (no model) refuses a value > 0',
+                              'finite, 0 <= x < 180'),
     'bounds.kp': _bounds('kp', 'V/V'),
     'bounds.ki': _bounds('ki', '1/s'),
     'bounds.kd': _bounds('kd', 's'),
@@ -173,6 +178,7 @@ class TunerSettings:
     model_generations: int = PARAMETERS['model_generations'][0]
     stall_generations: int = PARAMETERS['stall_generations'][0]
     seed: int = PARAMETERS['seed'][0]
+    min_phase_margin: float = PARAMETERS['min_phase_margin'][0]
     bounds: tuple = tuple((n, *PAPER_BOUNDS[n]) for n in ('kp', 'ki', 'kd', 'wd'))
     setpoint: float = DEFAULT_SETPOINT
     horizon: float = PARAMETERS['horizon'][0]
@@ -303,6 +309,10 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     _check(s.stall_generations >= 1, 'stall_generations', 'an integer >= 1',
            s.stall_generations)
     _check(s.seed >= 0, 'seed', 'an integer >= 0', s.seed)
+    try:
+        check_min_phase_margin(s.min_phase_margin)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     _check(s.setpoint != 0.0, 'setpoint', 'non-zero (the metrics are relative to it)',
            s.setpoint)
     _check(s.horizon > 0.0, 'horizon', '> 0 s', s.horizon)
@@ -329,6 +339,24 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     for name in ('controller', 'simulator'):
         _check(bool(getattr(s, name).strip('/')), name, 'a node name', getattr(s, name))
     return s
+
+
+def check_run(s: TunerSettings) -> None:
+    """
+    Refuse settings that are valid one by one but cannot run together.
+
+    ``min_phase_margin`` constrains the GA on a model: mode ``hil`` has none.
+
+    Raises
+    ------
+    ConfigError
+        Naming the setting.
+
+    """
+    if s.mode == 'hil' and s.min_phase_margin > 0:
+        raise ConfigError(f'min_phase_margin: {s.min_phase_margin:g} deg constrains the GA on a '
+                          "model (modes model, hybrid, calibrated); mode 'hil' scores every "
+                          'individual live and has no model: set it to 0 or use another mode')
 
 
 def parse_gains(text: str) -> tuple[float, float, float, float] | None:

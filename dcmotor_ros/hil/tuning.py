@@ -48,7 +48,8 @@ from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import PENALTY, Objective
 from dcmotor_ros.core.problem import TuningProblem, bound_flags
 from dcmotor_ros.core.simulate import Scenario
-from dcmotor_ros.outputs.files import LOAD_SAFE, tune_record, write_json, write_params_file
+from dcmotor_ros.outputs.files import (LOAD_SAFE, gains_margins, tune_record, write_json,
+                                       write_params_file)
 
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
@@ -61,7 +62,7 @@ __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'resumed_settings']
 #: Settings a resumed run takes from its checkpoint (they define the problem and the GA).
 PROBLEM_KEYS = ('fitness', 'measurement_noise_std', 'profile', 'population_size',
                 'max_generations', 'model_population_size', 'model_generations',
-                'stall_generations', 'seed', 'bounds', 'setpoint', 'horizon',
+                'stall_generations', 'seed', 'min_phase_margin', 'bounds', 'setpoint', 'horizon',
                 'mode', 'hybrid_top_k')
 
 
@@ -167,6 +168,7 @@ class TuningJob:
         if settings.resume:
             settings = self._load_resume(settings)
         self.settings = settings
+        st.check_run(settings)
         if settings.mode == 'calibrated' and self.resumed is not None:
             raise CheckpointError(f'{settings.resume}: a calibrated run cannot be resumed (its '
                                   'identification recordings are not in the checkpoint)')
@@ -176,7 +178,7 @@ class TuningJob:
         self.objective = settings.objective()
         self.scenario = Scenario(setpoint=settings.setpoint, horizon=settings.horizon)
         self.problem = TuningProblem(self.objective, self.plant, self.scenario, self.controller,
-                                     settings.bounds_dict)
+                                     settings.bounds_dict, settings.min_phase_margin)
         # The budget follows the cost of an evaluation: a live run in mode hil, a batch
         # simulation of the model in the other modes.
         live = settings.mode == 'hil'
@@ -262,7 +264,8 @@ class TuningJob:
     def _score_model(self, X: np.ndarray, generation: int) -> np.ndarray:
         resp = self.problem.simulate(X)
         self.problem.evaluations += X.shape[0]
-        costs = self.objective.score_response(resp, self.problem.n_variants)
+        costs = self.problem.constrain(X, self.objective.score_response(
+            resp, self.problem.n_variants))
         period = int(round(resp.dt * 1e9))
         for i in range(X.shape[0]):
             start = self._virtual_ns
@@ -474,14 +477,16 @@ class TuningJob:
         model_cost = float(self.objective.score_response(model_resp)[0])
         model_metrics = metrics_of(model_resp)
         hil_metrics = metrics_of(rec.response(gains)) if rec is not None else None
+        loop = gains_margins(self.problem.plants[0], self.controller, gains)
         record = tune_record(result, objective=str(self.objective),
                              settings=s.to_dict(),
                              metrics=hil_metrics if hil_metrics is not None else model_metrics,
-                             bound_flags=bound_flags(gains, self.problem.bounds))
+                             bound_flags=bound_flags(gains, self.problem.bounds), margins=loop)
         wall = time.monotonic() - self._t0
         record.update({
             'gains': dict(zip(GAIN_NAMES, (float(v) for v in gains))), 'cost': float(cost),
             'cost_source': source, 'mode': s.mode, 'model_cost': model_cost,
+            'margins_model': 'identified model' if cal is not None else 'model',
             'hil_cost': float(cost) if source == 'hil' else None,
             'model_metrics': model_metrics, 'hil_metrics': hil_metrics,
             'ga_best': {'gains': dict(zip(GAIN_NAMES, result.x.tolist())), 'cost': result.cost,
@@ -507,7 +512,8 @@ class TuningJob:
         hybrid_model = self.problem.simulate(np.array(
             [[r['gains'][n] for n in GAIN_NAMES] for r in hybrid])) if hybrid else None
         record['files'] = hil_report.write_outputs(s.output_dir, record, model_resp, rec, hybrid,
-                                                   bag_topics(self.bags[-1]), hybrid_model)
+                                                   bag_topics(self.bags[-1]), hybrid_model,
+                                                   loop)
         record['files']['results.json'] = os.path.join(s.output_dir, 'results.json')
         record['files']['checkpoint'] = s.checkpoint
         if failure:  # no gains to offer: results.json and the report say why

@@ -26,11 +26,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from dcmotor_ros.core.config import ControllerParams, field_specs
+from dcmotor_ros.core.config import ControllerParams, PlantParams, field_specs, replace
 from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.margins import Margins, margins
 
 __all__ = ['jsonable', 'write_json', 'params_yaml', 'write_params_file', 'tune_record',
-           'SECTION', 'READ_ONLY', 'LOAD_SAFE']
+           'gains_margins', 'margins_json', 'SECTION', 'READ_ONLY', 'LOAD_SAFE']
 
 #: Section name of the controller's files: the pid_controller node in any namespace.
 SECTION = '/**/pid_controller'
@@ -128,9 +129,21 @@ def write_params_file(path: str | os.PathLike, controller: ControllerParams,
     return path
 
 
+def gains_margins(plant: PlantParams, controller: ControllerParams,
+                  gains: Sequence[float]) -> Margins:
+    """Return the margins of the velocity loop of ``plant`` with ``gains`` (kp, ki, kd, wd)."""
+    return margins(plant, replace(controller, **dict(zip(GAIN_NAMES, (float(g) for g in gains)))))
+
+
+def margins_json(m: Margins) -> dict:
+    """Shape the margins as the ``margins`` of ``dcmotor simulate --json`` (null: inf, none)."""
+    return {k: None if v is None or not math.isfinite(v) else float(v)
+            for k, v in m.as_dict().items()}
+
+
 def tune_record(result: Any, *, objective: str, settings: Mapping[str, Any],
                 metrics: Mapping[str, Any], bound_flags: Sequence[str],
-                variant_costs: Sequence[float] = ()) -> dict:
+                variant_costs: Sequence[float] = (), margins: Margins | None = None) -> dict:
     """
     Shape a GA result as the JSON document of ``dcmotor tune --json``.
 
@@ -141,9 +154,10 @@ def tune_record(result: Any, *, objective: str, settings: Mapping[str, Any],
         ``generations``, ``polish_steps``, ``evaluations``, ``stop_reason``,
         ``stop_message``, ``wall_time_s``, ``metrics`` (step metrics of the best gains on the
         nominal plant, tacho-measured velocity; ``null`` if not reached), ``bound_flags``,
-        ``variant_costs``, ``settings`` (everything the run was started with) and ``history``
-        (per generation: ``generation``, ``phase``, ``evaluations``, ``best``, ``mean``,
-        ``time``).
+        ``variant_costs``, ``margins`` (the stability margins of the best gains,
+        :func:`margins_json`; ``null`` without ``margins``), ``settings`` (everything the run
+        was started with) and ``history`` (per generation: ``generation``, ``phase``,
+        ``evaluations``, ``best``, ``mean``, ``time``).
 
     """
     return jsonable({
@@ -161,6 +175,7 @@ def tune_record(result: Any, *, objective: str, settings: Mapping[str, Any],
         'metrics': {k: float(np.asarray(v).ravel()[0]) for k, v in metrics.items()},
         'bound_flags': list(bound_flags),
         'variant_costs': list(variant_costs),
+        'margins': None if margins is None else margins_json(margins),
         'settings': dict(settings),
         'history': list(result.history),
     })

@@ -16,11 +16,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.margins import Margins
 from dcmotor_ros.core.simulate import Response
 
 from . import plots
 
-__all__ = ['render', 'write_outputs', 'calibration_section']
+__all__ = ['render', 'write_outputs', 'calibration_section', 'margins_section']
 
 _METRICS = (('overshoot', '%'), ('rise_time', 's'), ('settling_time', 's'),
             ('steady_state_error', 'rad/s'), ('iae', 'rad'), ('itae', 'rad s'),
@@ -112,6 +113,7 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
         pct = _f(100 * gap / doc['model_cost'], 3)
         L += ['', f'Model-vs-live cost gap: {_f(gap, 4)} ({pct} % of the model cost).']
     L += ['', f'![response]({figures["response"]})', '']
+    L += margins_section(doc, figures)
 
     if doc['hybrid']:
         L += ['## Hybrid: the model\'s top individuals on the live loop', '',
@@ -162,6 +164,40 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
         L.append(f'| `{name}` | {topics[name][0]} | {topics[name][1]} |')
     L.append('')
     return '\n'.join(L)
+
+
+#: The margins of a results document: key, heading, unit, digits.
+_MARGINS = (('gain_margin', 'gain margin', '', 4), ('gain_margin_db', 'gain margin', 'dB', 4),
+            ('phase_margin_deg', 'phase margin', 'deg', 4),
+            ('crossover_rad_s', 'gain crossover', 'rad/s', 4),
+            ('phase_crossover_rad_s', 'phase crossover', 'rad/s', 4),
+            ('delay_margin_s', 'delay margin', 's', 4))
+
+
+def margins_section(doc: Mapping[str, Any], figures: Mapping[str, str]) -> list[str]:
+    """Return the report's lines on the stability margins (none without ``margins``)."""
+    m = doc.get('margins')
+    if not m:
+        return []
+    rows = [('picked', m)]
+    nominal = (doc.get('nominal_model') or {}).get('margins')
+    if nominal:
+        rows.append(("the nominal model's GA best", nominal))
+    s = doc['settings']
+    limit = s.get('min_phase_margin') or 0.0
+    L = ['## Stability margins', '',
+         f'Of the velocity loop on the {doc.get("margins_model", "model")} (linearized, '
+         'discrete, with its command delay; docs/margins.md); n/a: no such crossover.' +
+         (f' The GA on the model penalized a phase margin below {_f(limit)} deg.'
+          if limit else ''), '',
+         '| gains | ' + ' | '.join(f'{h}{f" [{u}]" if u else ""}' for _, h, u, _ in _MARGINS) +
+         ' |', '|---' * (len(_MARGINS) + 1) + '|']
+    for name, values in rows:
+        L.append(f'| {name} | ' + ' | '.join(_f(values.get(k), d) for k, _, _, d in _MARGINS)
+                 + ' |')
+    if 'margins' in figures:
+        L += ['', f'![margins]({figures["margins"]})']
+    return L + ['']
 
 
 def calibration_section(doc: Mapping[str, Any]) -> list[str]:
@@ -230,9 +266,10 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
 
 def write_outputs(out: str, doc: dict, model_resp: Response, rec: Any,
                   hybrid: Sequence[dict], topics: Mapping[str, tuple[str, int]],
-                  hybrid_model: Response | None = None) -> dict[str, str]:
+                  hybrid_model: Response | None = None,
+                  margins: Margins | None = None) -> dict[str, str]:
     """
-    Write ``response.png``, ``convergence.png``, ``model_vs_hil.png`` and ``report.md``.
+    Write the figures (response, convergence, model_vs_hil, margins PNGs) and ``report.md``.
 
     Parameters
     ----------
@@ -252,6 +289,8 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Any,
         table (:func:`dcmotor_ros.hil.bag.bag_topics`).
     hybrid_model : Response, optional
         The model's responses of the hybrid rows, in their order.
+    margins : Margins, optional
+        The picked gains' margins on the model, for the Bode plot ``margins.png``.
 
     Returns
     -------
@@ -286,6 +325,9 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Any,
         files['overlay'] = plots.plot_live_vs_model(
             os.path.join(out, 'model_vs_hil.png'), recs, [hybrid.index(h) for h, _ in recs],
             hybrid_model, doc['settings']['setpoint'])
+    if margins is not None:
+        files['margins'] = plots.plot_margins(os.path.join(out, 'margins.png'), margins,
+                                              title=f'{title} ({doc.get("margins_model")})')
     rel = {k: os.path.basename(v) for k, v in files.items()}
     text = render(doc, rel, topics)
     files['report.md'] = os.path.join(out, 'report.md')
