@@ -199,10 +199,14 @@ class RigPool:
         return {r.rig: r.take_outside_trips() for r in self.runners}
 
     def apply(self, gains: Sequence[float]) -> list[str]:
-        """Set ``gains`` on every rig's controller (one atomic call each); return problems."""
+        """
+        Set ``gains`` on every rig's controller to keep (one atomic call each); return problems.
+
+        Each controller keeps the run's current limit and gets its own envelope back.
+        """
         problems = []
         for r in self.runners:
-            ok, reason = r.set_gains(gains)
+            ok, reason = r.set_gains(gains, step=False)
             if not ok:
                 problems.append(f'{r.controller}: {reason}')
         return problems
@@ -213,7 +217,7 @@ class RigPool:
             r.objective = objective
 
     def restore(self) -> list[str]:
-        """Give every rig's controller back its safe gains and own current limit; problems."""
+        """Give every rig's controller its safe gains, own limit and envelope back; problems."""
         return [p for p in (r.restore() for r in self.runners) if p]
 
     def close(self) -> None:

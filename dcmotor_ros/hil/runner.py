@@ -604,9 +604,17 @@ class RigRunner:
             values['current_limit'] = self.run_current_limit
         return values
 
-    def set_gains(self, gains: Sequence[float]) -> tuple[bool, str]:
-        """Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason)."""
-        res = self._call(self.params.set_parameters_atomically, self._gain_call(gains))
+    def set_gains(self, gains: Sequence[float], step: bool = True) -> tuple[bool, str]:
+        """
+        Set the four gains in ONE ``set_parameters_atomically`` call; return (ok, reason).
+
+        ``step``: the gains of a step under test (the envelope armed with its abort limits);
+        False: gains to keep (the tuned ones applied), with the controller's own envelope.
+        """
+        values = self._gain_call(gains)
+        if not step:
+            values.update(self.rig_envelope or {})
+        res = self._call(self.params.set_parameters_atomically, values)
         return bool(res.successful), res.reason
 
     def restore(self, timeout: float = 2.0) -> str:
