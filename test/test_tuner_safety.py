@@ -387,3 +387,17 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
     assert sum(truth) >= 2, truth  # the check above can fail
     assert counts['tripped'] + outside == counts['outside_trips'] + counts['tripped'] \
         == after - before, (counts, outside, before, after)
+
+
+def test_applied_best_gains_keep_the_controllers_own_envelope(rig, live, ros_env, tmp_path):
+    _, doc = run_tuner(tmp_path, ros_env, ['/s0'], 0, population_size=4, max_generations=1,
+                       seed=4, apply_best=True, abort_velocity=ABORT_VELOCITY)
+    assert doc['applied'] is True, doc.get('apply_problems')
+    r = runner(live, '/s0')
+    r.wait_ready()
+    names = ['kp', 'ki', 'kd', 'wd', 'trip_current', 'trip_velocity']
+    got = r._get(r.params, names)
+    r.safe_gains = cfg.ControllerParams().gains  # what the rig gets back after the test
+    # The tuned gains stay; the envelope armed for the steps (45 rad/s) does not.
+    assert [got[n] for n in names[:4]] == [doc['gains'][n] for n in names[:4]]
+    assert got['trip_current'] == 0.0 and got['trip_velocity'] == 0.0, got
