@@ -65,7 +65,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from bench_tuner import Session  # noqa: E402
+from bench_tuner import Session, join_domain  # noqa: E402
 
 from dcmotor_ros.commands.simulate import load_config  # noqa: E402
 from dcmotor_ros.core import config as cfg  # noqa: E402
@@ -75,7 +75,6 @@ from dcmotor_ros.core.errors import DcMotorError  # noqa: E402
 from dcmotor_ros.core.objective import Objective  # noqa: E402
 from dcmotor_ros.core.problem import TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
-from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402
 from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 from dcmotor_ros.hil.records import STATUSES  # noqa: E402
@@ -222,12 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--methods', default=','.join(METHODS),
                    help=f'comma-separated, calibrated first (default: {",".join(METHODS)})')
     args = p.parse_args(argv)
-    env = pr.isolated_env(args.domain_id)
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
-        os.environ[key] = env[key]
-    os.environ.pop('ROS_STATIC_PEERS', None)
-    logs = os.path.join('out', 'bench_calibrated_logs')
-    os.makedirs(logs, exist_ok=True)
+    env, logs = join_domain(args.domain_id, 'bench_calibrated')
     figures: dict = {'rigs': {}, 'horizon_s': HORIZON, 'cores': os.cpu_count(),
                      'domain_id': int(env['ROS_DOMAIN_ID'])}
     session = Session()

@@ -63,6 +63,21 @@ def model_rate(horizon: float, seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def join_domain(domain_id: int | None, name: str) -> tuple[dict, str]:
+    """
+    Put this process in an isolated ROS domain (``domain_id`` or a free one).
+
+    Returns the rigs' environment and the log directory ``out/<name>_logs`` (created).
+    """
+    env = pr.isolated_env(domain_id)
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        os.environ[key] = env[key]
+    os.environ.pop('ROS_STATIC_PEERS', None)
+    logs = os.path.join('out', f'{name}_logs')
+    os.makedirs(logs, exist_ok=True)
+    return env, logs
+
+
 class Session:
     """An rclpy session of this process in the benchmark's domain, spun in a thread."""
 
@@ -125,12 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--evaluations', type=int, default=8, help='gain sets per measurement')
     p.add_argument('--horizon', type=float, default=1.0, help='recorded time per evaluation')
     args = p.parse_args(argv)
-    env = pr.isolated_env()
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
-        os.environ[key] = env[key]
-    os.environ.pop('ROS_STATIC_PEERS', None)
-    logs = os.path.join('out', 'bench_tuner_logs')
-    os.makedirs(logs, exist_ok=True)
+    env, logs = join_domain(None, 'bench_tuner')
     X = population(args.evaluations)
     figures: dict = {'domain_id': int(env['ROS_DOMAIN_ID']), 'evaluations': args.evaluations,
                      'horizon_s': args.horizon, 'cores': os.cpu_count()}
