@@ -6,7 +6,8 @@ Whether the drive stays within its current limit, whatever the gains, on the mod
 (a) Model: peak ``|i_a|`` (true current, at the samples) / the controller's ``current_limit`` on
 the paper's step (36.652 rad/s, 2 s) for ``--samples`` random gain sets (seeded) in the paper's
 bounds and in :data:`OPENED` bounds, at 0, 1 and 2 ticks of ``command_delay`` (1 tick: what the
-real-time loop adds), on the paper's plant and the rigs of ``config/rigs`` (delay replaced).
+real-time loop adds), on the paper's plant, the rigs of ``config/rigs`` (delay replaced) and the
+paper's plant with the controller as (b) runs it (``model@270A``: limit and slew rate lowered).
 (b) Live: a ``hil`` GA in the opened bounds, first lockstep, then real time with ``--load`` CPU
 hogs beside it, each on a fresh rig: the paper's drive whose bridge trips at 1.3 x
 ``--abort-current`` after 1 ms (:func:`write_rig`), its pid_controller at its defaults.  An
@@ -67,9 +68,19 @@ def random_gains(bounds: dict, n: int, rng: np.random.Generator) -> np.ndarray:
     return lo + (hi - lo) * rng.random((n, 4))
 
 
-def plants() -> dict[str, tuple[PlantParams, ControllerParams]]:
-    """Return the paper's plant and every shipped rig, read with the project's config reader."""
+def plants(abort_current: float = 0.0) -> dict[str, tuple[PlantParams, ControllerParams]]:
+    """
+    Return the paper's plant and every shipped rig, read with the project's config reader.
+
+    With an ``abort_current`` that lowers the controller's limit, also the paper's plant with
+    the controller as a run of (b) sets it (``model@<limit>A``: limit and slew rate lowered).
+    """
+    from dcmotor_ros.hil.safety import run_limit_parameters
     out = {'model': (PlantParams(), ControllerParams())}
+    c = ControllerParams()
+    lowered = run_limit_parameters(abort_current, c.current_limit, c.current_slew_rate)
+    if lowered:
+        out[f'model@{lowered["current_limit"]:g}A'] = (PlantParams(), replace(c, **lowered))
     for path in sorted(glob.glob(os.path.join(RIGS, '*.yaml'))):
         out[os.path.splitext(os.path.basename(path))[0]] = load_config([path])
     return out
@@ -81,12 +92,12 @@ def peak_ratios(plant: PlantParams, ctrl: ControllerParams, gains: np.ndarray) -
     return resp.current_peak / ctrl.current_limit
 
 
-def model_rows(samples: int, seed: int) -> list[dict]:
+def model_rows(samples: int, seed: int, abort_current: float = 0.0) -> list[dict]:
     """Return part (a): one row per plant, bounds set and delay."""
     rng = np.random.default_rng(seed)
     sets = {name: random_gains(b, samples, rng) for name, b in BOUNDS.items()}
     rows = []
-    for plant_name, (plant, ctrl) in plants().items():
+    for plant_name, (plant, ctrl) in plants(abort_current).items():
         for bounds_name, gains in sets.items():
             for d in DELAYS:
                 r = peak_ratios(replace(plant, command_delay=d), ctrl, gains)
@@ -266,7 +277,7 @@ def main(argv=None) -> int:
 
     try:
         with sv.handle_signals():  # a stop signal unwinds the finally blocks of (b)
-            rows = model_rows(args.samples, args.seed)
+            rows = model_rows(args.samples, args.seed, args.abort_current)
             runs = [] if args.no_live else live_runs(args)
     except sv.Signalled as exc:
         return sv.exit_code(exc)

@@ -316,11 +316,15 @@ def test_an_abort_current_below_the_controllers_limit_lowers_it(rig, live, ros_e
     # Valid: the supervisor saw no sample beyond 300 A in any step.
     assert evs and all(e.status == 'valid' for e in evs), [e.reason for e in evs]
     tuned = yaml.safe_load((out / 'pid_controller.yaml').read_text())
-    assert tuned['/**/pid_controller']['ros__parameters']['current_limit'] == 270.0
+    tuned = tuned['/**/pid_controller']['ros__parameters']
+    # The slew rate of the current reference is scaled with the limit (the law's shape kept).
+    assert tuned['current_limit'] == 270.0
+    assert tuned['current_slew_rate'] == pytest.approx(20000.0 * 270.0 / 523.0, rel=1e-12)
     r = runner(live, '/s0')
     r.wait_ready()
-    now = r._get(r.params, ['kp', 'ki', 'kd', 'wd', 'current_limit'])
-    assert now == {**dict(zip(('kp', 'ki', 'kd', 'wd'), PAPER)), 'current_limit': 523.0}
+    now = r._get(r.params, ['kp', 'ki', 'kd', 'wd', 'current_limit', 'current_slew_rate'])
+    assert now == {**dict(zip(('kp', 'ki', 'kd', 'wd'), PAPER)), 'current_limit': 523.0,
+                   'current_slew_rate': 20000.0}
 
 
 def test_safety_settings_are_checked():

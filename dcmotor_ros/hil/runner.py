@@ -87,7 +87,8 @@ from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, recorder_qos, STEP_SETPOINT_QOS
 from .errors import Diverged, Interrupted, NotAController, NotASimulator, RigFault, RigMissing
 from .records import Evaluation, Recording, check_recording
 from .recorder import Incomplete, offered_qos, Recorder, RecordingError
-from .safety import Breach, Safety, Supervisor, abort_limits, run_current_limit
+from .safety import (Breach, Safety, Supervisor, abort_limits, run_current_limit,
+                     run_limit_parameters)
 from .settings import rig_node, rig_topic
 from .supervisor import EXIT_TOPIC
 
@@ -213,6 +214,7 @@ class RigRunner:
         self.safe_gains: tuple | None = None
         #: The controller's current_limit when the runner first saw it, A (the rig's own).
         self.rig_current_limit: float | None = None
+        self.rig_slew_rate: float | None = None  # its current_slew_rate then, A/s
         #: The controller's trip_current and trip_velocity when first seen (its own envelope).
         self.rig_envelope: dict[str, float] | None = None
         self._limits = (math.inf, math.inf)  # the abort limits of the step in hand (A, rad/s)
@@ -365,6 +367,7 @@ class RigRunner:
             self.safe_gains = tuple(self.safety.safe_gains or self.controller_params.gains)
         if self.rig_current_limit is None:
             self.rig_current_limit = self.controller_params.current_limit
+            self.rig_slew_rate = self.controller_params.current_slew_rate
         if self.rig_envelope is None:
             self.rig_envelope = {n: getattr(self.controller_params, n) for n in ENVELOPE}
         has_reset = self.rest == 'auto' and self.sim.service_ready('reset', wait=2.0)
@@ -600,8 +603,9 @@ class RigRunner:
         values = {n: float(v) for n, v in zip(GAIN_NAMES, gains)}
         if math.isfinite(self._limits[0]):
             values.update(self._envelope())
-        if self.run_current_limit != self.rig_current_limit:
-            values['current_limit'] = self.run_current_limit
+        if self.rig_current_limit is not None:
+            values.update(run_limit_parameters(self.safety.abort_current,
+                                               self.rig_current_limit, self.rig_slew_rate))
         return values
 
     def set_gains(self, gains: Sequence[float], step: bool = True) -> tuple[bool, str]:
@@ -627,7 +631,8 @@ class RigRunner:
             return ''
         values = {n: float(v) for n, v in zip(GAIN_NAMES, self.safe_gains)}
         if self.rig_current_limit is not None:
-            values['current_limit'] = self.rig_current_limit
+            values.update(current_limit=self.rig_current_limit,
+                          current_slew_rate=self.rig_slew_rate)
         values.update(self.rig_envelope or {})
         try:
             res = self.params.set_parameters_atomically(values, timeout=timeout,
@@ -981,15 +986,15 @@ class RigRunner:
         """
         Put plant and controller exactly at rest, with the setpoint 0.
 
-        The current loop is held meanwhile (its PI gains and its back-emf compensation at 0,
+        The motor is first braked with the current loop on and the setpoint 0 (:meth:`_brake`:
+        the gains under test, already set, brake within the controller's current limit).  The
+        current loop is then held (its PI gains and its back-emf compensation at 0,
         :data:`HOLD`): after a controller reset its command is then exactly 0 V whatever it
-        measures, so the simulator's reset is not undone by a
-        command computed from the motion before it.  The setpoint 0 comes inside the hold: the
-        gains under test, already set, never brake the motion of the previous run (a
-        current spike that tripped the bridge before the step).  Restored before returning (or
-        raising).
+        measures, so the simulator's reset is not undone by a command computed from the motion
+        before it.  The hold is released before returning (or raising).
         """
         rec = self.recorder
+        self._brake()
         try:
             self._hold(True)
             self._publish_setpoint(0.0)
@@ -1004,6 +1009,33 @@ class RigRunner:
                 self._hold(False)
             raise
         self._hold(False)
+
+    def _brake(self) -> None:
+        """
+        Slow the motor with the current loop on and the setpoint 0, before the rest's hold.
+
+        The hold commands 0 V: on a motor still turning that shorts its back-EMF (the paper's
+        drive at 36.7 rad/s: towards 4.5 kA within its 74 ms armature time constant), and a
+        bridge's overcurrent protection trips.  With the current loop on, the braking current
+        stays within the controller's limit.  Waits for ``|velocity| <=
+        rest_velocity_tolerance`` on two consecutive ticks, at most ``rest_timeout`` s of ticks
+        (the hold follows all the same: the reset makes the rest exact).
+        """
+        sf = self.safety
+        rec = self.recorder
+        start = rec.count('motor/velocity')
+        cursor, run = [start], [0]
+        limit = int(math.ceil(sf.rest_timeout / (self.period_ns * 1e-9)))
+        self._publish_setpoint(0.0)
+
+        def slow() -> bool:
+            v = rec.samples('motor/velocity', cursor[0])
+            cursor[0] += v.size
+            for x in v:
+                run[0] = run[0] + 1 if abs(x) <= sf.rest_velocity_tolerance else 0
+            return run[0] >= 2 or cursor[0] - start > limit
+
+        self._until(slow, f'{self.rig} braking to rest', timeout=self._bound() + sf.rest_timeout)
 
     def _hold(self, on: bool) -> None:
         values = (0.0,) * len(HOLD) if on else self._current_gains

@@ -50,6 +50,7 @@ from typing import Any, Sequence
 from .settings import PARAMETERS, parse_gains
 
 __all__ = ['Safety', 'Breach', 'Supervisor', 'abort_limits', 'run_current_limit',
+           'run_limit_parameters',
            'LIMIT_SHARE']
 
 #: Factor over the controller's current_limit of the derived ``abort_current``.
@@ -95,6 +96,30 @@ def run_current_limit(abort_current: float, current_limit: float) -> float:
     if abort_current > 0:
         return float(min(current_limit, round(LIMIT_SHARE * abort_current, 9)))
     return float(current_limit)
+
+
+def run_limit_parameters(abort_current: float, current_limit: float,
+                         current_slew_rate: float) -> dict[str, float]:
+    """
+    Return the controller parameters a run changes to lower its current limit ({} if none).
+
+    The slew rate of the current reference is scaled with the limit, so the law keeps its
+    shape: at a fixed slew rate a lower limit is reached in fewer ticks and overshot more
+    (docs/controller.md measures both).
+
+    Examples
+    --------
+    >>> run_limit_parameters(300.0, 523.0, 20000.0)
+    {'current_limit': 270.0, 'current_slew_rate': 10325.047801147}
+    >>> run_limit_parameters(0.0, 523.0, 20000.0)
+    {}
+
+    """
+    limit = run_current_limit(abort_current, current_limit)
+    if limit == current_limit:
+        return {}
+    return {'current_limit': limit,
+            'current_slew_rate': float(round(current_slew_rate * limit / current_limit, 9))}
 
 
 @dataclasses.dataclass(frozen=True)

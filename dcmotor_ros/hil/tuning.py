@@ -54,7 +54,7 @@ from dcmotor_ros.outputs.files import (LOAD_SAFE, gains_margins, tune_record, wr
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
 from .errors import Cancelled, Interrupted, NoValidEvaluation
-from .safety import LIMIT_SHARE, run_current_limit
+from .safety import LIMIT_SHARE, run_current_limit, run_limit_parameters
 from .records import STATUSES, Evaluation, Recording
 
 __all__ = ['Interrupted', 'LiveScorer', 'TuningJob', 'resumed_settings']
@@ -201,9 +201,12 @@ class TuningJob:
             # The rigs' runners set it with every gain set (RigRunner.run_current_limit).
             self.log(f"the controller's current_limit {self.controller.current_limit:g} A is "
                      f'lowered to {limit:g} A for the run ({LIMIT_SHARE:g} x abort_current '
-                     f'{settings.abort_current:g} A): every step, abort and rest stays within '
-                     'it, and the tuned parameter file holds it')
-            self.controller = cfg.replace(self.controller, current_limit=limit)
+                     f'{settings.abort_current:g} A; its current_slew_rate with it): every '
+                     'step, abort and rest stays within it, and the tuned parameter file holds '
+                     'both')
+            self.controller = cfg.replace(self.controller, **run_limit_parameters(
+                settings.abort_current, self.controller.current_limit,
+                self.controller.current_slew_rate))
 
     # -- set-up -------------------------------------------------------------------------------
 
