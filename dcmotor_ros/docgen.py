@@ -133,6 +133,7 @@ def tuner_table() -> str:
 def subcommands(parser: argparse.ArgumentParser | None = None) -> dict[str, Any]:
     """Return ``name -> subparser`` of the ``dcmotor`` command, in the parser's order."""
     parser = parser or build_parser()
+    # Private: argparse (Python 3.11) lists a parser's actions only in ``_actions``.
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(action.choices)
 
@@ -181,6 +182,7 @@ def _flag_row(action: argparse.Action) -> tuple[str, ...]:
 
 def flag_table(parser: argparse.ArgumentParser) -> str:
     """Tabulate the flags of one subcommand's parser (every option but ``--help``)."""
+    # Private, as in subcommands(): argparse has no public list of a parser's actions.
     rows = [_flag_row(a) for a in parser._actions
             if a.option_strings and not isinstance(a, argparse._HelpAction)]
     return _table(('flag', 'value', 'default', 'meaning'), rows)

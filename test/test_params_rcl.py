@@ -87,7 +87,7 @@ def rcl_parameters(tmp_path, text: str, namespace: str) -> dict:
             'pid_controller', spun=False, namespace=namespace, use_global_arguments=False,
             cli_args=['--ros-args', '--params-file', str(path)],
             automatically_declare_parameters_from_overrides=True)
-        names = [n for n in node._parameters if n not in ROS_KEYS]  # noqa: SLF001
+        names = [n for n in node.list_parameters([], 0).names if n not in ROS_KEYS]
         return {n: node.get_parameter(n).value for n in names}
 
 

@@ -73,6 +73,7 @@ import numpy as np
 import yaml
 from rosbags.interfaces import Qos, QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
+# Private: rosbags 0.11.9's public Writer cannot set the mcap channel metadata nor ros_distro.
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_typestore
 
@@ -162,6 +163,7 @@ def qos_yaml(profiles: Sequence[Qos]) -> str:
 class _McapStorage(McapWriter):
     """rosbags' mcap storage with the channel metadata of rosbag2's mcap plugin."""
 
+    # Private (rosbags 0.11.9): the storage's channels, channel_stats, chunk and schemas.
     def add_connection(self, connection, offered_qos_profiles: str) -> None:
         # ``offered_qos_profiles`` is rosbags' own rendering; rosbag2's is written instead.
         meta = BytesIO()
@@ -182,6 +184,7 @@ _DISTRO_LINE = re.compile(r'^(\s*ros_distro: )rosbags$', re.MULTILINE)
 class _Writer(Writer):
     """rosbags' writer recording ``ros_distro`` (it writes ``rosbags``) and rosbag2's channels."""
 
+    # Private (rosbags 0.11.9): STORAGE_PLUGINS, storage, metapath and storage.close's text.
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapStorage}
 
     def __init__(self, path: str, distro: str, **kwargs) -> None:

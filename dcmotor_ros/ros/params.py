@@ -114,9 +114,8 @@ def describe(name: str, spec: Mapping[str, Any], read_only: bool = False) -> Par
 
 def _overrides(node: Node) -> dict[str, Parameter]:
     """Parameter values given at start-up (files and ``-p``) for this node."""
-    # rclpy keeps them in Node._parameter_overrides (parsed by rcl from --ros-args) and has no
-    # public accessor; reading them is the only way to reject an unknown key in a file.
-    return dict(getattr(node, '_parameter_overrides', {}))
+    # Private: rclpy 7.1 has no public accessor (test/test_private_apis.py watches this one).
+    return dict(node._parameter_overrides)  # noqa: SLF001
 
 
 class ParameterBinding:

@@ -38,7 +38,7 @@ def take_samples(sub: Subscription, limit: int | None = None) -> Iterator[tuple[
     """
     taken = 0
     while limit is None or taken < limit:
-        with sub.handle:
+        with sub.handle:  # take_message: private, rclpy 7.1 has no public take
             sample = sub.handle.take_message(sub.msg_type, sub.raw)
         if sample is None:
             return
