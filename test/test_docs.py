@@ -283,3 +283,13 @@ def test_every_page_of_the_manual_is_reachable_from_the_readme():
                 todo.append(path)
     missing = [p.name for p in DOCS.glob('*.md') if p.resolve() not in seen]
     assert not missing, f'docs pages no link leads to (add them to the README map): {missing}'
+
+
+def test_the_readme_python_example_runs_and_prints_what_it_says(capsys):
+    blocks = re.findall(r'^```python\n(.*?)^```', README.read_text(encoding='utf-8'),
+                        flags=re.M | re.S)
+    assert len(blocks) == 1, 'the README has one python example'
+    said = re.findall(r'# -> (.*)$', blocks[0], flags=re.M)
+    assert said, 'the README example says what it prints (# -> ...)'
+    exec(compile(blocks[0], 'README.md', 'exec'), {})
+    assert capsys.readouterr().out.splitlines() == said
