@@ -1,14 +1,14 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Benchmark of a command flood on a live real-time rig (issue 11; prints figures, asserts none).
+Benchmark of a command flood on a live real-time rig (prints figures, asserts none).
 
     python bench/bench_flood.py [--json] [--floods N] [--seconds S] [--publishers P]
 
 A ``motor_sim`` + ``pid_controller`` rig in real time at its defaults, settled on the default
 setpoint; then, N times, P foreign publishers (``test/rosutil.FLOODER``: reliable writers of
 ``motor/voltage_command`` sending -5 V as fast as they can) for S seconds, and 6 s of watching.
-Issue 11's finding, as written: P = 3, S = 5.  Per flood, from the simulator's own 1 Hz
+The flood of the fault tests: P = 3, S = 5.  Per flood, from the simulator's own 1 Hz
 statuses on ``/diagnostics`` (``tick`` against ``steady_time``: the simulator's clock) and a
 probe that counts ``motor/velocity``:
 

@@ -3,23 +3,14 @@
 """
 Write the generated parts of the manual from their single sources (``make docs``).
 
-The parameter tables of ``motor_sim``, ``pid_controller`` and ``ga_tuner`` come from their
-schemas (the field metadata of :mod:`dcmotor_ros.core.config`, the table of
+The parameter tables of the three nodes come from their schemas (:mod:`dcmotor_ros.core.config`,
 :mod:`dcmotor_ros.hil.settings`), the flag tables of ``docs/cli.md`` from the ``dcmotor``
-argument parser itself, and ``config/ga_tuner.yaml`` from
-:func:`dcmotor_ros.hil.settings.params_yaml`.  A generated region of a page sits between two
-marker comments::
-
-    <!-- generated: motor_sim parameters (make docs) -->
-    ...
-    <!-- end generated -->
-
-and everything outside the markers is left as written.  ``python -m dcmotor_ros.docgen`` rewrites
-every region and file; ``--check`` only says which differ (exit code 1).
-
-This module reads the parser of :mod:`dcmotor_ros.cli`, so it sits beside it at the top of the
-house and nothing in the package imports it (in ``commands/`` it would import upward, and
-every module there is a ``dcmotor`` subcommand).
+argument parser, and ``config/ga_tuner.yaml`` from :func:`dcmotor_ros.hil.settings.params_yaml`.
+A generated region sits between ``<!-- generated: NAME (make docs) -->`` and
+``<!-- end generated -->``; everything outside the markers is left as written.
+``python -m dcmotor_ros.docgen`` rewrites every region and file; ``--check`` only says which
+differ (exit code 1).  It reads the parser of :mod:`dcmotor_ros.cli`, so it sits beside it at
+the top of the house and nothing in the package imports it.
 """
 
 from __future__ import annotations

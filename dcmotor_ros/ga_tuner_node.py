@@ -4,26 +4,13 @@
 The ``ga_tuner`` node: GA tuning of the pid_controller through its parameter services.
 
 A thin shell over :mod:`dcmotor_ros.hil`: it declares its parameters from
-:data:`~dcmotor_ros.hil.settings.SCHEMA` (a :class:`~dcmotor_ros.ros.params.ParameterBinding`,
-as the other nodes do), runs a :class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread
-while the executor serves the service clients, and publishes its state as the status
-``ga_tuner: tuning`` (diagnostic_msgs/DiagnosticStatus) on ``ga_tuner/progress`` once per
-generation and inside a DiagnosticArray on ``/diagnostics`` (then and every second).
-
-With ``autostart`` true (the default) it runs one tuning at start-up and exits when the job is
-done (code 0), interrupted by SIGINT, SIGTERM or SIGHUP (the bag is closed, the checkpoint kept;
-code 130), or failed (missing rig, not a controller, bad parameter: one clear line, code 1 or
-2).  With ``autostart`` false it stays up idle and serves
-
-``~/start`` (std_srvs/Trigger)
-    run a tuning with the parameters now in force; refused with a reason while one runs.
-``~/cancel`` (std_srvs/Trigger)
-    end the run in flight after the evaluations in flight: the bag is closed, the checkpoint
-    of the last complete generation kept and the outputs written for what was done.
-
-Its parameters are writable while it is idle; a set while a run is in flight is refused with a
-reason, and nothing changes.  A signal stops it (a run in flight is interrupted as above; code
-0 when it was idle).
+:data:`~dcmotor_ros.hil.settings.SCHEMA` through a
+:class:`~dcmotor_ros.ros.params.ParameterBinding`, runs a
+:class:`~dcmotor_ros.hil.tuning.TuningJob` in a worker thread while the executor serves the
+service clients, and publishes its state (``ga_tuner: tuning``) on ``ga_tuner/progress`` and
+``/diagnostics``.  With ``autostart`` true it runs one tuning and exits (0 done, 130
+interrupted, 1 or 2 failed); with ``autostart`` false it stays up and serves ``~/start`` and
+``~/cancel`` (std_srvs/Trigger).  Services, exit codes and parameters: docs/ga_tuner.md.
 """
 
 import signal

@@ -3,64 +3,19 @@
 """
 The ``motor_sim`` node: the seed paper's drive at the PWM rate, in real time or in lockstep.
 
-Every tick k it publishes the sensors' view of state x_k (``motor/velocity``, ``motor/current``),
-the shaft's true state (``motor/joint_states``, stamped on the node's clock: the simulated time
-k / rate_hz in lockstep, in real time the ROS time of the first tick plus k / rate_hz),
-then advances x_k to x_{k+1} with :func:`~dcmotor_ros.core.plant.plant_step`, the compiled step
-of the batch simulator, over one period with the voltage command held:
+Every tick k it publishes the sensors' view of state x_k (``motor/velocity``, ``motor/current``)
+and the true one (``motor/joint_states``), then advances the plant one period with the
+voltage command held (:func:`~dcmotor_ros.core.plant.plant_step`, the batch simulator's step):
 
-- ``realtime``: a steady-clock timer at ``rate_hz``; each tick first reads the commands received
-  since the previous one (itself, not through the executor: a flood cannot queue work ahead of
-  the tick, see :mod:`dcmotor_ros.ros.qos`), and the command held over period k is the latest
-  of them, i.e. the controller's answer to tick k - 1 (one period of computation delay, as in a
-  real digital drive).  Simulated time follows the steady clock: a
-  late timer call runs the ticks it owes (up to ``MAX_CATCH_UP``, beyond that an overrun);
-- ``lockstep``: tick k's samples and ``/clock`` (k / rate_hz) are published, and the plant
-  advances only when the command for tick k has arrived; the loop then equals
-  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.  Tick 0 waits until a
-  controller can receive it (:class:`~dcmotor_ros.ros.lockstep.TickGate`), and the pending tick
-  is published again for a controller that joins later (a restarted one).
+- ``realtime``: a steady-clock timer at ``rate_hz``; each tick reads the commands received
+  since the previous one itself (:mod:`dcmotor_ros.ros.polled`) and holds the latest, the
+  answer to tick k - 1 (one period of computation delay);
+- ``lockstep``: tick k's samples and ``/clock`` are published and the plant advances only when
+  the command for tick k has arrived, so the loop equals
+  :func:`~dcmotor_ros.core.simulate.simulate` sample for sample.
 
-The step carries every effect of the rig (friction, ``command_delay``, dead zone, winding
-heating, overcurrent trip; docs/rigs.md) and the measurements every sensor effect (seeded noise,
-saturation, quantization), in both modes; the delay FIFO, the temperature and the trip latch are
-rows of the core's state array, not node variables.  The noise generator restarts from
-``noise_seed`` at start-up and whenever a noise parameter changes.
-
-Reset (``~/reset``, offered only with ``reset_service: true``): the state goes back to rest
-(ambient temperature, empty delay FIFO, bridge re-enabled; the trip count stays) and the command
-held to 0 V; in lockstep the command answering the last tick published before the reset
-(computed from the old motion) is not applied: the reset motor advances over that period with
-0 V, so the next tick is at rest.  ``~/clear_fault`` re-enables a tripped bridge.
-
-Outputs besides the samples: ``motor/temperature`` (sensor_msgs/Temperature, degC, stamped with
-the simulation time) every ``TEMPERATURE_EVERY`` ticks; on ``/diagnostics`` a tripped bridge is
-ERROR (with ``trips``), a measured current at the sensor's full scale WARN (``full_scale_ticks``
-counts them), the winding temperature a value.
-
-Watchdog (real time): no command for ``watchdog_timeout`` -> 0 V applied (drive disabled) until
-commands resume; said once in the log and on ``/diagnostics``.  In lockstep time stands still
-while a command is awaited, so no command is ever late; a wait longer than ``watchdog_timeout``
-of wall time is reported once.
-
-Commands per tick (``/diagnostics``): the commands read since the previous tick are counted at
-each tick (in real time at most ``SIM_REALTIME_COMMAND_DEPTH``, the latest the reader keeps);
-``commands_per_tick_max`` is the largest count since the last status and ``excess_commands``
-adds up every command beyond the first of its tick: one controller answers
-each tick once, so an excess is a command of another publisher or one that came faster than one
-per tick (also a real-time catch-up, whose ticks run back to back).  rclpy does not say which
-publisher sent a sample, so the publishers are told apart by the graph: every publisher of
-``motor/voltage_command`` that is not the node ``pid_controller`` of the simulator's namespace is
-foreign (``foreign_command_publishers``); excess commands while one is matched make the status
-WARN.  Every command read is still applied, as the latest.
-
-Numeric health: the parameters are bounded (:class:`~dcmotor_ros.core.config.PlantParams` says
-why) and a plant change is refused unless its discretized matrices are finite and stable
-(:func:`~dcmotor_ros.core.plant.check_discrete`); a load torque beyond ``MAX_LOAD_TORQUE`` is
-ignored and counted like NaN.  Should the state still turn non-finite, the node faults: 0 V,
-the state reset to rest, the fault counted and said once in the log and on ``/diagnostics``
-(level ERROR, with the reason, until a status follows a healthy tick); the next tick runs from
-rest, no ``~/reset`` needed.
+Every effect of a rig (docs/rigs.md) is in the core's step and state.  Topics, services, the
+watchdog, diagnostics and numeric health: docs/nodes.md (motor_sim) and docs/faults.md.
 """
 
 import math
@@ -162,7 +117,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,
                                                DIAGNOSTICS_QOS)
-        # Commands (dcmotor_ros.ros.qos: Floods): in lockstep each one advances the plant, so
+        # Commands (docs/nodes.md, QoS): in lockstep each one advances the plant, so
         # they are callbacks of a reliable reader; in real time the tick reads the latest ones.
         if self._lockstep:
             commands = self.create_subscription(

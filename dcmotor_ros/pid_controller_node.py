@@ -5,40 +5,15 @@ The ``pid_controller`` node: the cascade PID of the core, one command per measur
 
 A tick is complete when both ``motor/velocity`` and ``motor/current`` have arrived since the
 last command; the node then runs :func:`~dcmotor_ros.core.controller.controller_step` (the
-compiled step of the batch simulator, N = 1) with the latest ``setpoint`` and publishes
-``motor/voltage_command``, then, in the same callback, the setpoint that command was computed
-with on ``controller/setpoint`` (std_msgs/Float64, rad/s, the QoS of the command: reliable,
-volatile, writer depth 5000).  The two topics are published once each per command, in that
-order, by one process, so the n-th sample of one answers the same tick as the n-th of the other
-(equal publication sequence numbers): a recorder finds the first tick of a setpoint step
-exactly, from the setpoint applied, whatever the command was (0 V, noise, a dead zone).  The
-watchdog's 0 V is followed by its setpoint too.  Until the first setpoint arrives a complete
-tick is held unanswered and answered when it does: in lockstep the loop therefore starts on the
-first setpoint, and the run equals :func:`~dcmotor_ros.core.simulate.simulate` with that
-setpoint from t = 0.
+compiled step of the batch simulator, N = 1) with the latest ``setpoint``, publishes
+``motor/voltage_command`` and then, in the same callback, the setpoint it used on
+``controller/setpoint``: the n-th sample of one answers the same tick as the n-th of the other.
+Until the first setpoint arrives a complete tick is held unanswered, so a lockstep run equals
+:func:`~dcmotor_ros.core.simulate.simulate` from t = 0.
 
-Gains and every other control parameter change through the ROS parameter services: a set is
-checked with the core's rules (a bad one is rejected with the parameter and the rule named, and
-the old values stay), then applied between two ticks by re-packing the parameters; the
-controller state is kept, so the integral *term* and the output do not jump.
-
-Watchdog (armed by the first command): no complete tick for ``watchdog_timeout`` while none is
-held -> 0 V commanded once and the integrators held (no step runs) until measurements resume.
-It counts node-clock time, so under ``use_sim_time`` (lockstep) it counts simulated time, which
-stands still while the loop waits: a slow machine never trips it there.
-
-Numeric health: the parameters are bounded (:class:`~dcmotor_ros.core.config.ControllerParams`
-says why), yet finite inputs can still overflow the state (e.g. a measured 1e308 rad/s).  A tick
-that leaves a non-finite value in the state or the command faults the node: 0 V is commanded,
-the state is reset, the fault is counted and said once in the log and at once on
-``/diagnostics`` (level ERROR, with the reason) until a tick is healthy again: the next valid
-input (or parameter set) resumes control, no ``~/reset`` needed.
-
-Protection envelope (``trip_current``, ``trip_velocity``; docs/controller.md): the compiled step
-latches its safe state in the tick of a breach; the node then says it at once on
-``/diagnostics`` (ERROR naming the signal, the value, the limit and the tick, ``envelope_*``
-values), counts it (``envelope_trips``) and keeps braking until the state is reset:
-``~/clear_fault``, ``~/reset``, or a successful parameter set that changes kp, ki, kd or wd.
+Parameter sets are checked with the core's rules and applied between two ticks, the controller
+state kept.  The watchdog, the numeric-health fault and the protection envelope
+(``trip_current``, ``trip_velocity``): docs/nodes.md (pid_controller) and docs/controller.md.
 """
 
 import math

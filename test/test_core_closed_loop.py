@@ -134,7 +134,7 @@ def test_rate_2khz_closed_loop_equals_dlsim():
 
 def test_default_step_is_saturated_and_leaves_the_linear_reference():
     # The paper's step (1 V command = 36.652 rad/s) drives the current reference into its
-    # limit (523 A), so the linear reference no longer applies; the tests above would prove
+    # limit (523 A), so the linear reference does not apply; the tests above would prove
     # nothing if the clip were not active here.
     p, c = PlantParams(), ControllerParams()
     resp = simulate(p, c)

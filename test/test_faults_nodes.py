@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Fault injection into the live nodes: a flood of foreign commands, absurd values (issue 11).
+Fault injection into the live nodes: a flood of foreign commands, absurd values.
 
 Real processes, real DDS.  The flood: a real-time ``motor_sim`` + ``pid_controller`` rig in its
 own namespace, settled on the setpoint, then three foreign publishers of
@@ -34,10 +34,10 @@ NS = '/flood'
 SIM, CTRL = f'{NS}/motor_sim', f'{NS}/pid_controller'
 FLOODERS = 3
 FLOOD_SECONDS = 3.0
-#: The loop is back to normal this long after the flood ends (issue 11) ...
+#: The loop is back to normal this long after the flood ends ...
 RECOVERY = 1.0
-#: ... and stays so over a window longer than Fast DDS's 3 s heartbeat period, which paced the
-#: bursts of commands of the broken rig.
+#: ... and stays so over a window longer than Fast DDS's default heartbeat period (3 s), which
+#: would pace the commands of a short reliable reader in bursts.
 WINDOW = 4.0
 
 

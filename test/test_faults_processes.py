@@ -22,7 +22,7 @@ from dcmotor_ros.hil import supervisor as sv
 
 pytestmark = pytest.mark.ros
 
-#: Seconds within which no process of a stopped or killed command may be left (issue 11).
+#: Seconds within which no process of a stopped or killed command may be left .
 GONE = 5.0
 #: A tuning run that lasts long enough to be stopped in the middle.
 LONG_RUN = ('--population', '4', '--generations', '50', '--horizon', '0.2')
@@ -139,7 +139,7 @@ def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_
     log = (out / 'logs' / 'ga_tuner.log').read_text()
     death = f'{node} of /rig0 (pid {pid}) killed by SIGKILL'
     # The tuner is told of the death, and every attempt it drops blames it: never a timeout
-    # of a call to the dead process, nor a wait for ticks it no longer answers.
+    # of a call to the dead process, nor a wait for ticks it does not answer.
     assert f'rig /rig0: {death}' in log, log
     retries = [line for line in log.splitlines() if 'retrying' in line]
     assert len(retries) == counts['retries'], log
@@ -171,10 +171,10 @@ def test_bringup_sigkill_leaves_no_node(tmp_path):
 
 
 def test_the_hanging_gains_of_issue_11_are_refused_at_once(tmp_path):
-    # Issue 11 finding 4: these gains made `dcmotor hil` print nothing for 150 s (kd * wd
-    # overflowed, the controller commanded NaN).  They are now beyond the schema's bounds: one
-    # line naming the gain and its rule, exit code 2, no process started (the bounds keep the
-    # arithmetic finite, so a loop can no longer command NaN: test_faults_nodes.py).
+    # With these gains kd * wd overflows and a controller would command NaN; they are beyond
+    # the schema's bounds: one line naming the gain and its rule, exit code 2, no process
+    # started (the bounds keep the arithmetic finite, so a loop cannot command NaN:
+    # test_faults_nodes.py).
     out = tmp_path / 'run'
     proc = dcmotor('hil', '--gains', '1e308', '1e308', '1e308', '1e308', '--realtime',
                    '--horizon', '1', '--out', str(out))

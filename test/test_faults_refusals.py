@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Early, clear refusals (issue 11, point 6): one line, exit code 2, before any process starts.
+Early, clear refusals: one line, exit code 2, before any process starts.
 
 Each line names the value and the rule it breaks.
 Each command runs in this process through ``dcmotor``'s own ``main`` (the code path of the
@@ -99,7 +99,7 @@ def test_memory_bound_is_the_arrays_of_the_simulation():
 
 
 def test_a_penalized_cost_says_why():
-    # The gains of issue 11 (itae 0.69, cost 1e+09): a limit cycle of the saturated loop.
+    # These gains (itae 0.69, cost 1e+09) give a limit cycle of the saturated loop.
     objective = Objective.parse('itae')
     gains = np.array([[1e6, 100, 10, 50], [9.917, 7.689, 3.804, 2.019]])
     resp = simulate(PlantParams(), ControllerParams(), gains, Scenario(horizon=1.0))
@@ -119,8 +119,8 @@ def test_a_penalized_cost_says_why():
 
 @pytest.mark.ros
 def test_dcmotor_hil_gains_says_why_its_cost_is_penalized(tmp_path):
-    # Issue 11: `cost itae 1e+09` next to `itae 0.689985` with no reason.
-    # (kp = 1e6 as the issue had it is now beyond the schema's bound; 1e4 cycles the same way.)
+    # A penalized cost (`cost itae 1e+09` beside `itae 0.689985`) comes with its reason.
+    # (kp = 1e4, at the schema's bound, gives the limit cycle.)
     proc = dcmotor('hil', '--gains', '1e4', '100', '10', '50', '--horizon', '1', '--out',
                    str(tmp_path / 'run'))
     try:

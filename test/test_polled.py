@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Polled subscriptions (dcmotor_ros.ros.polled) and the simulator's command readers (issue 11).
+Polled subscriptions (dcmotor_ros.ros.polled) and the simulator's command readers.
 
 In one process and one context of the test's own: a node with a polled subscription spun by
 each executor of rclpy 7.1 never runs a callback for it, and its reads return what arrived,

@@ -39,9 +39,9 @@ SIM_FIELDS = set(cfg.field_specs(cfg.SimNodeParams)) | set(cfg.field_specs(cfg.P
 
 
 def needs(name):
-    """Skip unless motor_sim declares ``name`` (the realistic rigs of issue 9)."""
+    """Skip unless motor_sim declares ``name`` (the realistic rigs of docs/rigs.md)."""
     return pytest.mark.skipif(name not in SIM_FIELDS, reason=f'motor_sim has no {name} '
-                              'parameter yet (the realistic rigs of issue 9)')
+                              'parameter (the realistic rigs of docs/rigs.md)')
 
 
 @pytest.fixture(scope='module')
@@ -152,7 +152,7 @@ def test_rest_by_control_on_a_rig_whose_reset_is_not_used(rig, live):
 
 
 # ---------------------------------------------------------------------------------------------
-# The realistic rigs of issue 9.
+# The realistic rigs (docs/rigs.md).
 
 #: A controller without the current-limit law (docs/controller.md): its current PI overshoots
 #: the current limit, so the rig's own overcurrent protection is what stops a step.

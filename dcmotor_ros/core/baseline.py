@@ -3,22 +3,13 @@
 """
 Classical tunings of the velocity PID on the same plant, for comparison with the GA.
 
-The velocity PID sees, from its output ``v`` (current reference, sensor volts) to its input
-(tacho volts), the closed current loop, the motor and the tacho lag.  :func:`velocity_plant`
-computes that frequency response from the same state-space model the simulator discretizes
-(the current PI in its continuous form, the converter lag, back emf), times ``exp(-j w dt / 2)``
-for the zero-order hold; saturations are left out (a linear design).
-
-The designs, all computed here from that response:
-
-* :func:`loop_shaping` -- MATLAB ``pidtune``'s default goal, a 60 degree phase margin.  For a
-  crossover ``wc`` the PIDF ``kp + ki/s + kd wd s/(s + wd)`` with ``ki = kp wc / 4`` (the
-  integral zero two octaves below crossover) and ``wd = 10 wc`` is solved for the ``kp, kd`` that
-  put ``L(j wc)`` at magnitude 1 and phase -120 deg; of the crossovers giving non-negative gains,
-  one gain crossover and >= 6 dB gain margin, the one with the smallest peak sensitivity is
-  kept.  A second variant keeps the gains inside the GA's bounds.
-* :func:`ziegler_nichols` -- the ultimate-gain rules, from the phase crossover of the same
-  response.
+The velocity PID sees, from its output (current reference, sensor volts) to its input (tacho
+volts), the closed current loop, the motor and the tacho lag.  :func:`velocity_plant` computes
+that frequency response from the same state-space model the simulator discretizes, with the
+zero-order hold's half-period delay and without saturations (a linear design).  From it,
+:func:`loop_shaping` designs a PIDF for a phase margin (MATLAB ``pidtune``'s 60 degree goal),
+with or without the GA's bounds, and :func:`ziegler_nichols` applies the ultimate-gain rules.
+The results beside the GA's: docs/reproduce.md.
 """
 
 from __future__ import annotations
@@ -174,6 +165,9 @@ def loop_shaping(plant: PlantParams | None = None, controller: ControllerParams 
     """
     Return a PIDF with the given phase margin (``pidtune``'s 60 deg goal).
 
+    For a crossover ``wc`` the PIDF ``kp + ki/s + kd wd s/(s + wd)`` with ``ki = kp wc / 4``
+    (the integral zero two octaves below crossover) and ``wd = 10 wc`` is solved for the
+    ``kp, kd`` that put ``L(j wc)`` at magnitude 1 and the phase that gives the margin.
     Without ``bounds``: among the crossovers whose design has exactly that phase margin (within
     2 deg), one gain crossover and at least 6 dB gain margin, the one with the smallest peak
     sensitivity ``Ms = max |1 / (1 + L)|`` (the most robust).  With ``bounds``: the fastest

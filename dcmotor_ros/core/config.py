@@ -5,18 +5,12 @@ Typed, validated parameters of the drive and of its controller.
 
 Every parameter is a field of a frozen dataclass whose metadata (unit, description, physical
 range, allowed names) is the single source of truth: the YAML loader validates against it, the
-ROS nodes declare their parameters from it and the README's tables are written from it.
+ROS nodes declare their parameters from it and the docs' tables are written from it.
 
-The files read here are ROS 2 parameter files (``--ros-args --params-file``)::
-
-    /**/motor_sim:
-      ros__parameters:
-        inertia: 1.94
-
-A file may hold several nodes' sections; :func:`read_params_file` returns what rcl gives one node
-in one namespace (``/**/motor_sim:`` applies in any namespace, ``motor_sim:`` only in the root
-one; see its Notes for the rules).  Unknown keys, wrong types and non-physical values
-raise :class:`~dcmotor_ros.core.errors.ConfigError` naming the key and the file, and nothing is
+The files read here are ROS 2 parameter files (``--ros-args --params-file``), which may hold
+several nodes' sections; :func:`read_params_file` returns what rcl gives one node in one
+namespace (its Notes give the rules).  Unknown keys, wrong types and non-physical values raise
+:class:`~dcmotor_ros.core.errors.ConfigError` naming the key and the file, and nothing is
 returned half-loaded.
 """
 
@@ -170,12 +164,12 @@ class PlantParams:
 
     Defaults are the paper's values.  States and signals are SI: volts, amperes, rad/s, N m.
 
-    Bounds keep the discretized model meaningful (issue 11): from a micro-motor to a mill
+    Bounds keep the discretized model meaningful: from a micro-motor to a mill
     drive, inertia 1e-7 to 1e4 kg m^2, inductance 1e-7 to 1e2 H, resistance 1e-6 to 1e4 Ohm,
     motor constant 1e-4 to 1e3 N m/A, viscous friction up to 1e4 N m/(rad/s); time constants
     100 ns to 1000 s; gains 1e-3 to 1e4 (converter) and 1e-6 to 1e2 V per unit (sensors); the
     converter input up to 1 kV; 1 Hz to 1 MHz.  Beyond them, the matrix exponential of the
-    zero-order hold under- or overflows (an inertia of 1e-300 kg m^2 gave NaN velocities).  The
+    zero-order hold under- or overflows (an inertia of 1e-300 kg m^2 gives NaN velocities).  The
     discretized matrices are checked too (:func:`~dcmotor_ros.core.plant.check_discrete`).
     The rig effects: friction torques up to 1e4 N m, noise up to 1e6 (rad/s or A), sensor
     range and dead zone up to 1 kV, a resistance coefficient up to 1/K, thermal resistance up to
@@ -335,7 +329,7 @@ class ControllerParams:
     sensor volts.  Defaults are the paper's ITAE gains (Table 4) and the current PI derived in
     docs/controller.md (pole-zero cancellation of tau_a for a 200 rad/s current loop).
 
-    Bounds keep the arithmetic meaningful (issue 11): a gain beyond them turns the state into
+    Bounds keep the arithmetic meaningful: a gain beyond them turns the state into
     inf or NaN without commanding anything a drive could do.  The gains may be 1000 times the
     paper's search range (kp <= 1e4, ki <= 1e5, kd <= 1e3); wd from 1e-3 rad/s (a derivative
     that filters for ~17 min) to 1e6 rad/s (far above any sample rate: the filter passes

@@ -5,42 +5,16 @@ The cascade controller: velocity PID with derivative filter, then a current PI.
 
 One tick k, with the measurements ``w_m`` (rad/s) and ``i_m`` (A) of sample k and the setpoint
 ``r`` (rad/s), computes the converter command ``u[k]`` (V) and the controller state of tick
-k + 1.  The equations, in the order the code runs them (see docs/controller.md)::
+k + 1: the velocity PID (derivative on the error or on the measurement, filtered at ``wd``)
+gives the current reference, clipped to the current limit and slew-limited; the current PI
+with back-emf compensation gives the command, clipped to the voltage limit; both integrators
+have anti-windup (back-calculation, conditional integration or none).  The continuous-time
+equivalent of the velocity PID is ``C(s) = kp + ki / s + kd * wd * s / (s + wd)``.
 
-    e     = Kt * (r - w_m)                    tacho-volt error
-    d_in  = e            (derivative_on = error)
-          = -Kt * w_m    (derivative_on = measurement)
-    v     = kp * e + I + kd * wd * (d_in - f)  current reference, sensor volts, unsaturated
-    v_c   = clip(v, +-Ks * current_limit)
-    v_s   = clip(v_c, min(q, -B) - S, max(q, B) + S)   slew limit beyond the band B
-    e_i   = v_s - Ks * i_m
-    c     = current_kp * e_i + I_c + Ke * w_m  back-emf compensation
-    u     = clip(c, +-voltage_limit)          the command of tick k
-    f    += (1 - exp(-wd * dt)) * (d_in - f)  derivative filter, exact for a held input
-    q     = v_s                               the current reference of the tick
-    I    += ki * dt * e   + aw(v, v_s, e)      forward Euler, integral *term* stored
-    I_c  += current_ki * dt * e_i + aw(c, u, e_i)
-
-with ``B = Ks * current_slew_band * current_limit``, ``S = Ks * current_slew_rate * dt`` (no
-slew limit when the rate is 0), ``Ke = back_emf_gain`` and the anti-windup ``aw``:
-back-calculation ``dt / T_t * (sat - unsat)``, conditional integration (the ``ki * dt * e``
-increment is skipped while the output is limited and ``e`` drives it further), or none.  The
-continuous-time equivalent of the velocity PID is the Simulink parallel form
-``C(s) = kp + ki / s + kd * wd * s / (s + wd)``.
-
-Protection envelope: before all this, a tick whose ``abs(i_m) > trip_current`` or
-``abs(w_m) > trip_velocity`` (0 = off) latches the safe state in that same tick, and a latched
-tick runs instead, the gains under test out of the loop (setpoint 0)::
-
-    I = f = 0
-    v_s   = clip(-Ks * trip_brake_gain * w_m, +-Ks * BRAKE_FRACTION * L_e)
-    then e_i, c, u, q and I_c as above
-
-with ``L_e = min(trip_current, current_limit)`` (``current_limit`` while ``trip_current`` is 0).
-
-The latch (which signal, and its value) is state, so only a reset of the state clears it.  The
-same compiled function runs inside the batch simulator and, with N = 1, in the
-``pid_controller`` node.
+A measurement beyond ``trip_current`` or ``trip_velocity`` latches the protection envelope's
+braking safe state in that same tick, until the state is reset.  The same compiled function
+runs inside the batch simulator and, with N = 1, in the ``pid_controller`` node.  Every
+equation, in the order the code runs them: docs/controller.md.
 """
 
 from __future__ import annotations

@@ -4,24 +4,14 @@
 Identification of the drive from recorded closed-loop step responses, by simulation error.
 
 Each recording (a :class:`StepTest`) is a step test of the live loop: the controller and its
-gains, the setpoint step and horizon, and the measured tacho velocity, sensor current and the
-controller's voltage command of every tick.  :func:`identify` finds the plant parameters whose
-closed-loop simulation (the project's own :func:`~dcmotor_ros.core.simulate.simulate`, run with
-the recorded gains) reproduces the recordings best in the least-squares sense::
-
-    r = [(w_sim - w) / s_w, (i_sim - i) / s_i, (u_sim - u) / s_u]   over every tick and test
-
-with each signal divided by its RMS over the recordings.  The fit stays in the model's own
-range: every field within the bounds of its schema (:func:`~dcmotor_ros.core.config.field_specs`),
-strictly positive fields in ``log(p / p0)``, fields that may be 0 linearly with their floor, and
-the breakaway friction as its excess over the Coulomb friction (>= 0), so breakaway >= Coulomb
-always.  A global stage simulates a grid of inertias, frictions and delays in ONE batch; the
-best starts are refined by :func:`scipy.optimize.least_squares` (trust region reflective).
-
-Uncertainty: ``cov = s^2 (J^T J)^-1`` over the parameters neither at a bound nor confounded
-(their Jacobian column zero, or variance inflation above :data:`COLLINEAR`); those get a status
-and a reason instead of an interval.  Intervals are ``p exp(+-t sd(log p))`` (positive).  The
-method, its limits and the data it needs are in docs/identification.md.
+gains, the setpoint step and horizon, and the measured velocity, current and voltage command of
+every tick.  :func:`identify` finds the plant parameters whose closed-loop simulation (the
+project's own :func:`~dcmotor_ros.core.simulate.simulate`, with the recorded gains) reproduces
+the recordings best in the least-squares sense, each signal divided by its RMS, every field
+within its schema's bounds: a global stage simulates a grid of starts in one batch, the best
+are refined by :func:`scipy.optimize.least_squares`.  Parameters neither at a bound nor
+confounded get a standard error and an interval; the others a status and a reason.  The
+method, its limits and the data it needs: docs/identification.md.
 """
 
 from __future__ import annotations

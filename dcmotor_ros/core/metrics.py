@@ -7,23 +7,11 @@ All functions take arrays shaped (R, T) (rows of a batch, samples) and a time ve
 return one value per row.  Integrals are trapezoidal sums with the sample period, so a cost does
 not depend on the sample rate; times are in seconds, velocities in rad/s.
 
-The paper's five error models (section 5) are available twice:
-
-* as intended -- ``itse``, ``itae``, ``peak_overshoot``, ``abs_error``, ``squared_error``;
-* as literally coded in the paper -- the same names with ``_paper``:
-
-  ``itse_paper``           sum |(r - y_k**2) * t_k|: squares the velocity, not the error, and
-                           has no dt (the intended ITSE is the integral of t * e**2);
-  ``itae_paper``           sum |r - y_k| * t_k: the ITAE without dt (scales with the rate);
-  ``peak_overshoot_paper`` max(y): minimized by never moving; the intended model scores the
-                           percent overshoot, or the percent shortfall of the peak if the
-                           response never reaches the setpoint (so standing still costs 100 %);
-  ``abs_error_paper``      |max(y) - r|: the same as ``abs_error`` for a positive setpoint
-                           (``abs_error`` takes the peak in the setpoint's direction);
-  ``squared_error_paper``  sum (r - y_k)**2: the ISE without dt.
-
-The reference is the setpoint in rad/s; the paper's is 183.26 / 5 x command (36.652 rad/s for
-1 V).
+The paper's five error models (:data:`PAPER_MODELS`) come twice: as intended (``itse``,
+``itae``, ``peak_overshoot``, ``abs_error``, ``squared_error``) and as literally coded in the
+paper (the same names with ``_paper``: no dt, ``itse_paper`` squares the velocity, not the
+error; each one in docs/reproduce.md).  The reference is the setpoint in rad/s; the paper's is
+183.26 / 5 x command (36.652 rad/s for 1 V).
 """
 
 from __future__ import annotations

@@ -3,22 +3,15 @@
 """
 What the GA minimizes: named and composite objectives, their weights, constraints, penalties.
 
-An :class:`Objective` turns recorded responses into one finite cost per individual::
-
-    cost = sum_j w_j * metric_j(t, y, r)       e.g. 'itae', 'itae+10*overshoot'
-         + CONSTRAINT_OFFSET * (1 + sum_k violation_k / scale_k)   if a constraint is violated
-    cost = PENALTY                              if a metric is NaN/inf, or the response diverged
-                                                or oscillates without decaying (unstable)
-
-so that every feasible individual ranks before every infeasible one, and infeasible ones rank by
-how much they violate; NaN and inf never reach the ranking.  ``y`` is the *tacho-measured*
-velocity (what a real hardware-in-the-loop rig observes, including the 25 ms tacho lag), not the
-shaft velocity.  With several plant variants (robust tuning) the costs of an individual over
-its variants are aggregated by their worst case (maximum) or their mean.
-
-The objective only needs arrays, so the ``ga_tuner`` node can score step responses recorded on
-the ROS side; the tuning problem (bounds, scenarios, plant variants, batch evaluation) that
-binds it to the model is in :mod:`dcmotor_ros.core.problem`.
+An :class:`Objective` turns recorded responses into one finite cost per individual: a weighted
+sum of metrics (``'itae'``, ``'itae+10*overshoot'``), offset by :data:`CONSTRAINT_OFFSET` and
+graded by the violation when a constraint is violated, :data:`PENALTY` when a metric is not
+finite or the response diverged or oscillates without decaying; so every feasible individual
+ranks before every infeasible one, and NaN never reaches the ranking.  ``y`` is the
+tacho-measured velocity (what a live rig observes).  Over several plant variants the costs are
+aggregated by their worst case or their mean.  The objective needs only arrays, so the
+``ga_tuner`` scores live recordings with it; :mod:`dcmotor_ros.core.problem` binds it to the
+model.  The formulas: docs/tuning.md (Objectives).
 """
 
 from __future__ import annotations

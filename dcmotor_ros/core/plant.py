@@ -3,58 +3,18 @@
 """
 The drive of the seed paper: H-bridge, armature, inertia, current sensor and tacho.
 
-Continuous-time model (SI units), state ``x = [v_c, i_a, w, theta, i_m, w_m]``::
-
-    dv_c/dt  = (Kc * sat(u) - v_c) / tau_c        H-bridge (averaged), u in V, |u| <= u_max
-    di_a/dt  = (v_c - Ra * i_a - K * w) / La      armature
-    dw/dt    = (K * i_a - b * w - T_load) / J     inertia
-    dtheta/dt = w
-    di_m/dt  = (i_a - i_m) / tau_i                current sensor, i_m in A (sensor V / Ks)
-    dw_m/dt  = (w - w_m) / tau_w                  tacho, w_m in rad/s (tacho V / Kt)
-
-with inputs ``[u, T_load]``.  The sensors' gains are applied where volts are needed (in the
-controller); their states are kept in engineering units so the published measurements are the
-states themselves.
-
-The model is discretized exactly at the sample period ``dt`` with a zero-order hold (matrix
-exponential of the augmented matrix), so the samples equal the continuous-time response for an
-input held over each period.
-
-A rig that is not the model (docs/rigs.md).  The nonlinear effects of :class:`PlantParams` enter
-the exact linear step as inputs held over the period, computed from the state at its start, so
-the matrices stay the nominal ones (no per-step matrix exponential); with every effect at its
-default the step is the linear one, bit for bit.  One period from tick k, in this order:
-
-1. command path: the command ``c_k`` is saturated at +-input_limit (the value returned and
-   recorded); with ``command_delay = d`` it waits in a FIFO of d commands held in the state and
-   the command applied is ``c_{k-d}`` (0 V before the first); then the dead zone
-   (0 V while ``|u| <= dz``, else ``u - sign(u) dz``); then the trip: ``|i_a| >
-   overcurrent_trip`` at the start of n = max(1, ceil(overcurrent_trip_time / dt)) consecutive
-   periods latches the bridge off (converter input 0 V; ``v_c`` decays with tau_c) until
-   :meth:`DiscretePlant.clear_fault` or :meth:`DiscretePlant.reset`;
-2. winding temperature rise ``dT`` above ambient, first order in the copper losses held over
-   the period (exact for a constant current): ``dT+ = e dT + (1 - e) R_th i_a^2 Ra(T)`` with
-   ``e = exp(-dt / tau_th)``, ``Ra(T) = Ra (1 + alpha dT)``; the extra armature drop
-   ``(Ra(T) - Ra) i_a`` is a voltage disturbance held over the period (a third input column of
-   the same exact discretization);
-3. friction (Stribeck, viscous ``b w`` stays in the linear part), a torque held over the period
-   like the load: moving, ``T_f = sign(w) (T_C + (T_brk - T_C) exp(-(w / w_s)^2))``.  At rest
-   (``w == 0.0``) with the net driving torque ``|K i_a - T_load| <= T_brk`` the shaft is stuck:
-   the period runs on a second exact discretization with the mechanical rows frozen, so ``w``
-   stays exactly 0.0 and the position exactly constant; beyond ``T_brk`` it starts against
-   ``T_f = sign(drive) T_brk``.  A step that would take ``w`` through zero (or to it) stops the
-   shaft at exactly 0.0, unless the driving torque at the end of the period pushes the other way
-   beyond ``T_brk`` (a reversal by the drive): friction alone never reverses the velocity.
-
-Measurement (:func:`plant_output`): the sensor states plus white noise (seeded; drawn by
-:class:`SensorNoise` in one order for the node and the batch), then, in sensor volts (the
-sensor gains), saturation at +-sensor_full_scale and quantization to ``adc_bits`` codes of
-``lsb = 2 FS / 2^bits``: ``code = floor(v / lsb + 0.5)`` (round half up) clamped to
-``[-2^(bits-1), 2^(bits-1) - 1]``, measured value ``code * lsb / gain``.
-
-State rows: the six linear states above, then, only when a variant has heating, a trip or a
-delay (:attr:`DiscretePlant.n_states` > 6): ``dT`` (K), the overcurrent period count, the
-tripped flag, the trip count, and the delay FIFO (oldest first).
+Continuous-time state ``x = [v_c, i_a, w, theta, i_m, w_m]`` (converter voltage, armature
+current, shaft velocity and angle, measured current and velocity, SI units), inputs
+``[u, T_load]``.  The model is discretized exactly at the sample period with a zero-order hold
+(matrix exponential), so the samples equal the continuous-time response for an input held over
+each period.  The nonlinear effects of a rig that is not the model (:class:`PlantParams`:
+command delay, dead zone, overcurrent trip, winding heating, Stribeck friction with sticking)
+enter that exact linear step as inputs held over the period, so the matrices stay the nominal
+ones and, with every effect at its default, the step is the linear one bit for bit.
+:func:`plant_output` adds seeded sensor noise, saturation and quantization.  Extra state rows
+(temperature, trip counters and latch, delay FIFO) exist only when a variant needs them
+(:attr:`DiscretePlant.n_states`).  The equations: docs/controller.md (Plant); the effects, in
+the order one period runs them: docs/rigs.md.
 """
 
 from __future__ import annotations

@@ -3,7 +3,10 @@
 """
 Hardware-in-the-loop tuning through the live ROS loop: recordings, the bag, the rig runner.
 
-``records`` and ``bag`` need no rclpy (a bag can be read and re-scored anywhere); ``runner``
-and ``pool`` drive rigs (a ``motor_sim`` + ``pid_controller`` pair per namespace) over ROS 2;
-``tuning`` is the job of the ``ga_tuner`` node: GA in model, HIL or hybrid mode, and its outputs.
+``records``, ``bag``, ``safety``, ``settings`` and ``tuning`` need no rclpy (a bag can be read
+and re-scored anywhere); ``recorder``, ``runner`` and ``pool`` drive rigs (a ``motor_sim`` +
+``pid_controller`` pair per namespace) over ROS 2; ``tuning`` is the job of the ``ga_tuner``
+node in ``model``, ``hil``, ``hybrid`` or ``calibrated`` mode (``calibration``: identify the
+live rig, tune its model, verify live); ``supervisor`` and ``processes`` start and watch the
+processes of ``dcmotor hil``.
 """

@@ -3,58 +3,15 @@
 """
 The run's rosbag2: every HIL evaluation's messages and one record per evaluation.
 
-Written with the ``rosbags`` library (no hand-written container format): rosbag2 metadata
-version 9, storage ``mcap`` (Jazzy's default; the summary carries the statistics record that
-``ros2 bag info`` reads) or ``sqlite3``, with what rosbag2 itself records: ``ros_distro`` from
-``$ROS_DISTRO`` (default ``jazzy``); each topic's ``offered_qos_profiles`` as its publishers
-offered them, read from the ROS graph when the recorder subscribed (the graph reports neither
-history nor depth: ``history: unknown``, ``depth: 0``, as in a ``ros2 bag record`` bag; a topic
-no ROS publisher offered, like the evaluation records, has none, ``[]``); its
-``type_description_hash`` (RIHS01), which each mcap channel also carries as ``topic_type_hash``
-beside the ``offered_qos_profiles`` text, both as rosbag2's mcap plugin writes them.  Topics,
-for each rig namespace ``<ns>`` (``''`` for a rig in the root namespace):
-
-=============================  ==========================  ====================================
-topic                          type                        one message per
-=============================  ==========================  ====================================
-``<ns>/setpoint``              std_msgs/msg/Float64        evaluation: the step, rad/s
-``<ns>/motor/velocity``        std_msgs/msg/Float64        tick: tacho-measured, rad/s
-``<ns>/motor/current``         std_msgs/msg/Float64        tick: sensor-measured, A
-``<ns>/motor/voltage_command`` std_msgs/msg/Float64        tick: the controller's answer, V
-``<ns>/motor/joint_states``    sensor_msgs/msg/JointState  tick: true position/velocity/torque
-``/ga_tuner/evaluation``       diagnostic_msgs/msg/        evaluation (see below)
-                               DiagnosticStatus
-=============================  ==========================  ====================================
-
-Every message is stamped (bag receive time) with the rig's time of the tick it belongs to, the
-stamp of the tick's joint state (the simulator's ROS clock: ROS time in real time, simulated
-time in lockstep): a measurement with the tick it was taken at, a command with the tick it
-answers, the setpoint with the first tick it was in effect, the evaluation record with the last
-tick of its recording.  Each rig keeps its own clock (monotonic across resets), so one rig's
-stamps never overlap within itself; two rigs' stamps interleave.  The ``metadata.yaml`` custom
-data carry the run's settings and, under ``controller``, the controller's parameters as JSON
-(all but the gains, which each evaluation record has): :func:`read_step_tests` reads a bag back
-as step tests that the core can simulate again (identification).
-
-The evaluation record is a DiagnosticStatus (readable by ``ros2 topic echo``, rqt and any
-rosbag2 tool without custom messages): ``level`` OK for a valid evaluation, WARN for a gain set
-the controller rejected, ERROR for one that failed; ``name`` ``ga_tuner/evaluation``;
-``hardware_id`` the rig namespace; ``message`` the status and reason; ``values`` KeyValue pairs
-``generation, individual, kp, ki, kd, wd, cost, status, reason, rig, source, attempts,
-start_ns, end_ns, samples, wall_s`` and ``metric.<name>`` for each step-response metric.  Floats
-are written with ``repr`` so they read back bit for bit: re-scoring the recording between
-``start_ns`` and ``end_ns`` of the rig reproduces ``cost`` exactly (tested).
-
-The bag is split as rosbag2 splits its bags: files ``<bag>_0.mcap``, ``<bag>_1.mcap``... in the
-bag directory, each one closed (summary and index written, synced to disk) by
-:meth:`BagWriter.split` — the tuner splits after every generation — and ``metadata.yaml``
-rewritten atomically (a temporary file renamed over it) with ``relative_file_paths`` and
-``files`` listing the closed files only.  The file being written lives in a directory of its
-own (``<bag>/<bag>_<n>/``) until it is closed, so a tuner killed with SIGKILL, or a machine that
-loses power, leaves a bag that rosbags (and ``ros2 bag``) read as it was after the last split:
-every generation finished before the kill.  The writer is thread-safe (rig threads write
-concurrently) and :meth:`BagWriter.close` is idempotent; a tuner closes it from its
-SIGINT/SIGTERM path, so an interrupted run keeps everything recorded so far.
+Written with the ``rosbags`` library as ``ros2 bag record`` would write it: metadata version 9,
+storage ``mcap`` or ``sqlite3``, ``ros_distro``, each topic's offered QoS and type hash.  Every
+message is stamped with the rig's time of the tick it belongs to.  The evaluation record on
+``/ga_tuner/evaluation`` is a DiagnosticStatus whose values (floats written with ``repr``) let
+the recording between ``start_ns`` and ``end_ns`` be re-scored to the logged cost exactly.
+The bag is split after every generation (:meth:`BagWriter.split`), each file closed and listed
+in a ``metadata.yaml`` rewritten atomically, so a killed tuner leaves a readable bag of every
+finished generation.  :func:`read_step_tests` reads a bag back as step tests for
+identification.  Topics, record fields and layout: docs/ga_tuner.md (The bag).
 """
 
 from __future__ import annotations

@@ -3,34 +3,18 @@
 """
 The ``calibrated`` mode of the ga_tuner: identify the live rig, tune its model, verify live.
 
-A rig is not the model, and a real rig has no physical parameters to read; this mode never
-reads the simulator's.  It starts from the nominal paper drive
-(:class:`~dcmotor_ros.core.config.PlantParams` defaults) and learns the rig from its responses:
+It never reads the simulator's parameters; it starts from the nominal paper drive and learns
+the rig from its responses, in rounds:
 
-1. **Experiments**: one recorded setpoint step per entry of ``calibration_steps`` (fractions of
-   ``setpoint``: by default +r, -r, +r/4, -r/4 and +r/20, the last one small enough that Coulomb
-   and breakaway friction shape it), with the *safe gains* (the controller's gains when the tuner
-   starts), each over ``horizon``, recorded and written to the bag like an evaluation with
-   generation :data:`EXPERIMENT_GENERATION` (status ``valid``; its cost is the objective of that
-   step, not comparable with the tuning costs).
-2. **Identification** from every recording so far by simulation error
-   (:func:`dcmotor_ros.core.identify.identify`, the nominal drive as the starting point).
-3. **GA on the identified model** (a :class:`~dcmotor_ros.core.problem.TuningProblem` of the
-   identified plant with the sensor noise estimated from the residuals, :func:`sensor_noise`;
-   the run's GA settings and seed).  From here on the objective, on the model and live, knows
-   the velocity noise identified (its ``noise_std``): the noise of a stable response is not
-   taken for a sustained oscillation.
-4. **Verification**: the best ``hybrid_top_k`` distinct gain sets of that GA not verified before,
-   live, with the run's setpoint (generation :data:`VERIFY_GENERATION`, individual: the row in
-   the round's batch; ``live_evaluations`` names the round).
-5. When the best live cost of the round differs from its model cost by more than
-   ``calibration_tolerance`` (relative), the verification recordings join the identification data
-   and the round repeats from 2, at most ``calibration_rounds`` times.
+1. experiments: one recorded step per entry of ``calibration_steps``, with the safe gains;
+2. identification from every recording so far (:func:`dcmotor_ros.core.identify.identify`);
+3. the GA on the identified model, its noise estimated from the residuals;
+4. verification of the best ``hybrid_top_k`` gain sets live;
+5. another round while the live cost differs from the model cost by more than
+   ``calibration_tolerance``, at most ``calibration_rounds`` times.
 
-The picked gains are the best live-scored ones of every verification.  For the report the GA is
-also run once on the nominal model (in process, no live cost) and its best gains are verified
-live in the first round (one more live evaluation, a candidate like the others): how far the
-gains of the untold model would have been from the rig's.
+The picked gains are the best live-scored ones of every verification.  The method, its
+settings and its report: docs/calibrated.md.
 """
 
 from __future__ import annotations

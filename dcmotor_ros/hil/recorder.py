@@ -3,36 +3,16 @@
 """
 Record one rig's measurements and commands tick by tick, like ``ros2 bag record`` does.
 
-The recorder subscribes to ``motor/velocity``, ``motor/current``, ``motor/joint_states`` and
-``motor/voltage_command`` of a rig with *serialized* (raw) subscriptions and takes their
-messages in a thread of its own, outside any executor: at several thousand ticks per second a
-callback per message would be the bottleneck, a take loop is not.  The serialized messages go
-into the bag verbatim.
-
-Ticks are identified without trusting arrival order:
-
-* ``motor/joint_states`` carries the simulation time of its tick in its header;
-* velocity, current and joint states are published by the same simulator process once per
-  tick, so within one process lifetime their DDS publication sequence numbers differ by a
-  constant; it is found once from the publication (source) timestamps, which come from one
-  clock, and checked on every tick thereafter;
-* the controller answers each tick once; the command answering tick k is the first one
-  published after tick k's joint state and before tick k + 1's (lockstep guarantees it; in real
-  time it holds unless the command is more than a period late), which fixes the controller's
-  sequence offset once per controller lifetime;
-* the controller publishes, after each command, the setpoint it computed that command with
-  (``controller/setpoint``): the two streams have equal sequence numbers, so each command's
-  setpoint is known exactly and a setpoint step starts at the first tick whose command used it.
-
-While a :class:`~dcmotor_ros.hil.safety.Supervisor` is attached, every velocity and current
-sample is checked against its abort limit as it is taken, in the take thread.
-
-A hole in any sequence (a lost sample), a jump of the simulation time by more than one period
-(a gap), a restart of a publisher (its sequence numbers start again) or the wrong number of
-ticks makes the recording unfit; :func:`~dcmotor_ros.hil.records.check_recording` and
-:meth:`Recorder.collect` say why, and the runner retries.  Source timestamps are compared only
-between the simulator's and the controller's messages, so each rig's two nodes must share a
-clock (one machine); the tuner itself may run elsewhere.
+The recorder takes the serialized messages of ``motor/velocity``, ``motor/current``,
+``motor/joint_states``, ``motor/voltage_command`` and ``controller/setpoint`` in a thread of
+its own, outside any executor (a callback per message would be the bottleneck at several
+thousand ticks per second), and writes them into the bag verbatim.  Samples are assigned to
+ticks by the joint states' simulation time and the DDS publication sequence numbers, never by
+arrival order (:class:`Recorder` says how).  A lost sample, a gap, a restarted publisher or a
+wrong tick count makes the recording unfit (:meth:`Recorder.ticks_since_arm` and
+:func:`~dcmotor_ros.hil.records.check_recording` say why), and the runner
+retries.  While a :class:`~dcmotor_ros.hil.safety.Supervisor` is attached every velocity and
+current sample is checked as it is taken.  The live protocol: docs/ga_tuner.md.
 """
 
 from __future__ import annotations
@@ -76,8 +56,9 @@ class Incomplete(RecordingError):
     Samples of the window are missing *so far*.
 
     A reliable reader gets a sample the transport dropped (a receive queue overflowing while
-    the process was not scheduled) when the writer repairs it, after its next heartbeat: up
-    to Fast DDS's heartbeat period (3 s) later.  Worth waiting for, unlike the other defects.
+    the process was not scheduled) when the writer repairs it, after its next heartbeat
+    (every 50 ms with the package's Fast DDS profile, every 3 s with Fast DDS's own default).
+    Worth waiting for, unlike the other defects.
     """
 
 
@@ -184,6 +165,16 @@ class _Stream:
 class Recorder:
     """
     Take one rig's messages in a background thread while armed.
+
+    Samples are assigned to ticks without trusting arrival order: ``motor/joint_states``
+    carries its tick's simulation time; velocity, current and joint states come from one
+    simulator process once per tick, so their publication sequence numbers differ by a constant
+    within its lifetime (found once from the source timestamps, checked on every tick); the
+    command answering tick k is the first published after tick k's joint state and before tick
+    k + 1's, which fixes the controller's offset once per controller lifetime; and
+    ``controller/setpoint`` has the sequence numbers of the commands, so each command's setpoint
+    is known exactly.  Source timestamps are compared only between a rig's two nodes, so those
+    must share a clock (one machine); the tuner may run elsewhere.
 
     Parameters
     ----------

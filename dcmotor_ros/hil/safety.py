@@ -3,42 +3,15 @@
 """
 What a live evaluation may do to a rig: the abort limits, the safe gains and the rest criteria.
 
-Safety supervisor
-    Every ``motor/velocity`` and ``motor/current`` sample of a step is checked as the recorder
-    takes it (:meth:`Supervisor.check`, in the recorder's take thread).  The first sample beyond
-    its limit is a *breach*: the runner's ``on_breach`` handler sets the safe gains (one
-    ``set_parameters_atomically`` call) and the setpoint 0 at once, the recording is cut at the
-    breach tick, and the evaluation ends as ``aborted`` (penalized) with the signal, the value,
-    the limit and the tick.  The loop is brought back to rest before the next evaluation.
-
-Limits (:func:`abort_limits`), a setting of 0 or less meaning *derived*:
-
-- ``abort_current`` = 3 x the controller's ``current_limit``: the controller holds the armature
-  current within 1.05 x its limit for every gain set of ``bench/bench_safety.py`` at 0 and 1
-  tick of command delay (docs/controller.md), so three times the limit means the current loop
-  has lost control (the stall current of the paper's drive is 24 kA).
-  An ``abort_current`` given below the controller's limit lowers that limit for the run
-  (:func:`run_current_limit`): the controller itself then keeps every step, the braking of an
-  abort and the rest within it, and the tuned parameter file holds the lowered limit.
-  A rig whose current sensor saturates below it (5 V full scale: 523 A) needs an explicit
-  ``abort_current`` below the full scale for the current check to be able to fire;
-- ``abort_velocity`` = max(3 |setpoint|, |setpoint| + 10 rad/s): a response beyond 200 %
-  overshoot is not worth finishing, whatever its cost would have been; the 10 rad/s floor keeps
-  small identification steps from aborting on noise.
-
-Rest
-    An evaluation starts from rest: ``|velocity| <= rest_velocity_tolerance`` and
-    ``|current| <= rest_current_tolerance`` for ``rest_settle_time`` s of consecutive ticks;
-    the two ticks before the step are checked again.  With the simulator's ``~/reset`` the rest
-    is exact, as before.  Without it (a real rig, ``reset_service: false``) the loop is brought
-    to rest by control (see :class:`~dcmotor_ros.hil.runner.RigRunner`) and is at rest only
-    within the tolerances; the controller's integrators are then reset and the gains under test
-    set, which answer the residual velocity error at once (so only the velocity is checked on
-    the two ticks before the step).  The recording starts from the state the loop is in, the
-    objective scores that response as it is (no correction for the start), and the velocity
-    measured at the step's first tick is kept in the evaluation's ``initial_velocity``.
-
-Nothing here imports rclpy.
+:class:`Supervisor` checks every ``motor/velocity`` and ``motor/current`` sample of a step as
+the recorder takes it; the first beyond its limit is a *breach*: the runner sets the safe gains
+and setpoint 0 at once, the recording is cut there, and the evaluation ends ``aborted`` with
+the signal, value, limit and tick.  :func:`abort_limits` derives the limits left at 0
+(``abort_current`` 3 x the controller's ``current_limit``, ``abort_velocity``
+max(3 |setpoint|, |setpoint| + 10 rad/s)); :func:`run_current_limit` lowers the controller's
+limit to an ``abort_current`` below it.  An evaluation starts from rest within the rest
+tolerances.  Why these limits, and the rest protocol with and without a reset service:
+docs/ga_tuner.md.  Nothing here imports rclpy.
 """
 
 from __future__ import annotations
@@ -65,6 +38,14 @@ def abort_limits(abort_current: float, abort_velocity: float, current_limit: flo
                  setpoint: float) -> tuple[float, float]:
     """
     Return the (current A, velocity rad/s) abort limits, a value <= 0 meaning derived.
+
+    The derived current limit is 3 x the controller's ``current_limit``: the controller holds
+    the armature current within 1.05 x its limit for every gain set of
+    ``bench/bench_safety.py`` (docs/controller.md), so three times it means the current loop
+    has lost control.  A rig whose current sensor saturates below that (5 V full scale: 523 A)
+    needs an explicit ``abort_current`` below the full scale for the check to fire.  The
+    derived velocity limit, max(3 |setpoint|, |setpoint| + 10 rad/s), stops a response beyond
+    200 % overshoot; the 10 rad/s floor keeps small identification steps from aborting on noise.
 
     Examples
     --------

@@ -3,24 +3,15 @@
 """
 Supervise the processes of the HIL system: build their command lines, start, watch, stop.
 
-The one supervisor of ``dcmotor hil`` and ``dcmotor bringup``; ``launch/hil.launch.py``
-mirrors :func:`rig_commands` for ``ros2 launch``.
-
-- **Own process group.** Every child is the leader of a session of its own, so a terminal's
-  Ctrl-C reaches it once, through its parent, and :meth:`Child.stop` signals its whole group.
-- **No orphans.** A child is told its parent's pid (``DCMOTOR_PARENT_PID``) and asks the kernel
-  at start-up for SIGTERM when that parent dies (``PR_SET_PDEATHSIG``, see
-  :mod:`dcmotor_ros.ros.lifetime`); an orphan then has
-  :data:`~dcmotor_ros.ros.lifetime.ORPHAN_GRACE` s to stop cleanly before SIGALRM ends it.  The
-  kernel sends that signal when the *thread* that forked the child ends, so children are only
-  started from the main thread (:class:`Child` refuses otherwise).
-- **Deaths seen at once.** A thread per child blocks in ``waitpid``; an exit the supervisor did
-  not ask for goes to :attr:`Supervisor.events` the moment it happens, and the main thread
-  (:meth:`Supervisor.serve`) names it in one line and restarts a rig's process, at most
-  ``max_restarts`` times per rig.
-- **Signals.** :func:`handle_signals` turns SIGINT, SIGTERM and SIGHUP into :class:`Signalled`
-  (a ``KeyboardInterrupt``) in the main thread, so all three take the same clean way out; the
-  command then exits with :func:`exit_code` (130, 143, 129).
+The one supervisor of ``dcmotor hil`` and ``dcmotor bringup`` (``launch/hil.launch.py``
+mirrors :func:`rig_commands`).  Every child leads a process group of its own, so
+:meth:`Child.stop` signals the whole group and a terminal's Ctrl-C reaches it once; a child
+dies with its parent (:mod:`dcmotor_ros.ros.lifetime`), which is why children are only started
+from the main thread (the kernel's parent-death signal follows the forking thread).  A thread
+per child waits on it, and an exit not asked for goes to :attr:`Supervisor.events` at once;
+:meth:`Supervisor.serve` names it and restarts a rig's process, at most ``max_restarts`` times
+per rig.  :func:`handle_signals` turns SIGINT, SIGTERM and SIGHUP into :class:`Signalled` in
+the main thread; the command exits with :func:`exit_code` (130, 143, 129).  docs/faults.md.
 """
 
 from __future__ import annotations

@@ -1,33 +1,18 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-The tuning job of the ``ga_tuner`` node: the GA in model, HIL or hybrid mode, and its outputs.
+The tuning job of the ``ga_tuner`` node: the GA in model, HIL, hybrid or calibrated mode.
 
-One ask/tell loop for every mode; only the scorer of a population differs:
-
-``model``
-    :class:`~dcmotor_ros.core.problem.TuningProblem` (one batch simulation per generation).
-``hil``
-    a *live* scorer (:class:`~dcmotor_ros.hil.pool.RigPool`): every individual through the ROS
-    loop of a rig, recorded, scored by the same :class:`~dcmotor_ros.core.objective.Objective`.
-``hybrid``
-    the model for the GA; then the final top k distinct individuals re-scored live, the best
-    live cost wins, and the model-vs-live cost gap of each is reported.
-``calibrated``
-    identification experiments live, the GA on the identified model, the top k verified live,
-    repeated while the model-vs-live gap is large (:mod:`~dcmotor_ros.hil.calibration`).
-
-After every generation the bag's file of that generation is closed (a split bag: a kill, even
-SIGKILL, keeps every finished generation readable), the GA state is checkpointed
-(``<output_dir>/checkpoint.json``, with the run's settings, plant and controller) and a
-progress entry is handed to the caller.  Setting
-the ``stop`` event (the node does on SIGINT/SIGTERM) aborts the generation in flight: the bag is
-closed with everything recorded so far, the checkpoint of the last complete generation stays,
-and ``resume`` continues from it to the result of an uninterrupted run (same seed, same
-evaluations).  Setting the ``cancel`` event (the node's ``~/cancel``) ends the run after the
-evaluations in flight instead: the GA stops (``stop_reason`` ``'cancelled'``), the checkpoint
-of the last complete generation stays, and the outputs are written for what was done.
-Nothing here imports rclpy: the live scorer is passed in.
+One ask/tell loop for every mode; only the scorer of a population differs: the batch model
+(:class:`~dcmotor_ros.core.problem.TuningProblem`), the live rigs
+(:class:`~dcmotor_ros.hil.pool.RigPool`), the model with the final top k re-scored live
+(``hybrid``), or identification and live verification rounds
+(:mod:`~dcmotor_ros.hil.calibration`).  After every generation the bag's file is closed, the
+GA state checkpointed (``<output_dir>/checkpoint.json``) and a progress entry handed to the
+caller.  The ``stop`` event aborts the generation in flight (``resume`` continues from the
+checkpoint to the result of an uninterrupted run); the ``cancel`` event ends the run after the
+evaluations in flight and writes the outputs for what was done.  Nothing here imports rclpy:
+the live scorer is passed in.  Modes and outputs: docs/ga_tuner.md.
 """
 
 from __future__ import annotations

@@ -3,27 +3,15 @@
 """
 The lockstep start: a simulator's pending tick is published when a controller can receive it.
 
-In lockstep the simulator publishes tick k and waits for its voltage command.  The controller's
-measurement subscriptions are ``VOLATILE`` (so that ``ros2 topic pub`` and ``ros2 bag play``
-can feed it, see :mod:`dcmotor_ros.ros.qos`): a sample published before the controller's
-readers matched the simulator's writers never reaches them.  :class:`TickGate` therefore holds
-the pending tick until
-
-- a controller is there that has not been served yet: the ROS graph shows a
-  ``motor/voltage_command`` publisher of a participant (process) the gate has not published a
-  tick for, and subscriptions of that participant on both measurement topics,
-- and every measurement writer is matched to every subscription the graph shows on its topic,
-
-and then has it published, once.  The gate closes again when a command publisher matches the
-simulator after that (a controller restarted after its predecessor died; its discovery may
-overlap the dead one's, whose readers stay matched until their lease ends): the pending tick,
-which the newcomer never saw, is published once more when the condition holds for it.  One
-controller per rig: a second controller joining a running loop would make the first receive a
-tick twice; a tick is otherwise never published twice to a controller that may already have it,
-so no tick is integrated twice and the loop stays equal to the batch simulation.
-
-The condition is checked on every matched event of those endpoints and on :meth:`check` (the
-simulator's steady timer: the graph may learn of a reader after the writer matched it).
+The controller's measurement readers are ``VOLATILE`` (:mod:`dcmotor_ros.ros.qos`), so a
+sample published before they matched never reaches them.  :class:`TickGate` holds the pending
+tick until a controller is there that the gate has not served yet (a ``motor/voltage_command``
+publisher of a new participant, with subscriptions on both measurement topics) and every
+measurement writer is matched to every subscription the graph shows, then has it published
+once.  A controller that joins later (a restarted one) gets the pending tick once more; no
+tick is published twice to a controller that may have it, so none is integrated twice.  One
+controller per rig.  The condition is checked on every matched event of those endpoints and on
+:meth:`TickGate.check` (the simulator's steady timer).  More in docs/nodes.md (lockstep).
 """
 
 from __future__ import annotations

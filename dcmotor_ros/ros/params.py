@@ -3,21 +3,14 @@
 """
 ROS parameters declared from the core's parameter dataclasses, validated, applied atomically.
 
-The dataclass field metadata of :mod:`dcmotor_ros.core.config` (default, unit, description,
-range, allowed names) is the single source of truth: :class:`ParameterBinding` declares one ROS
-parameter per field with a :class:`~rcl_interfaces.msg.ParameterDescriptor` built from it,
-checks every set with the core's own rules (``check_value`` and ``replace``), answers a bad one
-with ``SetParametersResult(successful=False, reason=...)`` naming the parameter and the rule
-(the old values stay in force), and hands the node the new frozen dataclasses once per set:
-the changes of one ``set_parameters_atomically`` arrive together, never half.
-
-A node whose parameters are not one of the core's dataclasses (the ga_tuner, whose table is
-:data:`dcmotor_ros.hil.settings.PARAMETERS`) binds a *schema* instead: an object with the same
-four operations (:class:`Schema`); a dataclass is bound through :class:`FieldSchema`.
-
-Start-up values (``--ros-args --params-file`` or ``-p``) go through the same rules; an unknown
-key or a bad value raises :class:`~dcmotor_ros.core.errors.ConfigError` with one line naming
-the node and the key, which the node's ``main`` prints before it exits with code 2.
+:class:`ParameterBinding` declares one ROS parameter per field of a dataclass of
+:mod:`dcmotor_ros.core.config` (or of a :class:`Schema`, like the ga_tuner's table), with a
+:class:`~rcl_interfaces.msg.ParameterDescriptor` built from the field's metadata; it checks
+every set with the core's own rules, answers a bad one with
+``SetParametersResult(successful=False, reason=...)`` naming the parameter and the rule, and
+hands the node the new frozen dataclasses once per set (an atomic set arrives whole).
+Start-up values (``--params-file``, ``-p``) go through the same rules; an unknown key or a bad
+value raises :class:`~dcmotor_ros.core.errors.ConfigError` in one line.
 """
 
 from __future__ import annotations

@@ -3,19 +3,13 @@
 """
 Subscriptions that their node reads at its own pace, not through the executor.
 
-An executor runs a Python callback per sample received.  rclpy's ``EventsExecutor`` queues one
-event per sample, without bound: a publisher faster than the callbacks (a flood of foreign
-commands, issue 11) grows that queue by tens of thousands of events a second, and the node's
-timers wait behind it: the simulator's 1 kHz tick stopped for over a minute after a 3 s flood.
-A wait-set executor does not queue, but still spends a callback on every sample it takes.
-
 A polled subscription is an ordinary rclpy subscription of the node (in the ROS graph, with the
 node's QoS overrides) that no executor serves: :class:`PolledSubscriptions` leaves it out of
-``Node.subscriptions``, the list every executor of rclpy 7.1 builds its work from, and the node
+``Node.subscriptions``, the list the executors of rclpy 7.1 build their work from, and the node
 takes its samples when it wants them (:meth:`PolledSubscription.take`), e.g. once per control
-period.  The middleware keeps the latest ``depth`` samples (``KEEP_LAST``), so the work per read
-is bounded by the depth whatever the arrival rate; what a flood sends beyond that is overwritten
-in the reader, by the middleware's threads, without Python.
+period.  The middleware keeps the latest ``depth`` samples (``KEEP_LAST``), so the work of one
+read is bounded by the depth whatever the arrival rate, and no callback runs per sample: a
+flood of a topic cannot queue work ahead of the node's timers (docs/nodes.md, QoS).
 """
 
 from __future__ import annotations

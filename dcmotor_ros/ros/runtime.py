@@ -3,19 +3,13 @@
 """
 Executor choice and the spin loop that every node's ``main`` runs.
 
-``bench/bench_hil.py`` measures both executors of rclpy 7.1 on the real nodes.  On this stack
-``rclpy.experimental.EventsExecutor`` carries about twice the messages per second of the
-``SingleThreadedExecutor``, but its blocking ``spin()`` never returns to Python (timers do not
-fire, signals are not seen), so the nodes drive it with ``spin_once`` in a loop, which works for
-both executors.  ``DCMOTOR_EXECUTOR=single`` selects the SingleThreadedExecutor instead.
-
-SIGINT, SIGTERM and SIGHUP only set a flag that the spin loop checks between two callbacks; the
-node is then destroyed and the context shut down outside any callback.  (rclpy's own handlers
-shut the context down at once, so a timer callback running at that moment fails to publish and
-the node ends with a traceback.)
-
-A node started by :mod:`dcmotor_ros.hil.supervisor` does not outlive it (see
-:mod:`dcmotor_ros.ros.lifetime`).
+The nodes use ``rclpy.experimental.EventsExecutor`` by default (``DCMOTOR_EXECUTOR=single``
+selects the ``SingleThreadedExecutor``) and drive either one with ``spin_once`` in a loop, so
+that timers fire and stop signals are seen (docs/nodes.md; ``bench/bench_hil.py`` compares
+the two).  SIGINT, SIGTERM and SIGHUP only set a flag that the loop checks between two
+callbacks; the node is then destroyed and the context shut down outside any callback, so no
+callback is cut off mid-publish.  A node started by :mod:`dcmotor_ros.hil.supervisor` does not
+outlive it (:mod:`dcmotor_ros.ros.lifetime`).
 """
 
 from __future__ import annotations
@@ -99,6 +93,9 @@ def spin(node: Node, executor: Executor | None = None) -> None:
     """
     Spin ``node`` until a stop signal (after :func:`init`) or ``rclpy.shutdown``.
 
+    One ``spin_once`` per turn: the EventsExecutor's blocking ``spin()`` does not return to
+    Python, so timers would not fire and signals would not be seen.  A stop signal is only a
+    flag checked here (rclpy's own handlers shut the context down at once, under a callback).
     May raise what ``rclpy.spin`` raises: ``KeyboardInterrupt``, ``ExternalShutdownException``.
     """
     executor = executor or make_executor()
