@@ -61,7 +61,7 @@ _POS, _VEL = 3, 2
 
 
 class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
-    """The drive simulator; see the module docstring for the tick and its timing."""
+    """The drive simulator; the tick and its timing: docs/nodes.md."""
 
     def __init__(self) -> None:
         super().__init__('motor_sim')

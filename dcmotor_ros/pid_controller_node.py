@@ -44,7 +44,7 @@ _UNITS = {'current': 'A', 'velocity': 'rad/s'}
 
 
 class PidController(ScreenedParameters, Node):
-    """The cascade controller; see the module docstring for the tick and the watchdog."""
+    """The cascade controller; the tick and the watchdog: docs/nodes.md."""
 
     def __init__(self) -> None:
         super().__init__('pid_controller')

@@ -537,7 +537,7 @@ def plant_step(plant: DiscretePlant, X: np.ndarray, u: np.ndarray, load: np.ndar
         gives states at rest).
     u : ndarray, shape (N,)
         Converter command of tick k, V (saturated to +-input_limit, then delayed, dead zone,
-        trip; see the module docstring).
+        trip; docs/rigs.md).
     load : ndarray, shape (N,)
         Load torque held over the period, N m.
     variant : ndarray of int, shape (N,), optional

@@ -81,7 +81,7 @@ def run_current_limit(abort_current: float, current_limit: float) -> float:
 @dataclasses.dataclass(frozen=True)
 class Safety:
     """
-    The supervisor's and the rest's settings (see the module docstring; units in the names).
+    The supervisor's and the rest's settings (docs/ga_tuner.md; units in the names).
 
     Attributes
     ----------
