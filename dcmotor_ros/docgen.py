@@ -3,23 +3,14 @@
 """
 Write the generated parts of the manual from their single sources (``make docs``).
 
-The parameter tables of ``motor_sim``, ``pid_controller`` and ``ga_tuner`` come from their
-schemas (the field metadata of :mod:`dcmotor_ros.core.config`, the table of
+The parameter tables of the three nodes come from their schemas (:mod:`dcmotor_ros.core.config`,
 :mod:`dcmotor_ros.hil.settings`), the flag tables of ``docs/cli.md`` from the ``dcmotor``
-argument parser itself, and ``config/ga_tuner.yaml`` from
-:func:`dcmotor_ros.hil.settings.params_yaml`.  A generated region of a page sits between two
-marker comments::
-
-    <!-- generated: motor_sim parameters (make docs) -->
-    ...
-    <!-- end generated -->
-
-and everything outside the markers is left as written.  ``python -m dcmotor_ros.docgen`` rewrites
-every region and file; ``--check`` only says which differ (exit code 1).
-
-This module reads the parser of :mod:`dcmotor_ros.cli`, so it sits beside it at the top of the
-house and nothing in the package imports it (in ``commands/`` it would import upward, and
-every module there is a ``dcmotor`` subcommand).
+argument parser, and ``config/ga_tuner.yaml`` from :func:`dcmotor_ros.hil.settings.params_yaml`.
+A generated region sits between ``<!-- generated: NAME (make docs) -->`` and
+``<!-- end generated -->``; everything outside the markers is left as written.
+``python -m dcmotor_ros.docgen`` rewrites every region and file; ``--check`` only says which
+differ (exit code 1).  It reads the parser of :mod:`dcmotor_ros.cli`, so it sits beside it at
+the top of the house and nothing in the package imports it.
 """
 
 from __future__ import annotations
@@ -133,6 +124,7 @@ def tuner_table() -> str:
 def subcommands(parser: argparse.ArgumentParser | None = None) -> dict[str, Any]:
     """Return ``name -> subparser`` of the ``dcmotor`` command, in the parser's order."""
     parser = parser or build_parser()
+    # Private: argparse (Python 3.11) lists a parser's actions only in ``_actions``.
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(action.choices)
 
@@ -181,6 +173,7 @@ def _flag_row(action: argparse.Action) -> tuple[str, ...]:
 
 def flag_table(parser: argparse.ArgumentParser) -> str:
     """Tabulate the flags of one subcommand's parser (every option but ``--help``)."""
+    # Private, as in subcommands(): argparse has no public list of a parser's actions.
     rows = [_flag_row(a) for a in parser._actions
             if a.option_strings and not isinstance(a, argparse._HelpAction)]
     return _table(('flag', 'value', 'default', 'meaning'), rows)
