@@ -176,6 +176,7 @@ METHODS = {
     'ours-default': ours('default'),
     'ours-matlab': ours('matlab'),
     'ours-default-no-probe': ours('default', bound_probe=False),
+    'ours-default-linear': ours('default', scale_ratio=1.0),
     'scipy-DE': scipy_de,
     'PyGAD': pygad_ga,
     'DEAP-eaSimple': deap_easimple,

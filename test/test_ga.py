@@ -106,6 +106,30 @@ def test_compass_points_follow_the_given_directions():
     assert P.tolist() == [[10.0, 100.0, 5.0, 25.0], [0.0, 0.0, 5.0, 25.0]]
 
 
+@pytest.mark.parametrize('ratio', [1.0, 10.0, 1e4])
+def test_the_gene_metric_maps_the_box_onto_the_unit_cube_and_back(ratio):
+    X = points()
+    U = ga.to_unit(X, LO, HI, ratio)
+    assert np.all((U >= 0) & (U <= 1))
+    # The bounds are 0 and 1 exactly, and back; inside, the round trip is exact to rounding.
+    np.testing.assert_array_equal(U == 0, X == LO)
+    np.testing.assert_array_equal(U == 1, X == HI)
+    back = ga.from_unit(U, LO, HI, ratio)
+    assert inside(back) and np.all(back[X == LO] == np.broadcast_to(LO, X.shape)[X == LO])
+    np.testing.assert_allclose(back, X, rtol=1e-12, atol=1e-12)
+    assert inside(ga.from_unit(rng().random((100, 4)), LO, HI, ratio))
+
+
+def test_the_geometric_metric_gives_each_decade_an_equal_share():
+    # With ratio 1e4 the fractions (1e4^(k/4) - 1) / (1e4 - 1) of the range, about 0, 1e-3,
+    # 1e-2, 1e-1 and 1, sit at u = k / 4.
+    lo, hi = np.array([2.0]), np.array([12.0])
+    u = np.arange(5)[:, None] / 4
+    x = lo + (hi - lo) * (1e4 ** u - 1) / (1e4 - 1)
+    np.testing.assert_allclose(ga.to_unit(x, lo, hi, 1e4), u, atol=1e-12)
+    np.testing.assert_allclose(ga.from_unit(u, lo, hi, 1e4), x, rtol=1e-12)
+
+
 def test_lhs_puts_one_point_in_every_stratum():
     X = ga.lhs_init(20, LO, HI, rng())
     strata = np.floor((X - LO) / (HI - LO) * 20).astype(int)
@@ -438,6 +462,8 @@ def test_checkpoint_round_trips_the_rng_state(tmp_path):
     (dict(max_evaluations=3), 'max_evaluations'),
     (dict(differential_weight=(1.0, 0.5)), 'differential_weight'),
     (dict(crossover_rate=1.5), 'crossover_rate'),
+    (dict(scale_ratio=0.5), 'scale_ratio'),
+    (dict(scale_ratio=math.inf), 'scale_ratio'),
 ])
 def test_config_is_validated(bad, match):
     with pytest.raises(ValueError, match=match):

@@ -5,8 +5,9 @@ Golden results: the headline figures of the project, pinned so a refactor that m
 
 - ``dcmotor tune`` with every default (seed 0, the default profile, ITAE on the tacho-measured
   velocity, the paper's bounds kp 0..10, ki 0..100, kd 0..10, wd 1..50): cost 0.203170 at
-  kp = 10, ki = 0, kd = 0.125, wd = 15.17, after 119 generations and 20 polish steps (6346
-  evaluations) of the default profile's differential variation and rotated compass polish;
+  kp = 10, ki = 0, kd = 0.125, wd = 15.18, after 94 generations and 147 polish steps (6925
+  evaluations) of the default profile's differential variation and its
+  rotated compass polish from several starts, both in the geometric gene metric;
 - ``dcmotor simulate`` with every default (the paper's ITAE gains 9.917, 7.689, 3.804, 2.019 on
   the paper's plant): ITAE 0.935680, overshoot 1.54362 %.
 
@@ -28,9 +29,9 @@ from dcmotor_ros.core.problem import PAPER_BOUNDS
 RTOL = 1e-6
 
 #: ``dcmotor tune`` with every default.
-TUNE_COST = 0.20316956392701693
-TUNE_GAINS = {'kp': 10.0, 'ki': 0.0, 'kd': 0.12504269187050235, 'wd': 15.174319797317075}
-TUNE_RUN = {'generations': 119, 'polish_steps': 20, 'evaluations': 6346,
+TUNE_COST = 0.20316953886150363
+TUNE_GAINS = {'kp': 10.0, 'ki': 0.0, 'kd': 0.12510798347577343, 'wd': 15.177903006987846}
+TUNE_RUN = {'generations': 94, 'polish_steps': 147, 'evaluations': 6925,
             'stop_reason': 'converged'}
 
 #: ``dcmotor simulate`` with every default: metrics of the paper's ITAE gains.

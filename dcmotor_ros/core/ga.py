@@ -23,19 +23,25 @@ Two profiles (:func:`make_config`):
     generations, stop when the average relative change of the best cost over 50 stall
     generations is <= 1e-6 (the R2014a+ definition).
 ``default``
-    Built to find the basin of the optimum in a box of any size: differential evolution's
-    best/1/bin variation (:func:`de_best1bin`: F dithered in [0.5, 1] per generation, CR 0.7,
-    scipy's defaults) with one-to-one survival (a trial replaces its own member when no
-    worse, which keeps several basins alive) from a Latin-hypercube start.  Then, within the
-    same evaluation budget (like MATLAB's ``HybridFcn`` but batched), for the last 20 % of it or
-    as soon as the GA stalls: a *bound probe* -- the best point with every combination of genes
-    moved to their lower or upper bound (:func:`face_points`, 80 points for 4 genes) -- and a
-    compass search projected onto the box along the axes and the principal axes of the better
-    half of the population (a ridge across the axes is followed), doubling the step of a
-    direction that gains and halving every step after a step without gain, until they are below
-    ``polish_xtol`` of the ranges.  The probe and the projection reach a bound exactly (kp at
-    its maximum, ki and kd at 0 for the paper's ITAE); the probe is an explicit use of that
-    prior (``bound_probe=False`` switches it off; the benchmark shows both).
+    Built to find the basin of the optimum in a box of any size.  It works in unit coordinates
+    under a geometric gene metric (:func:`to_unit`, ratio ``scale_ratio`` 1e4: each of the four
+    decades below the top of a range takes a quarter of the coordinate), so a narrow basin of
+    small gains in a wide box is as easy to reach as one of large gains.  Differential
+    evolution's best/1/bin variation (:func:`de_best1bin`: F dithered in [0.5, 1] per
+    generation, CR 0.7, scipy's defaults) with one-to-one survival (a trial replaces its own
+    member when no worse, which keeps several basins alive) from a Latin-hypercube start.
+    Then, within the same evaluation budget (like MATLAB's ``HybridFcn`` but batched), for the
+    last 20 % of it or as soon as the GA stalls: a *bound probe* -- the best point with every
+    combination of genes moved to their lower or upper bound (:func:`face_points`, 80 points
+    for 4 genes) -- and a compass search projected onto the box along the axes and the
+    principal axes of the better half of the population (a ridge across the axes is
+    followed): the step of a direction halves when neither of its two points gains, and
+    doubles when its point is the one taken, until every step is below ``polish_xtol``.  A
+    search that converges with budget left starts again, with steps of at least 0.1, from the
+    best probe points in turn (one per gene at most): a multistart that descends the basins
+    beside the bounds too.  The probe and the projection reach a bound exactly (kp at its
+    maximum, ki and kd at 0 for the paper's ITAE); the probe is an explicit use of that prior
+    (``bound_probe=False`` switches it off; the benchmark shows both).
 
 Costs that are not finite are replaced by :data:`MAX_PENALTY` before any ranking; finite
 costs are kept up to it, so graded penalties (at least :data:`PENALTY`) still order the
@@ -57,13 +63,14 @@ import numpy as np
 from . import checkpoint
 from .errors import CheckpointError
 from .operators import (compass_points, de_best1bin, face_points, lhs_init,
-                        polynomial_mutation, rank_scaling, sbx, scattered_crossover,
-                        stochastic_uniform, tournament, uniform_init, uniform_mutation)
+                        from_unit, polynomial_mutation, rank_scaling, sbx, scattered_crossover,
+                        stochastic_uniform, to_unit, tournament, uniform_init, uniform_mutation)
 
 __all__ = ['PENALTY', 'MAX_PENALTY', 'PROFILES', 'STOP_REASONS', 'GAConfig', 'GAResult', 'GA',
            'make_config', 'top_k', 'minimize', 'uniform_init', 'lhs_init', 'rank_scaling',
            'stochastic_uniform', 'tournament', 'scattered_crossover', 'uniform_mutation', 'sbx',
-           'polynomial_mutation', 'de_best1bin', 'compass_points', 'face_points']
+           'polynomial_mutation', 'de_best1bin', 'compass_points', 'face_points', 'to_unit',
+           'from_unit']
 
 #: Cost given to individuals whose cost is NaN or infinite; finite, so it can be ranked.
 PENALTY = 1e9
@@ -115,9 +122,13 @@ class GAConfig:
     max_evaluations : int or None
         Hard cap on cost evaluations.
     polish_xtol : float
-        ``default``: the polish stops when every step is below this fraction of its range.
+        ``default``: a compass search has converged when every step is below this (in unit
+        coordinates, where each range is 1); the polish stops when no probe start is left.
     bound_probe : bool
         ``default``: start the polish by evaluating :func:`face_points` of the best point.
+    scale_ratio : float
+        ``default``: the ratio r >= 1 of the geometric gene metric the variation, the start
+        and the polish work in (:func:`to_unit`; 1 is linear).
 
     """
 
@@ -137,6 +148,7 @@ class GAConfig:
     max_evaluations: int | None = None
     polish_xtol: float = 1e-7
     bound_probe: bool = True
+    scale_ratio: float = 1.0
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -158,6 +170,9 @@ class GAConfig:
             raise ValueError('differential_weight: must be (low, high) with 0 < low <= high <= '
                              f'2, got {self.differential_weight!r}')
         object.__setattr__(self, 'differential_weight', (float(w[0]), float(w[1])))
+        if not 1.0 <= self.scale_ratio < math.inf:
+            raise ValueError(f'scale_ratio: must be finite and >= 1, got {self.scale_ratio!r}')
+        object.__setattr__(self, 'scale_ratio', float(self.scale_ratio))
         if self.tolerance < 0:
             raise ValueError('tolerance: must be >= 0')
         if self.time_limit is not None and not self.time_limit > 0:
@@ -210,7 +225,8 @@ def make_config(profile: str = 'default', **overrides: Any) -> GAConfig:
                     mutation_rate=0.01)
     else:
         base = dict(population=population, max_generations=150, elite_count=0,
-                    crossover_fraction=0.0, mutation_rate=None, polish_fraction=0.2)
+                    crossover_fraction=0.0, mutation_rate=None, polish_fraction=0.2,
+                    scale_ratio=1e4)
     base.update(overrides)
     return GAConfig(profile=profile, **base)
 
@@ -365,8 +381,11 @@ class GA:
         self._elite: tuple[np.ndarray, np.ndarray] | None = None
         self._step = np.zeros(self.lower.size)
         self._directions = np.eye(self.lower.size)
+        self._step0 = self._step
         self._polish_cost: float | None = None
-        self._polish_x = self.best_x
+        self._polish_x = np.zeros(self.lower.size)
+        self._starts: list[tuple[np.ndarray, float]] = []
+        self._labels = np.empty(0, dtype=int)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -395,9 +414,10 @@ class GA:
         if self._pending is not None:
             raise RuntimeError('tell() the costs of the previous ask() first')
         cfg, rng = self.config, self.rng
-        if self.phase == 'init':
-            init = uniform_init if cfg.profile == 'matlab' else lhs_init
-            X = init(cfg.population, self.lower, self.upper, rng)
+        if self.phase == 'init' and cfg.profile == 'matlab':
+            X = uniform_init(cfg.population, self.lower, self.upper, rng)
+        elif self.phase == 'init':
+            X = self._from_unit(lhs_init(cfg.population, *self._unit_box, rng))
         elif self.phase == 'ga' and cfg.profile == 'matlab':
             X = self._matlab_children()
         elif self.phase == 'ga':
@@ -406,9 +426,10 @@ class GA:
             X = face_points(self.best_x, self.lower, self.upper,
                             None if self.lower.size <= 6 else 2)
         else:
-            self._polish_x = self.best_x.copy()
-            X = compass_points(self.best_x, self._step, self.lower, self.upper,
-                               self._directions * (self.upper - self.lower))
+            u = self._to_unit(self._polish_x)
+            U = compass_points(u, self._step, *self._unit_box, self._directions)
+            self._labels = self._direction_of(u, U)
+            X = self._from_unit(U, u, self._polish_x)
         remaining = cfg.budget - self.evaluations if cfg.budget is not None else X.shape[0]
         self._pending = X[:max(remaining, 0)]
         return self._pending.copy()
@@ -440,7 +461,10 @@ class GA:
         elif phase == 'probe':
             self.polish_steps += 1
             self.phase = 'polish'
-            self._polish_cost = self.best_cost
+            self._polish_x, self._polish_cost = self.best_x.copy(), self.best_cost
+            self._starts = [(X[i].copy(), float(cost[i])) for i in np.argsort(cost, kind='stable')
+                            if cost[i] < PENALTY and not np.array_equal(X[i], self.best_x)]
+            self._starts = self._starts[:self.lower.size]
         else:
             self._polish_update(X, cost)
             self.polish_steps += 1
@@ -486,11 +510,26 @@ class GA:
         self._elite = (X[elite], cost[elite])
         return np.vstack([kids_x, kids_m])
 
+    @property
+    def _unit_box(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(self.lower.size), np.ones(self.lower.size)
+
+    def _to_unit(self, X: np.ndarray) -> np.ndarray:
+        return to_unit(X, self.lower, self.upper, self.config.scale_ratio)
+
+    def _from_unit(self, U: np.ndarray, U0: np.ndarray | None = None,
+                   X0: np.ndarray | None = None) -> np.ndarray:
+        # Genes left where they were (U == U0) keep their exact value X0.
+        X = from_unit(U, self.lower, self.upper, self.config.scale_ratio)
+        return X if U0 is None else np.where(U == U0, X0, X)
+
     def _default_children(self) -> np.ndarray:
         cfg, rng = self.config, self.rng
         weight = rng.uniform(*cfg.differential_weight)
-        return de_best1bin(self.X, int(np.argmin(self.cost)), weight, cfg.crossover_rate,
-                           self.lower, self.upper, rng)
+        U = self._to_unit(self.X)
+        return self._from_unit(de_best1bin(U, int(np.argmin(self.cost)), weight,
+                                           cfg.crossover_rate, *self._unit_box, rng),
+                               U, self.X)
 
     def _survive(self, X: np.ndarray, cost: np.ndarray) -> None:
         if self.config.profile == 'matlab':
@@ -505,28 +544,48 @@ class GA:
 
     def _start_polish(self) -> None:
         # Search the axes (to reach bounds exactly) and the principal axes of the better half
-        # of the population (to follow a ridge that runs across the axes); steps are fractions
-        # of the ranges.
-        span = self.upper - self.lower
+        # of the population (to follow a ridge that runs across the axes); directions and
+        # steps are in unit coordinates.
+        d = self.lower.size
         top = self.X[np.argsort(self.cost, kind='stable')[:max(2, self.X.shape[0] // 2)]]
-        z = (top - self.lower) / span
-        spread, axes = np.linalg.eigh(np.cov(z, rowvar=False).reshape(span.size, span.size))
-        self._directions = np.vstack([np.eye(span.size), axes.T])
+        z = self._to_unit(top)
+        spread, axes = np.linalg.eigh(np.cov(z, rowvar=False).reshape(d, d))
+        self._directions = np.vstack([np.eye(d), axes.T])
         self._step = np.clip(np.concatenate([z.std(axis=0), np.sqrt(np.abs(spread))]),
                              1e-3, 0.1)
-        self._polish_cost = self.best_cost
+        self._step0 = self._step.copy()
+        self._polish_x, self._polish_cost = self.best_x.copy(), self.best_cost
         self.phase = 'probe' if self.config.bound_probe else 'polish'
 
+    def _direction_of(self, u: np.ndarray, U: np.ndarray) -> np.ndarray:
+        # The direction k of each compass point: the first whose +- step projects onto it.
+        labels = np.full(U.shape[0], -1)
+        for k, d in enumerate(self._directions):
+            for sign in (1.0, -1.0):
+                p = np.clip(u + sign * self._step[k] * d, 0.0, 1.0)
+                labels[(labels < 0) & np.all(U == p, axis=1)] = k
+        return labels
+
     def _polish_update(self, X: np.ndarray, cost: np.ndarray) -> None:
-        # best_x was already moved to the best candidate if it improved: the step along the
-        # direction of that move doubles, every step halves after a step without progress.
-        if X.shape[0] == 0 or np.min(cost) >= self._polish_cost:
-            self._step = self._step * 0.5
-        else:
-            move = (X[int(np.argmin(cost))] - self._polish_x) / (self.upper - self.lower)
-            k = int(np.argmax(np.abs(self._directions @ move)))
-            self._step[k] = min(2.0 * self._step[k], 0.5)
-        self._polish_cost = self.best_cost
+        # The step of a direction halves when neither of its points gains on the centre; the
+        # centre moves to the best point if it gains, and the step of its direction doubles.
+        labels = self._labels[:X.shape[0]]
+        gained = np.zeros(self._step.size, dtype=bool)
+        gained[labels[cost < self._polish_cost]] = True
+        self._step = np.where(gained, self._step, 0.5 * self._step)
+        if X.shape[0] and np.min(cost) < self._polish_cost:
+            i = int(np.argmin(cost))
+            self._step[labels[i]] = min(2.0 * self._step[labels[i]], 0.5)
+            self._polish_x, self._polish_cost = X[i].copy(), float(cost[i])
+
+    def _next_start(self) -> bool:
+        # A converged compass search starts again from the best probe point not yet used,
+        # with steps of at least 0.1: another basin beside a bound may be deeper.
+        if not self._starts:
+            return False
+        self._polish_x, self._polish_cost = self._starts.pop(0)
+        self._step = np.maximum(self._step0, 0.1)
+        return True
 
     # -- stopping ---------------------------------------------------------------------------
 
@@ -552,7 +611,7 @@ class GA:
             self.stop_reason = 'max_evaluations' if cfg.max_evaluations is not None and \
                 budget == cfg.max_evaluations else 'max_generations'
         elif self.phase in ('probe', 'polish'):
-            if np.all(self._step <= cfg.polish_xtol):
+            if np.all(self._step <= cfg.polish_xtol) and not self._next_start():
                 self.stop_reason = 'converged'
         elif cfg.profile == 'matlab':
             if self.generation >= cfg.max_generations:
@@ -581,7 +640,9 @@ class GA:
             'stop_reason': self.stop_reason, 'history': self.history,
             'best_x': self.best_x.tolist(), 'best_cost': self.best_cost,
             'step': self._step.tolist(), 'directions': self._directions.tolist(),
-            'polish_cost': self._polish_cost,
+            'polish_cost': self._polish_cost, 'polish_x': self._polish_x.tolist(),
+            'step0': self._step0.tolist(),
+            'starts': [[x.tolist(), c] for x, c in self._starts],
             'elapsed': self.elapsed,
         }
 
@@ -647,6 +708,9 @@ class GA:
             ga._step = np.asarray(s['step'], dtype=float)
             ga._directions = np.asarray(s['directions'], dtype=float).reshape(-1, ga.lower.size)
             ga._polish_cost = None if s['polish_cost'] is None else float(s['polish_cost'])
+            ga._polish_x = np.asarray(s['polish_x'], dtype=float)
+            ga._step0 = np.asarray(s['step0'], dtype=float)
+            ga._starts = [(np.asarray(x, dtype=float), float(c)) for x, c in s['starts']]
             ga._elapsed0 = float(s['elapsed'])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise CheckpointError(f'{path}: the checkpoint is incomplete or invalid ({exc})') \

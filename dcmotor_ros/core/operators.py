@@ -12,16 +12,19 @@ the bounds (the tests check every one); none touches a global random state.
 * crossover: :func:`scattered_crossover` (MATLAB), :func:`sbx` (simulated binary, Deb & Agrawal);
 * mutation: :func:`uniform_mutation` (MATLAB's "Uniform"), :func:`polynomial_mutation` (Deb);
 * differential variation: :func:`de_best1bin` (differential evolution's best/1/bin);
-* local points of the polish: :func:`compass_points`, :func:`face_points` (the bound probe).
+* local points of the polish: :func:`compass_points`, :func:`face_points` (the bound probe);
+* the geometric gene metric: :func:`to_unit`, :func:`from_unit`.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 __all__ = ['uniform_init', 'lhs_init', 'rank_scaling', 'stochastic_uniform', 'tournament',
            'scattered_crossover', 'uniform_mutation', 'sbx', 'polynomial_mutation',
-           'de_best1bin', 'compass_points', 'face_points']
+           'de_best1bin', 'compass_points', 'face_points', 'to_unit', 'from_unit']
 
 
 def uniform_init(n: int, lower: np.ndarray, upper: np.ndarray,
@@ -252,3 +255,50 @@ def face_points(x: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     pts = pts[np.any(pts != x, axis=1)]
     _, first = np.unique(pts, axis=0, return_index=True)
     return pts[np.sort(first)]
+
+
+def to_unit(X: np.ndarray, lower: np.ndarray, upper: np.ndarray, ratio: float) -> np.ndarray:
+    """
+    Return the unit coordinates ``u`` in [0, 1] of points of the box, under a geometric metric.
+
+    ``u = log(1 + (ratio - 1) f) / log(ratio)`` of the fraction ``f = (x - lower) / (upper -
+    lower)``: the inverse of :func:`from_unit`.  With ``ratio`` 1 the metric is linear (``u =
+    f``); with ``ratio`` 1e4 the top decade of each range takes a quarter of ``u``, and so
+    does each of the three below it.
+
+    Parameters
+    ----------
+    X : ndarray, shape (..., D)
+        Points in the box.
+    lower, upper : ndarray, shape (D,)
+        Bounds.
+    ratio : float
+        >= 1.
+
+    Returns
+    -------
+    ndarray, shape (..., D)
+
+    """
+    f = np.clip((np.asarray(X, dtype=float) - lower) / (upper - lower), 0.0, 1.0)
+    if ratio == 1.0:
+        return f
+    return np.clip(np.log1p((ratio - 1.0) * f) / math.log(ratio), 0.0, 1.0)
+
+
+def from_unit(U: np.ndarray, lower: np.ndarray, upper: np.ndarray, ratio: float) -> np.ndarray:
+    """
+    Return the points of the box at unit coordinates ``U`` (the inverse of :func:`to_unit`).
+
+    ``x = lower + (upper - lower) (ratio^u - 1) / (ratio - 1)``; ``u`` = 0 and 1 give the bounds
+    exactly, and no point is outside them.
+
+    Returns
+    -------
+    ndarray, shape (..., D)
+
+    """
+    U = np.asarray(U, dtype=float)
+    f = U if ratio == 1.0 else np.expm1(U * math.log(ratio)) / (ratio - 1.0)
+    X = np.clip(lower + (upper - lower) * f, lower, upper)
+    return np.where(U >= 1.0, upper, np.where(U <= 0.0, lower, X))
