@@ -30,11 +30,15 @@ def test_dcmotor_hil_gains_in_real_time_records_every_tick(tmp_path):
     # Real time: the simulator holds the latest command, so the loop has one tick of delay and
     # the machine's jitter; how close its ITAE comes to the model's is a figure of the machine
     # (bench/bench_hil.py --cli-tries N prints it), not asserted here.  What must hold: every
-    # tick of the horizon recorded, a command recorded for each, and the step followed.
+    # tick of the horizon recorded, a command recorded for each, and the step followed.  The
+    # abort limits are set out of reach: a loaded machine that stalls the controller for a few
+    # ticks lets the current run past the derived 1569 A, and the cut recording that the
+    # supervisor then makes is another test's subject (test_tuner_safety.py).
     model = simulate(PlantParams(), ControllerParams(), np.array([PAPER]), Scenario(horizon=0.5))
     r = model.reference[0, -1]
     live_json = tmp_path / 'live.json'
     res = dcmotor('hil', '--gains', *map(str, PAPER), '--realtime', '--horizon', '0.5',
+                  '--abort-current', '1e5', '--abort-velocity', '1e4',
                   '--json', str(live_json), '--out', str(tmp_path / 'rt'))
     assert res.returncode == 0, res.stdout + res.stderr
     assert 'live loop (/rig0, real time' in res.stdout

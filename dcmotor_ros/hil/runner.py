@@ -586,9 +586,11 @@ class RigRunner:
         A limit of the rig's own envelope that is tighter stays (0 there means off).
         """
         own = self.rig_envelope or {}
+        specs = cfg.field_specs(cfg.ControllerParams)
         out = {}
         for name, limit in zip(ENVELOPE, self._limits):
             mine = own.get(name, 0.0)
+            limit = min(limit, specs[name]['le'])  # beyond the parameter's bound: as good as off
             out[name] = float(min(mine, limit) if mine > 0 else limit)
         return out
 
