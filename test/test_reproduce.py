@@ -81,9 +81,6 @@ def test_subset_of_models(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason='known, open: under the current-limit law the default '
-                   "profile's ITAE run of dcmotor reproduce ends at 0.2473, not at the paper "
-                   "box's optimum 0.2032 that dcmotor tune reaches")
 def test_full_reproduction(tmp_path):
     assert reproduce('--out', str(tmp_path), '--quiet', '--json',
                      str(tmp_path / 'd.json')) == 0
