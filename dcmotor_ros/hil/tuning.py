@@ -165,13 +165,16 @@ class TuningJob:
         self.problem = TuningProblem(self.objective, self.plant, self.scenario, self.controller,
                                      settings.bounds_dict, settings.min_phase_margin)
         # The budget follows the cost of an evaluation: a live run in mode hil, a batch
-        # simulation of the model in the other modes.
-        live = settings.mode == 'hil'
+        # simulation of the model in the other modes.  A live GA's few dozen runs sample the
+        # box linearly; the geometric gene metric, which spreads the samples over four decades
+        # of each gene, is for a model GA's thousands.
+        live_ga = settings.mode == 'hil'
         self.config = ga.make_config(
             settings.profile,
-            population=settings.population_size if live else settings.model_population_size,
-            max_generations=settings.max_generations if live else settings.model_generations,
-            stall_generations=settings.stall_generations)
+            population=settings.population_size if live_ga else settings.model_population_size,
+            max_generations=settings.max_generations if live_ga else settings.model_generations,
+            stall_generations=settings.stall_generations,
+            **({'scale_ratio': 1.0} if live_ga else {}))
         self.counts = {s: 0 for s in (*STATUSES, 'retries', 'model', 'outside_trips')}
         self.counts.update(self.meta.get('counts', {}))
         #: Rig -> its trips outside any run's step (between runs, before a step, after one).
