@@ -161,7 +161,8 @@ class GaTuner(ScreenedParameters, Node):
                                     'output_dir': s.output_dir})
             # Let the subscribers (``dcmotor hil``'s progress bar) have it before we exit.
             self.progress_pub.wait_for_all_acked(Duration(seconds=2))
-            code, level = 0, diagnostics.OK
+            # A run cancelled after its first generation ended early all the same: WARN.
+            code, level = 0, diagnostics.WARN if stage == 'cancelled' else diagnostics.OK
             message = f'{stage}; results in {s.output_dir}'
         except Cancelled as exc:
             self.get_logger().warning(str(exc))

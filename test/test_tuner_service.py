@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from dcmotor_ros.hil import bag
+from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.ros.client import NodeClient
 from dcmotor_ros.ros.qos import recorder_qos
@@ -62,7 +63,7 @@ class Tuner:
         if not found:
             return {}
         s = found[-1]
-        return {'_message': s.message, '_hardware_id': s.hardware_id,
+        return {'_message': s.message, '_hardware_id': s.hardware_id, '_level': s.level,
                 **{kv.key: kv.value for kv in s.values}}
 
     def wait_idle_after(self, run):
@@ -104,7 +105,7 @@ def test_two_tunings_through_the_services(tuner, tmp_path):
     answer = tuner.call('start')
     assert answer.success, answer.message
     end = tuner.wait_idle_after(1)
-    assert end['exit_code'] == '0', end
+    assert end['exit_code'] == '0' and end['_level'] == diagnostics.OK, end
     first = json.loads((tmp_path / 'first' / 'results.json').read_text())
     assert first['evaluations'] == 8 and first['stop_reason'] != 'cancelled'
 
@@ -129,6 +130,7 @@ def test_two_tunings_through_the_services(tuner, tmp_path):
     assert answer.success, answer.message
     end = tuner.wait_idle_after(2)
     assert end['exit_code'] == '0', end
+    assert end['_level'] == diagnostics.WARN and 'cancelled' in end['_message'], end
 
     # The cancelled run's outputs: what was done, its checkpoint, its bag closed and readable.
     doc = json.loads((second / 'results.json').read_text())
