@@ -96,11 +96,11 @@ def live():
         lv.close()
 
 
-def evaluate(runner, gains, generation=0, individual=0):
+def evaluate(runner, gains, generation=0, individual=0, scenario=None):
     """One evaluation, retried like the pool does (a loaded machine may lose a sample)."""
     for attempt in range(1, 4):
         try:
-            return runner.evaluate(gains, generation, individual, attempt)
+            return runner.evaluate(gains, generation, individual, attempt, scenario=scenario)
         except RigFault:
             if attempt == 3:
                 raise

@@ -195,7 +195,7 @@ def test_rest_by_control_on_a_rig_whose_reset_is_not_used(rig, live):
     # Within the tolerance, not exactly at rest: the simulator's reset was not used.
     assert ev.initial_velocity != 0.0
     # A step of another size and direction (an identification experiment), same runner.
-    ev, rec = r.evaluate(PAPER, 0, 0, scenario=Scenario(setpoint=-10.0, horizon=0.2))
+    ev, rec = evaluate(r, PAPER, scenario=Scenario(setpoint=-10.0, horizon=0.2))
     assert ev.valid and len(rec) == 201 and rec.velocity[-1] < -9.0, ev.reason
     assert np.all(rec.setpoint == -10.0)
 
