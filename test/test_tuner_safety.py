@@ -273,9 +273,11 @@ def test_a_trip_is_cleared_and_counted(ros_env, tmp_path):
 
 
 def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
-    _, doc = run_tuner(tmp_path, ros_env, ['/s0'], 0, population_size=6, max_generations=1,
+    # Bounds in which about half of the steps pass 45 rad/s (42 % of 400 random sets on the
+    # model), and 8 individuals: both outcomes in one generation.
+    _, doc = run_tuner(tmp_path, ros_env, ['/s0'], 0, population_size=8, max_generations=1,
                        seed=1, abort_velocity=ABORT_VELOCITY,
-                       bounds={'kp': [1.0, 3.0], 'ki': [0.0, 60.0], 'kd': [0.0, 0.1],
+                       bounds={'kp': [1.0, 3.0], 'ki': [0.0, 30.0], 'kd': [0.0, 0.1],
                                'wd': [1.0, 2.0]})
     evs = bag.read_evaluations(doc['bags'][0])
     # Lockstep: an evaluation is aborted exactly when the model's step crosses the limit.
