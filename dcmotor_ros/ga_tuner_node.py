@@ -35,7 +35,7 @@ from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
-from dcmotor_ros.ros.runtime import configure_middleware
+from dcmotor_ros.ros.runtime import configure_middleware, spin_once
 
 __all__ = ['GaTuner', 'main', 'TASK']
 
@@ -355,7 +355,7 @@ def main(args=None):
             node.get_logger().info('idle: call ~/start to run a tuning, ~/cancel to end it')
             finished = stop
         while not finished.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            spin_once(executor, 0.1)
         # Idle, a signal ends the node cleanly (0); a run it interrupts says so (130).
         autostart = autostart or node.running
         code = node.exit_code if autostart else 0

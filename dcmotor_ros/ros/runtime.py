@@ -22,6 +22,7 @@ from typing import Callable
 
 import rclpy
 from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -30,8 +31,8 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.qos import PROFILES_FILE
 
-__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin', 'configure_middleware',
-           'init', 'run']
+__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin_once', 'spin',
+           'configure_middleware', 'init', 'run']
 
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'
@@ -89,6 +90,23 @@ def make_executor(kind: str | None = None, context: Context | None = None) -> Ex
     raise ValueError(f'DCMOTOR_EXECUTOR: must be one of {", ".join(EXECUTORS)}, got {kind!r}')
 
 
+def spin_once(executor: Executor, timeout: float) -> None:
+    """
+    One turn of ``executor`` that survives an entity destroyed by another thread meanwhile.
+
+    rclpy's executor lists a node's waitables (a subscription's QoS event handlers) before it
+    marks them in use, and raises ``InvalidHandle`` when one was destroyed in between (rclpy
+    issues 1142, 1206, 1355): a client thread that drops a subscription while this one spins
+    would otherwise end the spin loop, and every later service call of the process would go
+    unanswered.  The destroyed entity has left its node's lists before it is destroyed, so the
+    next turn waits without it; nothing ready is lost (the turn took nothing).
+    """
+    try:
+        executor.spin_once(timeout_sec=timeout)
+    except InvalidHandle:
+        pass
+
+
 def spin(node: Node, executor: Executor | None = None) -> None:
     """
     Spin ``node`` until a stop signal (after :func:`init`) or ``rclpy.shutdown``.
@@ -101,7 +119,7 @@ def spin(node: Node, executor: Executor | None = None) -> None:
     executor = executor or make_executor()
     executor.add_node(node)
     while rclpy.ok(context=node.context) and not _STOP.is_set():
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(executor, 0.1)
 
 
 def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:

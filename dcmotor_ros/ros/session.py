@@ -28,7 +28,7 @@ from rclpy.executors import ExternalShutdownException, ShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .runtime import make_executor
+from .runtime import make_executor, spin_once
 
 __all__ = ['Session']
 
@@ -86,7 +86,7 @@ class Session:
 
     def spin_once(self, timeout: float | None = None) -> None:
         """Process the callbacks ready within ``timeout`` s (default: :attr:`period`)."""
-        self.executor.spin_once(timeout_sec=self.period if timeout is None else timeout)
+        spin_once(self.executor, self.period if timeout is None else timeout)
 
     def start(self) -> None:
         """Spin the executor in a thread of its own until :meth:`close`."""
