@@ -12,6 +12,12 @@ sample of one answers the same tick as the n-th of the other.
 Until the first setpoint arrives a complete tick is held unanswered, so a lockstep run equals
 :func:`~dcmotor_ros.core.simulate.simulate` from t = 0.
 
+``~/hold_for_step`` holds the loop at rest for a step: every tick is answered with 0 V and the
+state kept at zero until the first tick whose setpoint is not 0, which the law answers from the
+zero state, as the batch model starts a step (the gains under test never see the rest); a
+``~/reset`` ends the hold too.  Like ``~/reset`` it re-arms a latched envelope: the caller
+brings the motor to rest first (0 V on a turning motor shorts its back-EMF).
+
 Parameter sets are checked with the core's rules and applied between two ticks, the controller
 state kept.  The watchdog, the numeric-health fault and the protection envelope
 (``trip_current``, ``trip_velocity``): docs/nodes.md (pid_controller) and docs/controller.md.
@@ -67,6 +73,7 @@ class PidController(ScreenedParameters, Node):
         self._gains = self._params[ControllerParams].gains
         self._trips = 0
         self._trip = {'signal': '', 'value': float('nan'), 'limit': float('nan'), 'tick': -1}
+        self._held = False  # ~/hold_for_step: 0 V and the zero state until a setpoint not 0
 
         self._pub_command = self.create_publisher(Float64, 'motor/voltage_command',
                                                   own(COMMAND_QOS), **OVERRIDABLE)
@@ -82,6 +89,7 @@ class PidController(ScreenedParameters, Node):
                                  **OVERRIDABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
+        self.create_service(Trigger, '~/hold_for_step', self._on_hold_for_step)
         self._msg_command = Float64()
         self._msg_setpoint = Float64()
         self._watchdog_timer = None
@@ -112,11 +120,12 @@ class PidController(ScreenedParameters, Node):
             self._tick()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        latched = self._latched()
+        latched, held = self._latched(), self._held
         self._state[:] = 0.0
+        self._held = False
         response.success = True
         response.message = 'integrators and derivative filter zeroed' + (
-            ', envelope re-armed' if latched else '')
+            ', envelope re-armed' if latched else '') + (', hold ended' if held else '')
         if latched:
             self._rearmed('~/reset')
         return response
@@ -129,6 +138,17 @@ class PidController(ScreenedParameters, Node):
         self._state[:] = 0.0
         response.message = 'envelope re-armed: state reset'
         self._rearmed('~/clear_fault')
+        return response
+
+    def _on_hold_for_step(self, request: Trigger.Request, response: Trigger.Response):
+        latched = self._latched()
+        self._state[:] = 0.0
+        self._held = True
+        response.success = True
+        response.message = ('held at rest: 0 V and the state at zero until a setpoint other '
+                            'than 0' + (', envelope re-armed' if latched else ''))
+        if latched:
+            self._rearmed('~/hold_for_step')
         return response
 
     def _on_params(self, changed: dict) -> None:
@@ -148,6 +168,30 @@ class PidController(ScreenedParameters, Node):
         """Answer a complete measurement tick once a setpoint is known."""
         if self._velocity is None or self._current is None or self._setpoint is None:
             return
+        tripped = False
+        if self._held and self._setpoint == 0.0:
+            self._command = 0.0  # the state stays zero: the law has not run
+        else:
+            self._held = False
+            tripped = self._run_law()
+        latched = self._latched()
+        self._msg_command.data = self._command
+        self._pub_command.publish(self._msg_command)
+        # The safe state's commands are computed with the setpoint 0: that is what is said.
+        self._msg_setpoint.data = 0.0 if latched else self._setpoint
+        self._pub_setpoint.publish(self._msg_setpoint)
+        if tripped:
+            self._on_trip()
+        self._velocity = self._current = None
+        self._ticks += 1
+        self._last_tick = self.get_clock().now()
+        if self._starved:
+            self._starved = False
+            self.get_logger().info('measurements resumed: control running')
+            self._publish_diagnostics()
+
+    def _run_law(self) -> bool:
+        """One step of the cascade law (the command, the fault); True if it latched a trip."""
         armed = not self._latched()
         u = controller_step(self._state, self._packed, self._setpoint, self._velocity,
                             self._current)
@@ -158,21 +202,7 @@ class PidController(ScreenedParameters, Node):
             self._fault = ''
             self.get_logger().info('state finite again: control resumed')
             self._publish_diagnostics()
-        latched = self._latched()
-        self._msg_command.data = self._command
-        self._pub_command.publish(self._msg_command)
-        # The safe state's commands are computed with the setpoint 0: that is what is said.
-        self._msg_setpoint.data = 0.0 if latched else self._setpoint
-        self._pub_setpoint.publish(self._msg_setpoint)
-        if armed and latched:
-            self._on_trip()
-        self._velocity = self._current = None
-        self._ticks += 1
-        self._last_tick = self.get_clock().now()
-        if self._starved:
-            self._starved = False
-            self.get_logger().info('measurements resumed: control running')
-            self._publish_diagnostics()
+        return armed and self._latched()
 
     def _latched(self) -> bool:
         return bool(trip_signal(self._state)[0])
@@ -260,13 +290,16 @@ class PidController(ScreenedParameters, Node):
             level, message = diagnostics.WARN, 'no measurements: 0 V commanded'
         elif self._setpoint is None:
             level, message = diagnostics.WARN, 'waiting for a setpoint'
+        elif self._held:
+            level, message = diagnostics.OK, 'held at rest for a step: 0 V'
         else:
             level, message = diagnostics.OK, 'running'
         values = {name: getattr(params, name) for name in ('kp', 'ki', 'kd', 'wd')}
         values.update({'setpoint': float('nan') if self._setpoint is None else self._setpoint,
                        'voltage_command': self._command, 'ticks': self._ticks,
                        'starved': self._starved, 'faults': self._faults,
-                       'fault': self._fault, 'envelope_latched': self._latched(),
+                       'fault': self._fault, 'held_for_step': self._held,
+                       'envelope_latched': self._latched(),
                        'envelope_trips': self._trips})
         values.update({f'envelope_{k}': v for k, v in self._trip.items()})
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))

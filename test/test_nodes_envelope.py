@@ -81,7 +81,7 @@ def test_breach_latched_in_the_models_tick_and_cleared(rig):
     rig.wait(lambda: commands.get_publisher_count() > 0, 'the controller publishing commands',
              START_TIMEOUT, alive=rig.ctrl)
     client = NodeClient(rig.node, f'{NS}/pid_controller', rig.executor, timeout=30.0,
-                        services=('clear_fault',))
+                        services=('clear_fault', 'hold_for_step'))
     client.wait_ready()
     setpoint = rig.node.create_publisher(Float64, 'setpoint', COMMAND_QOS)
     rig.wait(lambda: setpoint.get_subscription_count() > 0, 'the controller subscribing')
@@ -132,3 +132,27 @@ def test_breach_latched_in_the_models_tick_and_cleared(rig):
                           'the latch cleared by the new gains', n)
     _, _, third = wait_status(rig, lambda v: v['envelope_trips'] == '3', 'the third trip', n)
     assert float(third['kp']) == 5.0
+
+    # Held for a step: 0 V and the zero state on every tick at setpoint 0 (the law's answer
+    # to the brake's motion would not be 0), until a setpoint other than 0.
+    # Like ~/reset it re-arms the latched envelope (the third trip's).
+    setpoint.publish(Float64(data=0.0))
+    answer = client.trigger('hold_for_step')
+    assert answer.success and answer.message.endswith(', envelope re-armed'), answer.message
+    n = len(statuses(rig))
+    n, _, held = wait_status(rig, lambda v: v['held_for_step'] == 'True', 'the hold', n)
+    assert held['_level'] == diagnostics.OK and held['_message'] == 'held at rest for a step: 0 V'
+    assert held['envelope_latched'] == 'False' and held['envelope_trips'] == '3'
+    assert [float(held[name]) for name in ('velocity_integral', 'derivative_filter',
+                                           'current_integral', 'current_reference')] == [0.0] * 4
+    # Every command published after that status is held: a reader matched from now on gets
+    # only those (the probe's own reader lags the 1 kHz stream).
+    fresh = []
+    sub = rig.node.create_subscription(Float64, 'motor/voltage_command',
+                                       lambda m: fresh.append(m.data), recorder_qos(latched=False))
+    rig.wait(lambda: len(fresh) >= 200, '200 held ticks', alive=rig.sim)
+    rig.node.destroy_subscription(sub)
+    assert fresh == [0.0] * len(fresh), fresh
+    setpoint.publish(Float64(data=DEFAULT_SETPOINT))
+    _, _, released = wait_status(rig, lambda v: v['held_for_step'] == 'False', 'the release', n)
+    assert float(released['setpoint']) == DEFAULT_SETPOINT

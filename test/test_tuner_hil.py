@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from pngs import assert_png, RESPONSE, WIDE
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
+from dcmotor_ros.core.controller import controller_step, N_CTRL_STATES, pack
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
@@ -132,6 +133,37 @@ def test_live_step_equals_the_batch_model(rig0, live):
     # The hold of the current loop is released after every evaluation.
     held = ('current_kp', 'current_ki', 'back_emf_gain')
     assert runner._get(runner.params, held) == {n: getattr(ControllerParams(), n) for n in held}
+
+
+#: A noisy rig with two ticks of command delay, and a stiff gain set of an opened box: at
+#: setpoint 0 it turns the 0.05 rad/s of tacho noise into tens to hundreds of amperes.
+NOISY = {'velocity_noise_std': 0.05, 'command_delay': 2, 'noise_seed': 7}
+STIFF = (80.0, 2000.0, 0.5, 10.0)
+
+
+def test_stiff_gains_on_a_noisy_rig_step_from_an_exact_rest(live, ros_env):
+    (_, sim), (_, ctrl) = rig_commands('/t2', lockstep=True)
+    sim += [a for k, v in NOISY.items() for a in ('-p', f'{k}:={v}')]
+    procs = [NodeProcess(sim, ros_env), NodeProcess(ctrl, ros_env)]
+    try:
+        runner = live.runner('/t2')
+        runner.wait_ready()
+        for individual in range(3):
+            # Not retried: a rest that the gains under test disturb would raise RigFault here.
+            ev, rec = runner.evaluate(STIFF, 0, individual)
+            assert ev.valid, (ev.status, ev.reason)
+            # The step starts from the held rest: the plant at rest, 0 V in the delay line...
+            assert rec.velocity_true[0] == 0.0 and rec.position[0] == 0.0
+            # ... and the controller's state zero: its first command is the law's answer from
+            # the zero state (with the parameters the step ran with) to that tick's measurement.
+            used = ControllerParams(**runner.read_config()[1])
+            assert used.gains == STIFF
+            u0 = controller_step(np.zeros((1, N_CTRL_STATES)), pack(used), [rec.setpoint[0]],
+                                 [rec.velocity[0]], [rec.current[0]])
+            assert rec.voltage[0] == float(u0[0])
+            assert rec.velocity[0] != 0.0  # the noise is on: a check the old rest would fail
+    finally:
+        stop_all(procs)
 
 
 def test_the_bag_records_what_the_graph_says(rig0, live, tmp_path):

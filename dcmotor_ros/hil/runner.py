@@ -60,7 +60,6 @@ time (the recording then takes the horizon in wall time).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import threading
 import time
@@ -109,8 +108,8 @@ DIAGNOSTICS_READ_DEPTH = 5000
 NOTICE = 5.0
 #: Bound of each parameter or Trigger call to a rig's node, s.
 CALL_TIMEOUT = 5.0
-#: The controller's parameters that the rest holds at 0 (then it commands exactly 0 V).
-HOLD = ('current_kp', 'current_ki', 'back_emf_gain')
+#: The controller's Trigger services the runner calls.
+CONTROLLER_SERVICES = ('reset', 'hold_for_step')
 #: The controller's protection envelope, armed with each step's abort limits.
 ENVELOPE = ('trip_current', 'trip_velocity')
 #: Seconds a failed call or wait waits for the notice of a death of the rig's process (sent by
@@ -180,7 +179,7 @@ class RigRunner:
         # time out: the death is the cause given.
         self._fault_event = threading.Event()
         self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=self.stop,
-                                 abort=self._fault_event)
+                                 abort=self._fault_event, services=CONTROLLER_SERVICES)
         # The simulator's ~/reset and ~/clear_fault; its parameter services only with
         # read_plant (a lazy client creates none until a parameter call, which never comes).
         self.sim = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=self.stop,
@@ -222,7 +221,6 @@ class RigRunner:
         self.lockstep = True
         self.plant = cfg.PlantParams()
         self.controller_params = cfg.ControllerParams()
-        self._current_gains = tuple(getattr(self.controller_params, n) for n in HOLD)
         self.healthy = False
         self.last_stamp = 0
         self._offset = 0
@@ -301,9 +299,10 @@ class RigRunner:
         """
         Wait until the rig's nodes, services and topics are there and the loop ticks.
 
-        Also checks that the controller is a pid_controller, reads its parameters (the period,
-        the hold of the current loop, the derived abort current, the safe gains on first sight)
-        and, with ``read_plant`` only, the simulator's.
+        Also checks that the controller is a pid_controller (with ``~/hold_for_step`` on a rig
+        with a simulator ``~/reset``), reads its parameters (the period, its own current limit
+        and envelope, the safe gains on first sight) and, with ``read_plant`` only, the
+        simulator's.
 
         Raises
         ------
@@ -375,9 +374,12 @@ class RigRunner:
             self._rest_said = has_reset
             self.log(f'rig {self.rig}: ' + ('rest by the simulator\'s ~/reset' if has_reset else
                                             f'no {self.simulator}/reset: rest by control'))
+        # Seen with its ~/reset, a pid_controller's ~/hold_for_step is seen within SIM_GRACE.
+        if has_reset and not self.params.service_ready('hold_for_step', wait=SIM_GRACE):
+            raise NotAController(f'{self.controller} offers no ~/hold_for_step: not a '
+                                 'pid_controller that can be held at rest for a step')
         self.has_reset = has_reset
-        self._current_gains = tuple(getattr(self.controller_params, n) for n in HOLD)
-        if self._current_gains[:2] == (0.0, 0.0):
+        if (self.controller_params.current_kp, self.controller_params.current_ki) == (0.0, 0.0):
             raise RigFault(f'{self.controller} with its current loop off (current_kp = '
                            'current_ki = 0; restart it or set them)')
 
@@ -621,11 +623,15 @@ class RigRunner:
         if not step:
             values.update(self.rig_envelope or {})
         res = self._call(self.params.set_parameters_atomically, values)
+        if res.successful and not step:
+            self._trigger(self.params, 'reset')  # a hold for a step ends: the gains regulate
         return bool(res.successful), res.reason
 
     def restore(self, timeout: float = 2.0) -> str:
         """
         Give the controller back the safe gains, its own current limit and envelope (at the end).
+
+        Then ``~/reset``: a controller held for a step regulates its setpoint again.
 
         Best effort, not interruptible, bounded by ``timeout`` s: returns '' or the problem.
         """
@@ -641,7 +647,13 @@ class RigRunner:
                                                         interruptible=False)
         except (NoAnswer, CallFailed) as exc:
             return f'{self.controller}: the safe gains not restored ({exc})'
-        return '' if res.successful else f'{self.controller}: {res.reason}'
+        if not res.successful:
+            return f'{self.controller}: {res.reason}'
+        try:  # a hold for a step ends: the safe gains regulate the setpoint from rest
+            self.params.trigger('reset', timeout=timeout, interruptible=False)
+        except (NoAnswer, CallFailed) as exc:
+            return f'{self.controller}: still held for a step ({exc})'
+        return ''
 
     def _trigger(self, client: NodeClient, name: str) -> None:
         """Call ``client``'s Trigger service ``~/name``; RigFault when it answers failure."""
@@ -765,7 +777,7 @@ class RigRunner:
         rec.arm()
         try:
             if self.has_reset:
-                self._rest()  # the setpoint 0 inside the current loop's hold: no braking
+                self._rest()  # braked, then held for the step at 0 V, the simulator reset
             else:
                 self._publish_setpoint(0.0)
             mark = rec.count('motor/voltage_command')
@@ -986,31 +998,21 @@ class RigRunner:
 
     def _rest(self) -> None:
         """
-        Put plant and controller exactly at rest, with the setpoint 0.
+        Put plant and controller exactly at rest, with the setpoint 0, held for the step.
 
         The motor is first braked with the current loop on and the setpoint 0 (:meth:`_brake`:
         the gains under test, already set, brake within the controller's current limit).  The
-        current loop is then held (its PI gains and its back-emf compensation at 0,
-        :data:`HOLD`): after a controller reset its command is then exactly 0 V whatever it
-        measures, so the simulator's reset is not undone by a command computed from the motion
-        before it.  The hold is released before returning (or raising).
+        controller is then held for the step (``~/hold_for_step``): 0 V on every tick and its
+        state at zero, so the simulator's reset is not undone by a command computed from the
+        motion before it, and the gains under test do not answer the rest's sensor noise.  The
+        step's setpoint releases the hold on the tick that receives it, from the zero state.
         """
         rec = self.recorder
         self._brake()
-        try:
-            self._hold(True)
-            self._publish_setpoint(0.0)
-            self._trigger(self.params, 'reset')
-            self._wait_zero_commands()
-            self._trigger(self.sim, 'reset')
-            self._wait_commands(rec.count('motor/voltage_command') + 2)
-            self._trigger(self.params, 'reset')
-        except BaseException:
-            # Released all the same; the first failure is the cause, not the release's.
-            with contextlib.suppress(RigFault):
-                self._hold(False)
-            raise
-        self._hold(False)
+        self._trigger(self.params, 'hold_for_step')
+        self._wait_zero_commands()
+        self._trigger(self.sim, 'reset')
+        self._wait_commands(rec.count('motor/voltage_command') + 2)
 
     def _brake(self) -> None:
         """
@@ -1038,16 +1040,6 @@ class RigRunner:
             return run[0] >= 2 or cursor[0] - start > limit
 
         self._until(slow, f'{self.rig} braking to rest', timeout=self._bound() + sf.rest_timeout)
-
-    def _hold(self, on: bool) -> None:
-        values = (0.0,) * len(HOLD) if on else self._current_gains
-        # Releasing the hold is not interruptible: a stopped tuner must not leave it on.
-        res = self._call(self.params.set_parameters_atomically,
-                         {n: float(v) for n, v in zip(HOLD, values)},
-                         what='set_parameters_atomically (current loop hold)',
-                         interruptible=on)
-        if not res.successful:
-            raise RigFault(f'{self.controller}: current loop hold refused: {res.reason}')
 
     def _wait_zero_commands(self, n: int = 2) -> None:
         """Wait for ``n`` consecutive commands of exactly 0 V, all received after now."""

@@ -216,10 +216,11 @@ class NodeClient:
         params = [Parameter(k, value=v) for k, v in values.items()]
         return self._params.set_parameters_atomically(params)
 
-    def trigger(self, name: str, timeout: float | None = None) -> Trigger.Response:
+    def trigger(self, name: str, timeout: float | None = None,
+                interruptible: bool = True) -> Trigger.Response:
         """Call the remote Trigger service ``~/name`` (one of ``services``)."""
         return self.result(self._triggers[name].call_async(Trigger.Request()),
-                           f'{self.target}/{name}', timeout)
+                           f'{self.target}/{name}', timeout, interruptible)
 
     def reset(self, timeout: float | None = None) -> Trigger.Response:
         """Call the remote ``~/reset`` (std_srvs/Trigger)."""
