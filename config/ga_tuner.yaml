@@ -46,7 +46,7 @@
     # Calibrated mode: when the best gains of the GA on the identified model sit on an upper bound of kp, ki or kd or on the lower bound of wd, widen that bound 4 x (within the controller's own limits) and tune the model again, up to 6 times (a model run costs seconds, not live runs); false: the bounds as given
     widen_bounds: true
     # Calibrated mode: the identification experiments, setpoint steps as fractions of setpoint (one recording each, with the safe gains, over horizon)
-    calibration_steps: [1.0, -1.0, 0.25, -0.25, 0.05]
+    calibration_steps: [1.0, -1.0, 0.25, -0.25, 0.02, -0.01]
     # Controller node, inside each rig namespace
     controller: '/pid_controller'
     # Simulator node, inside each rig namespace

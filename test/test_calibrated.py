@@ -58,7 +58,7 @@ def test_bad_calibration_settings_name_the_parameter(values, match):
 def test_experiments_step_both_ways_and_small():
     s = st.TunerSettings(mode='calibrated')
     scenarios = experiments(s.calibration_steps, s.setpoint, s.horizon)
-    assert [sc.setpoint / s.setpoint for sc in scenarios] == [1.0, -1.0, 0.25, -0.25, 0.05]
+    assert [sc.setpoint / s.setpoint for sc in scenarios] == [1.0, -1.0, 0.25, -0.25, 0.02, -0.01]
     assert {sc.horizon for sc in scenarios} == {s.horizon}
 
 
@@ -165,7 +165,7 @@ def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_ri
     assert all(f['velocity'] > 90.0 for f in doc['fit_percent'])
     # Within the live budget, every live run accounted for (experiments first, in the bag).
     live = doc['live_evaluations']
-    assert live['total'] <= 40 and live['experiments'] == 5 and live['retries'] == 0
+    assert live['total'] <= 40 and live['experiments'] == 6 and live['retries'] == 0
     assert live['verifications'] == sum(len(r['candidates']) for r in doc['calibration_rounds'])
     counts = doc['evaluation_counts']
     assert counts['valid'] == live['evaluations'] and counts['failed'] == 0
@@ -174,8 +174,9 @@ def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_ri
         {s: sum(r['status'] == s for r in live['runs']) for s in STATUSES}
     assert counts['retries'] == live['retries']
     evs = bag.read_evaluations(doc['bags'][0])
-    assert [e.generation for e in evs[:5]] == [EXPERIMENT_GENERATION] * 5
-    assert {e.generation for e in evs[5:]} == {VERIFY_GENERATION}
+    n = live['experiments']
+    assert [e.generation for e in evs[:n]] == [EXPERIMENT_GENERATION] * n
+    assert {e.generation for e in evs[n:]} == {VERIFY_GENERATION}
     assert len(evs) == live['evaluations']
     # The picked gains' true cost (the rig's own noiseless model) is within 2 % of the rig's
     # optimum (a long GA on the rig's own model).

@@ -23,6 +23,7 @@ from dcmotor_ros.core.errors import FitError, IdentificationError
 from dcmotor_ros.core.identify import StepTest, identify
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT, simulate
 from dcmotor_ros.hil.calibration import experiments
+from dcmotor_ros.hil.settings import TunerSettings
 
 #: Slow (identifications of three rigs: about 90 s of CPU): make test, not make check.
 pytestmark = pytest.mark.slow
@@ -36,8 +37,8 @@ RIGS = {
                          breakaway_friction=10.0, command_delay=2, velocity_noise_std=0.05,
                          noise_seed=3),
 }
-#: The mode's default experiments (hil/settings.py calibration_steps), 1 s each.
-STEPS = (1.0, -1.0, 0.25, -0.25, 0.05)
+#: The mode's default experiments (calibration_steps), 1 s each.
+STEPS = TunerSettings().calibration_steps
 
 
 def _recordings(rig, horizon=1.0):

@@ -115,7 +115,7 @@ PARAMETERS: dict[str, Param] = {
                           'own limits) and tune the model again, up to 6 times (a model run '
                           'costs seconds, not live runs); false: the bounds as given',
                           'true or false'),
-    'calibration_steps': Param([1.0, -1.0, 0.25, -0.25, 0.05], '', 'Calibrated mode: the '
+    'calibration_steps': Param([1.0, -1.0, 0.25, -0.25, 0.02, -0.01], '', 'Calibrated mode: the '
                                'identification experiments, setpoint steps as fractions of '
                                'setpoint (one recording each, with the safe gains, over horizon)',
                                'non-empty list of finite non-zero numbers, |x| <= 1'),
