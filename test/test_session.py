@@ -12,7 +12,6 @@ gives now and then happen within a few cycles (unfixed, the thread died after ab
 """
 
 import sys
-import time
 
 import pytest
 from rosutil import TIMEOUT, wait_until
@@ -54,8 +53,5 @@ def test_spin_thread_survives_subscriptions_destroyed_by_another_thread(executor
         # What a dead spin thread would lose: the answer to a service call of this process.
         wait_until(client.service_is_ready, TIMEOUT, 'the talker\'s list_parameters service')
         future = client.call_async(ListParameters.Request())
-        t0 = time.monotonic()
-        while not future.done() and time.monotonic() - t0 < TIMEOUT:
-            time.sleep(0.01)
-        assert future.done(), f'list_parameters: no answer within {TIMEOUT} s'
+        wait_until(future.done, TIMEOUT, 'the answer to list_parameters')
         assert 'use_sim_time' in future.result().result.names
