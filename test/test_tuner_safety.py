@@ -13,6 +13,7 @@ the reason, on a motor_sim that lacks them.
 import json
 import pathlib
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -117,6 +118,49 @@ def test_the_supervisor_aborts_a_diverging_step_within_5_ticks(rig, live):
     ev2, rec2 = evaluate(r, PAPER)
     assert ev2.valid and ev2.initial_velocity == 0.0, ev2.reason
     np.testing.assert_allclose(rec2.velocity, model(PAPER, 0.3).velocity[0], rtol=0, atol=1e-9)
+
+
+#: Within 45 rad/s over the 0.3 s horizon (39 rad/s at most), beyond it from tick 376 (the model).
+LATE = (2.5, 10.0, 0.05, 1.5)
+
+
+def batched(recorder, order, pause=0.5):
+    """Make ``recorder``'s thread take every ``pause`` s, the topics ``order`` first."""
+    take = recorder._take_all
+    with recorder._lock:
+        recorder._subs = {**{name: recorder._subs[name] for name in order}, **recorder._subs}
+
+    def late():
+        time.sleep(pause)
+        return take()
+
+    recorder._take_all = late
+
+
+@pytest.mark.parametrize('gains, order', [
+    (DIVERGING, ('motor/voltage_command',)),
+    (LATE, ('motor/velocity', 'motor/current'))], ids=['commands-first', 'measurements-first'])
+def test_the_verdict_does_not_depend_on_the_order_the_samples_are_taken(rig, live, gains, order):
+    # The recorder takes one topic after another.  Taken in batches of hundreds of ticks, the
+    # commands that end the horizon may be counted before the measurements they answer are
+    # checked (a breach missed), or the measurements after the horizon checked before the
+    # commands that end it are counted (a breach after the step).  The verdict is the model's.
+    r = runner(live, '/s0', safety=Safety(abort_velocity=ABORT_VELOCITY))
+    r.wait_ready()
+    batched(r.recorder, order)
+    ev, rec = evaluate(r, gains)
+    ref = model(gains, 0.3)
+    over = np.abs(ref.velocity[0]) > ABORT_VELOCITY
+    if over.any():
+        breach = int(np.argmax(over))
+        assert ev.status == 'aborted' and 'motor/velocity' in ev.reason, ev.reason
+        assert ev.breach_tick == breach and ev.safe_tick == breach + 1, ev
+        np.testing.assert_allclose(rec.velocity, ref.velocity[0, :breach + 1], rtol=0,
+                                   atol=1e-9)
+    else:
+        assert np.abs(model(gains, 0.6).velocity[0]).max() > ABORT_VELOCITY  # it can fail
+        assert ev.valid, ev.reason
+        np.testing.assert_allclose(rec.velocity, ref.velocity[0], rtol=0, atol=1e-9)
 
 
 def test_the_gains_call_arms_the_envelope_and_the_end_gives_the_rigs_own_back(rig, live):
@@ -283,7 +327,8 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
     # Lockstep: an evaluation is aborted exactly when the model's step crosses the limit.
     crossing = {e.gains: bool(np.abs(model(e.gains, 0.3).velocity[0]).max() > ABORT_VELOCITY)
                 for e in evs}
-    assert [e.status for e in evs] == ['aborted' if crossing[e.gains] else 'valid' for e in evs]
+    assert [e.status for e in evs] == ['aborted' if crossing[e.gains] else 'valid' for e in evs], \
+        [(e.gains, e.status, e.reason) for e in evs]
     counts = doc['evaluation_counts']
     assert counts['aborted'] == sum(crossing.values()) >= 1, counts
     assert counts['valid'] == len(evs) - counts['aborted'] >= 1, counts

@@ -786,25 +786,31 @@ class RigRunner:
             self.supervisor.arm(*self._limits)
             self._publish_setpoint(r)
             first, ticks_then = self._wait_first_applied(mark, r, samples)
-            fired = self.supervisor.fired
-            if fired.is_set():
-                pass
-            elif self.lockstep:
-                self._until(lambda: fired.is_set() or
-                            rec.count('motor/voltage_command') >= first + samples + 1,
-                            f'{self.controller} answering the ticks')
-            else:  # the controller may skip ticks in real time: count the ticks
-                self._until(lambda: fired.is_set() or
-                            rec.count('motor/joint_states') >= ticks_then + samples + 2,
-                            f'{self.simulator} ticking through the horizon')
-            self.supervisor.disarm()
+            sup = self.supervisor
+            fired = sup.fired
+            if not fired.is_set():
+                # Lockstep: the commands answering the horizon's ticks; real time (the
+                # controller may skip ticks): the simulator's ticks.  And the supervisor must
+                # have checked the measurements of those ticks: the recorder takes one topic
+                # after another, so the commands may be counted before the measurements they
+                # answer were checked.
+                if self.lockstep:
+                    topic, need = 'motor/voltage_command', first + samples + 1
+                else:
+                    topic, need = 'motor/joint_states', ticks_then + samples + 2
+                self._until(lambda: fired.is_set() or rec.count(topic) >= need and
+                            min(sup.rows('motor/velocity'), sup.rows('motor/current')) >= need,
+                            f'{self.simulator} and {self.controller} through the horizon')
+            sup.disarm()
             if fired.is_set():
                 self._finish_abort()
+                if first < 0:  # the breach was checked before the step's command was taken
+                    hit = np.flatnonzero(rec.applied_setpoints(mark) == r)
+                    first = mark + int(hit[0]) if hit.size else -1
             self._check_finite(rec.commands(mark), 'after the setpoint step')
             if fired.is_set():
                 cut, breach = self._complete_cut(
-                    lambda ticks: self._cut_aborted(ticks, samples, mark, first,
-                                                    self.supervisor.breach))
+                    lambda ticks: self._cut_aborted(ticks, samples, mark, first, sup.breach))
             else:
                 cut = self._complete_cut(lambda ticks: self._cut(ticks, samples, mark, first))
                 breach = cut.pop('latched', None)
@@ -872,6 +878,14 @@ class RigRunner:
         n_cmd = len(ticks.raw['motor/voltage_command'])
         k0 = ticks.tick_of_command(first) if 0 <= first < n_cmd else kb
         k0 = min(k0, kb)
+        if kb - k0 >= samples:
+            # Beyond the horizon (the supervisor watches until the step's last tick is
+            # counted, and may see later ones first): the safe state came after the step, whose
+            # window is the response.
+            self.log(f'{self.rig}: {breach.reason(kb - k0)}, after the horizon of '
+                     f'{samples} ticks: the step itself stayed within the limits')
+            cut = self._cut(ticks, samples, mark, first)
+            return cut, cut.pop('latched', None)
         self._check_rest(ticks, k0, mark)
         try:
             cut = ticks.window(k0, min(kb - k0 + 1, samples), self.period_ns, self.lockstep)

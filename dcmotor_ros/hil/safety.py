@@ -183,6 +183,7 @@ class Supervisor:
         self._on_breach = on_breach
         self._lock = threading.Lock()
         self._limits: dict[str, float] = {}
+        self._rows: dict[str, int] = {}
         self.breach: Breach | None = None
         self.fired = threading.Event()
 
@@ -191,6 +192,7 @@ class Supervisor:
         with self._lock:
             self.breach = None
             self.fired.clear()
+            self._rows = {}
             self._limits = {'motor/current': current, 'motor/velocity': velocity}
 
     def disarm(self) -> None:
@@ -198,8 +200,18 @@ class Supervisor:
         with self._lock:
             self._limits = {}
 
+    def rows(self, topic: str) -> int:
+        """Return the stream rows of ``topic`` handed to :meth:`check` so far (0 if none)."""
+        return self._rows.get(topic, 0)
+
     def check(self, topic: str, values: Sequence[float], first_row: int) -> None:
         """Check the samples of ``topic`` taken at stream rows ``first_row``, ... in order."""
+        try:
+            self._check(topic, values, first_row)
+        finally:
+            self._rows[topic] = first_row + len(values)
+
+    def _check(self, topic: str, values: Sequence[float], first_row: int) -> None:
         limit = self._limits.get(topic)
         if limit is None or self.breach is not None:
             return
