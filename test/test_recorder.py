@@ -14,16 +14,17 @@ PERIOD = 1_000_000  # ns
 TICKS = 64
 # Each topic's first sequence number: the writers published before the recorder was armed.
 FIRST_SEQ = {'motor/current': 11, 'motor/velocity': 12, 'motor/joint_states': 13,
-             'motor/voltage_command': 40}
+             'motor/voltage_command': 40, 'controller/setpoint': 40}
 
 
-def _feed(drop=(), late=()):
+def _feed(drop=(), late=(), setpoints=True):
     """
     Fill a recorder's streams as a lockstep rig would, tick by tick.
 
     Tick k publishes current, velocity, joint state (simulation time k periods), then the
-    controller answers with the command k / 10.  ``drop`` lists (topic, tick) never taken;
-    ``late`` lists (topic, tick) that are taken only by :func:`_repair`.
+    controller answers with the command k / 10 and the setpoint 0 it used (unless not
+    ``setpoints``).  ``drop`` lists (topic, tick) never taken; ``late`` lists (topic, tick)
+    that are taken only by :func:`_repair`.
     """
     rec = Recorder(node=None, rig='/rig0')
     held = []
@@ -34,8 +35,9 @@ def _feed(drop=(), late=()):
         msgs = (('motor/current', Float64(data=-float(k))),
                 ('motor/velocity', Float64(data=float(k))),
                 ('motor/joint_states', joint),
-                ('motor/voltage_command', Float64(data=k / 10)))
-        for name, msg in msgs:
+                ('motor/voltage_command', Float64(data=k / 10)),
+                ('controller/setpoint', Float64(data=0.0)))
+        for name, msg in msgs[:None if setpoints else -1]:
             t += 10_000
             info = {'publication_sequence_number': FIRST_SEQ[name] + k, 'source_timestamp': t}
             item = (name, serialize_message(msg), info)
@@ -102,6 +104,18 @@ def test_samples_awaiting_repair_complete_the_window_once_delivered():
     np.testing.assert_array_equal(win['velocity'], np.arange(10, 50))
 
 
+def test_a_window_waits_for_the_setpoints_of_its_commands():
+    # The setpoint follows its command: taken after it, the window waits for it.
+    late = {('controller/setpoint', k) for k in range(30, TICKS)}
+    rec, held = _feed(late=late)
+    with pytest.raises(Incomplete, match='controller/setpoint: 10 setpoints'):
+        rec.ticks_since_arm().window(20, 20, PERIOD)
+    rec.ticks_since_arm().window(0, 30, PERIOD)  # complete before them
+    _repair(rec, held)
+    win = rec.ticks_since_arm().window(20, 20, PERIOD)
+    np.testing.assert_array_equal(win['voltage'], np.arange(20, 40) / 10)
+
+
 def test_too_few_ticks_is_incomplete_and_a_time_jump_is_not():
     ticks = _feed()[0].ticks_since_arm()
     with pytest.raises(Incomplete, match='14 of 20 ticks recorded'):
@@ -135,7 +149,7 @@ def test_a_command_that_answers_no_tick_is_out_of_step():
 
 
 def test_each_command_gets_the_setpoint_it_was_computed_with():
-    rec, _ = _feed()
+    rec, _ = _feed(setpoints=False)
     # The controller publishes the setpoint of each command right after it, same sequence
     # numbers; the recorder took them from tick 2 on, and tick 20's not yet.
     for k in range(2, TICKS):

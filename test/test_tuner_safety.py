@@ -71,6 +71,9 @@ def restored(request):
     yield
     for r in reversed(live.runners[before:] if live else ()):
         r.restore()
+        r.close()  # its recorder's subscriptions would take every later test's messages too
+    if live:
+        del live.runners[before:]
 
 
 def runner(live, rig, **kw):

@@ -319,10 +319,16 @@ class Recorder:
         return out
 
     def stop(self) -> None:
-        """End the thread."""
+        """End the thread and destroy the subscriptions (they would go on receiving)."""
         self._running = False
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            return  # still in a take: its subscriptions end with the node
+        with self._lock:
+            subs, self._subs = self._subs, {}
+        for sub in subs.values():
+            self.node.destroy_subscription(sub)
 
     # -- assembling ticks --------------------------------------------------------------------
 
@@ -522,6 +528,11 @@ class Ticks:
                 raise RecordingError(f'{topic}: out of step with the ticks from tick {k} of the '
                                      'window (a command that answers no tick: a controller '
                                      'watchdog?)')
+            if topic.endswith('command') and np.any(self.index['controller/setpoint'][sl] < 0):
+                # Published after each command: not taken yet (or lost, then repaired).
+                raise Incomplete('controller/setpoint: '
+                                 f'{int(np.sum(self.index["controller/setpoint"][sl] < 0))} '
+                                 'setpoints of the window not lined up yet')
             raws = [self.raw[topic][i] for i in idx]
             out['raw'][topic] = raws
             out[{'motor/velocity': 'velocity', 'motor/current': 'current',

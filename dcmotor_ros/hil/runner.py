@@ -788,32 +788,34 @@ class RigRunner:
             first, ticks_then = self._wait_first_applied(mark, r, samples)
             sup = self.supervisor
             fired = sup.fired
-            if not fired.is_set():
-                # Lockstep: the commands answering the horizon's ticks; real time (the
-                # controller may skip ticks): the simulator's ticks.  And the supervisor must
-                # have checked the measurements of those ticks: the recorder takes one topic
-                # after another, so the commands may be counted before the measurements they
-                # answer were checked.
-                if self.lockstep:
-                    topic, need = 'motor/voltage_command', first + samples + 1
-                else:
-                    topic, need = 'motor/joint_states', ticks_then + samples + 2
-                self._until(lambda: fired.is_set() or rec.count(topic) >= need and
-                            min(sup.rows('motor/velocity'), sup.rows('motor/current')) >= need,
-                            f'{self.simulator} and {self.controller} through the horizon')
+            if fired.is_set():
+                pass
+            elif self.lockstep:
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/voltage_command') >= first + samples + 1,
+                            f'{self.controller} answering the ticks')
+            else:  # the controller may skip ticks in real time: count the ticks
+                self._until(lambda: fired.is_set() or
+                            rec.count('motor/joint_states') >= ticks_then + samples + 2,
+                            f'{self.simulator} ticking through the horizon')
             sup.disarm()
-            if fired.is_set():
+            found = sup.breach if fired.is_set() else None
+            if found is not None:
                 self._finish_abort()
-                if first < 0:  # the breach was checked before the step's command was taken
-                    hit = np.flatnonzero(rec.applied_setpoints(mark) == r)
-                    first = mark + int(hit[0]) if hit.size else -1
-            self._check_finite(rec.commands(mark), 'after the setpoint step')
-            if fired.is_set():
-                cut, breach = self._complete_cut(
-                    lambda ticks: self._cut_aborted(ticks, samples, mark, first, sup.breach))
             else:
                 cut = self._complete_cut(lambda ticks: self._cut(ticks, samples, mark, first))
+                found = cut.pop('missed', None)
                 breach = cut.pop('latched', None)
+                if found is not None:
+                    # A sample beyond the abort limits the supervisor had not been shown when
+                    # the horizon's commands were counted (the recorder takes one topic after
+                    # another): its verdict and its safe state, now.
+                    self._on_breach(found)
+                    self._finish_abort()
+            self._check_finite(rec.commands(mark), 'after the setpoint step')
+            if found is not None:
+                cut, breach = self._complete_cut(
+                    lambda ticks: self._cut_aborted(ticks, samples, mark, first, r, found))
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
@@ -868,23 +870,33 @@ class RigRunner:
         # Let the commands computed with setpoint 0 come in (the measured latency).
         self._wait_commands(self.recorder.count('motor/voltage_command') + 2)
 
-    def _cut_aborted(self, ticks: Any, samples: int, mark: int, first: int,
-                     breach: Breach) -> tuple[dict, dict]:
-        """Cut the step's window at the breach tick; return it and the breach record."""
+    def _cut_aborted(self, ticks: Any, samples: int, mark: int, first: int, setpoint: float,
+                     breach: Breach) -> tuple[dict, dict | None]:
+        """
+        Cut the step's window at the breach tick; return it and the breach record.
+
+        The verdict is the window's: the first sample in it beyond an abort limit (the
+        supervisor, shown one topic after another, may have seen a later one first), and none
+        when the breach came after the horizon (the safe state came after the step).
+        """
         rows = np.flatnonzero(ticks.index[breach.topic] == breach.row)
         if not rows.size:
             raise Incomplete(f'{breach.topic}: the breach sample not lined up yet')
         kb = int(rows[0])
-        n_cmd = len(ticks.raw['motor/voltage_command'])
-        k0 = ticks.tick_of_command(first) if 0 <= first < n_cmd else kb
-        k0 = min(k0, kb)
+        if first < 0:  # the breach was seen before the step's first command
+            first = self._first_applied(mark, setpoint)
+        if first >= len(ticks.raw['motor/voltage_command']):
+            raise Incomplete("the step's first command not lined up yet")
+        k0 = min(ticks.tick_of_command(first), kb)
+        earlier = self._first_beyond(ticks, k0, kb - k0)
+        if earlier is not None:
+            breach, kb = earlier, k0 + int(np.flatnonzero(
+                ticks.index[earlier.topic][k0:kb] == earlier.row)[0])
         if kb - k0 >= samples:
-            # Beyond the horizon (the supervisor watches until the step's last tick is
-            # counted, and may see later ones first): the safe state came after the step, whose
-            # window is the response.
             self.log(f'{self.rig}: {breach.reason(kb - k0)}, after the horizon of '
                      f'{samples} ticks: the step itself stayed within the limits')
             cut = self._cut(ticks, samples, mark, first)
+            cut.pop('missed', None)  # none: the window was searched above
             return cut, cut.pop('latched', None)
         self._check_rest(ticks, k0, mark)
         try:
@@ -895,12 +907,34 @@ class RigRunner:
             raise RigFault(str(exc)) from None
         # Row k holds the command the rig runs with from tick k + 1 on.
         sp = ticks.values('controller/setpoint', slice(kb, None))
-        zero = np.flatnonzero(sp == 0.0)
-        after = int(zero[0]) + 1 if zero.size else -1
+        known = np.flatnonzero(~(sp != 0.0))  # 0, or not lined up yet (NaN)
+        if known.size and np.isnan(sp[known[0]]):
+            raise Incomplete('controller/setpoint: the safe state\'s setpoint not lined up yet')
+        after = int(known[0]) + 1 if known.size else -1
         reason = breach.reason(kb - k0) + (f' (the safe state in effect {after} ticks later)'
                                            if after > 0 else '')
         return cut, {'reason': reason, 'tick': kb - k0, 'latency': after,
                      'value': breach.value, 'limit': breach.limit}
+
+    def _first_beyond(self, ticks: Any, k0: int, n: int) -> Breach | None:
+        """The first sample of the ticks ``k0 .. k0 + n - 1`` beyond an abort limit (or None)."""
+        current, velocity = self._limits
+        first = None
+        for topic, limit in (('motor/velocity', velocity), ('motor/current', current)):
+            v = ticks.values(topic, slice(k0, k0 + n))
+            bad = np.flatnonzero(~(np.abs(v) <= limit) & ~np.isnan(v))
+            if bad.size and (first is None or bad[0] < first[0]):
+                k = int(bad[0])
+                first = (k, Breach(topic, float(v[k]), limit, int(ticks.index[topic][k0 + k])))
+        return first[1] if first else None
+
+    def _first_applied(self, mark: int, setpoint: float) -> int:
+        """Position of the first command from ``mark`` on computed with ``setpoint``."""
+        sp = self.recorder.applied_setpoints(mark)
+        known = np.flatnonzero(~(sp != setpoint))  # the setpoint, or not lined up yet (NaN)
+        if not known.size or np.isnan(sp[known[0]]):
+            raise Incomplete("controller/setpoint: the step's first command not lined up yet")
+        return mark + int(known[0])
 
     # -- rest ----------------------------------------------------------------------------------
 
@@ -976,9 +1010,10 @@ class RigRunner:
         n_cmd = len(ticks.raw['motor/voltage_command'])
         k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
         before = slice(max(k0 - 2, 0), k0)
-        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or np.isnan(i[before]).any():
-            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
         sp = ticks.values('controller/setpoint', before)
+        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or \
+                np.isnan(i[before]).any() or np.isnan(sp).any():
+            raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
         sf = self.safety
         if k0 - k_rest < 2 or np.any(sp != 0.0) or \
                 np.any(np.abs(w[before]) > sf.rest_velocity_tolerance) or \
@@ -1194,7 +1229,13 @@ class RigRunner:
             raise
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
-        return self._cut_latched(ticks, cut, k0) or cut
+        latched = self._cut_latched(ticks, cut, k0)
+        missed = self._first_beyond(ticks, k0, samples)
+        if missed is not None and (latched is None or np.flatnonzero(
+                ticks.index[missed.topic] == missed.row)[0] - k0 <= latched['latched']['tick']):
+            cut['missed'] = missed  # the supervisor's breach, not shown to it in time
+            return cut
+        return latched or cut
 
     def _cut_latched(self, ticks: Any, cut: dict, k0: int) -> dict | None:
         """
@@ -1252,7 +1293,7 @@ class RigRunner:
         return out
 
     def close(self) -> None:
-        """Stop the recorder thread."""
+        """Stop the recorder (its thread and subscriptions)."""
         self.recorder.stop()
 
 
