@@ -138,7 +138,8 @@ class GaTuner(ScreenedParameters, Node):
         self.get_logger().info(text)
 
     def _work(self, s: st.TunerSettings) -> None:
-        from dcmotor_ros.hil.tuning import TuningJob, resumed_settings
+        from dcmotor_ros.hil.tuning import TuningJob, resume_advice, resumed_settings
+        started = time.time()
         self.result = None
         code, level, message = 1, diagnostics.ERROR, 'failed'
         before = self._entities()
@@ -168,8 +169,8 @@ class GaTuner(ScreenedParameters, Node):
             self.get_logger().warning(str(exc))
             code, level, message = 0, diagnostics.WARN, str(exc)
         except Interrupted:
-            message = (f'interrupted: the bag is closed and {s.checkpoint} holds the last '
-                       f'complete generation; continue with resume:={s.checkpoint}')
+            message = 'interrupted: the bag is closed; ' + resume_advice(
+                s.mode, s.checkpoint, started, s.resume, lambda path: f'resume:={path}')
             self.get_logger().warning(message)
             code, level = 130, diagnostics.WARN
         except (RigMissing, NotAController, NoValidEvaluation, IdentificationError) as exc:

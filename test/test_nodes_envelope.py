@@ -136,7 +136,11 @@ def test_breach_latched_in_the_models_tick_and_cleared(rig):
     # Held for a step: 0 V and the zero state on every tick at setpoint 0 (the law's answer
     # to the brake's motion would not be 0), until a setpoint other than 0.
     # Like ~/reset it re-arms the latched envelope (the third trip's).
+    # The setpoint and the service call come by different ways: the hold is asked once the
+    # controller reports the setpoint 0 (a hold met by the old setpoint ends at the next tick).
     setpoint.publish(Float64(data=0.0))
+    n, _, _ = wait_status(rig, lambda v: float(v['setpoint']) == 0.0, 'the setpoint 0',
+                          len(statuses(rig)))
     answer = client.trigger('hold_for_step')
     assert answer.success and answer.message.endswith(', envelope re-armed'), answer.message
     n = len(statuses(rig))

@@ -182,8 +182,11 @@ def test_closed_loop_step_settles(rig):
     # The controller commands once per tick: the commands keep pace with the measurements.
     with rig.recording(Float64, 'motor/current', recorder_qos(latched=False)) as current, \
             rig.recording(Float64, 'motor/voltage_command', recorder_qos(latched=False)) as cmd:
-        rig.wait(lambda: len(cmd) >= 200, '200 commands')
-        assert len(cmd) <= len(current) + 5
+        # Counted from the first sample of both (the readers match at different times).
+        rig.wait(lambda: len(cmd) and len(current), 'a command and a current sample')
+        n_cmd, n_current = len(cmd), len(current)
+        rig.wait(lambda: len(cmd) >= n_cmd + 200, '200 commands')
+        assert len(cmd) - n_cmd <= len(current) - n_current + 5
     rig.wait(lambda: (_status(rig, 'pid_controller: loop') or {}).get('_message') == 'running',
              'the controller reporting running on /diagnostics')
 

@@ -416,17 +416,9 @@ def _stop_tuner(tuner: sv.Child) -> int:
 
 def _resumable(args: argparse.Namespace, started: float) -> str:
     """Say what an interrupted run leaves to ``--resume``, from the mode and ``--out``."""
-    if args.mode == 'calibrated':
-        return ('a calibrated run cannot be resumed (its identification recordings are in no '
-                'checkpoint): nothing to continue, start it again')
-    checkpoint = os.path.join(args.out, 'checkpoint.json')
-    if os.path.isfile(checkpoint) and os.path.getmtime(checkpoint) >= started:
-        return (f'{checkpoint} holds the last complete generation: continue with --resume '
-                f'{checkpoint}')
-    if args.resume:
-        return (f'no generation completed since {args.resume}: continue from it again with '
-                f'--resume {args.resume}')
-    return 'no generation was completed, so there is no checkpoint: nothing to resume'
+    from dcmotor_ros.hil.tuning import resume_advice
+    return resume_advice(args.mode, os.path.join(args.out, 'checkpoint.json'), started,
+                         args.resume or '', lambda path: f'--resume {path}')
 
 
 def _work_code(code: int) -> int:

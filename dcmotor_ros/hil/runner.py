@@ -917,7 +917,7 @@ class RigRunner:
                      'value': breach.value, 'limit': breach.limit}
 
     def _first_beyond(self, ticks: Any, k0: int, n: int) -> Breach | None:
-        """The first sample of the ticks ``k0 .. k0 + n - 1`` beyond an abort limit (or None)."""
+        """Return the first sample of the ticks ``k0 .. k0 + n - 1`` beyond an abort limit."""
         current, velocity = self._limits
         first = None
         for topic, limit in (('motor/velocity', velocity), ('motor/current', current)):
@@ -929,7 +929,7 @@ class RigRunner:
         return first[1] if first else None
 
     def _first_applied(self, mark: int, setpoint: float) -> int:
-        """Position of the first command from ``mark`` on computed with ``setpoint``."""
+        """Return the position of the first command from ``mark`` on with ``setpoint``."""
         sp = self.recorder.applied_setpoints(mark)
         known = np.flatnonzero(~(sp != setpoint))  # the setpoint, or not lined up yet (NaN)
         if not known.size or np.isnan(sp[known[0]]):

@@ -70,6 +70,27 @@ class LiveScorer(Protocol):
         """Score every evaluation from now on with ``objective``."""
 
 
+def resume_advice(mode: str, checkpoint: str, started: float, resumed_from: str,
+                  spell: Callable[[str], str]) -> str:
+    """
+    Say what an interrupted run leaves to resume, in one sentence.
+
+    ``checkpoint`` is the run's checkpoint file, ``started`` the run's start (``time.time()``:
+    an older checkpoint is an earlier run's), ``resumed_from`` the checkpoint it continued
+    ('' if none); ``spell(path)`` writes the option that resumes from ``path``.
+    """
+    if mode == 'calibrated':
+        return ('a calibrated run cannot be resumed (its identification recordings are in no '
+                'checkpoint): nothing to continue, start it again')
+    if os.path.isfile(checkpoint) and os.path.getmtime(checkpoint) >= started:
+        return (f'{checkpoint} holds the last complete generation: continue with '
+                f'{spell(checkpoint)}')
+    if resumed_from:
+        return (f'no generation completed since {resumed_from}: continue from it again with '
+                f'{spell(resumed_from)}')
+    return 'no generation was completed, so there is no checkpoint: nothing to resume'
+
+
 def resumed_settings(s: st.TunerSettings) -> tuple:
     """
     Return the settings of a resumed run: the problem settings come from its checkpoint.
