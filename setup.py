@@ -20,6 +20,7 @@ install_requires = [
     'ros-jazzy-rmw-fastrtps-cpp>=8.4',
     'numpy>=2.0',
     'scipy>=1.13',
+    'threadpoolctl>=3.1',
     'numba>=0.60',
     'PyYAML>=6.0',
     'rosbags>=0.11.9,<0.12',

@@ -18,6 +18,7 @@ import pkgutil
 import sys
 
 from dcmotor_ros import commands
+from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.commands._args import UsageError
 from dcmotor_ros.core.errors import CheckpointError, ConfigError, DcMotorError, Interrupted
 
@@ -48,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``dcmotor``; return the exit code."""
+    limit_blas_threads()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

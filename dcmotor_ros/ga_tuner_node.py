@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
+from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.core.errors import CheckpointError, ConfigError, IdentificationError
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil.errors import (Cancelled, Interrupted, NotAController, NoValidEvaluation,
@@ -326,6 +327,7 @@ def main(args=None):
     :mod:`dcmotor_ros.ros.lifetime`).
     """
     configure_middleware()
+    limit_blas_threads()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
 

@@ -14,6 +14,8 @@ import random
 
 import pytest
 
+from dcmotor_ros.blas import limit_blas_threads
+
 # Domain ids 0..101 are safe with Fast DDS default ports; keep clear of 0 (the default one).
 # DCMOTOR_TEST_DOMAIN_ID pins it, for test sessions run side by side on purpose.
 os.environ['ROS_DOMAIN_ID'] = (os.environ.get('DCMOTOR_TEST_DOMAIN_ID')
@@ -22,6 +24,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ['PYTHONUNBUFFERED'] = '1'
+# One BLAS thread, as in the package's commands and the tuner node (dcmotor_ros.blas): what a
+# test computes and what a process it starts computes agree to the last bit.
+limit_blas_threads()
 
 
 @pytest.fixture(scope='session')

@@ -16,15 +16,17 @@ PACKAGE = pathlib.Path(__file__).resolve().parents[1] / 'dcmotor_ros'
 
 #: The rooms of the package, lowest first, and what each may import of dcmotor_ros.
 ALLOWED = {
+    # The processes' BLAS threads: set up by the entry points (cli, the tuner node).
+    'blas': {'blas'},
     'core': {'core'},
     'outputs': {'core', 'outputs'},
     'ros': {'core', 'ros'},
     'hil': {'core', 'outputs', 'ros', 'hil'},
-    'nodes': {'core', 'outputs', 'ros', 'hil', 'nodes'},
-    'commands': {'core', 'outputs', 'ros', 'hil', 'nodes', 'commands'},
-    'cli': {'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli'},
+    'nodes': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes'},
+    'commands': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes', 'commands'},
+    'cli': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli'},
     # The manual's generator reads the parser of the cli and the schemas; nothing imports it.
-    'docgen': {'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli', 'docgen'},
+    'docgen': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli', 'docgen'},
 }
 
 

@@ -23,7 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Python libraries by rosdep key; None: no rosdep key exists (package.xml says so).
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
           'numba': 'python3-numba', 'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
-          'rosbags': None}
+          'threadpoolctl': 'python3-threadpoolctl', 'rosbags': None}
 
 
 def _imports(paths) -> set[str]:

@@ -17,6 +17,7 @@ returned half-loaded.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import re
@@ -100,6 +101,12 @@ def field_specs(cls: type) -> dict[str, dict[str, Any]]:
         ``name -> {'default', 'type', 'doc', 'unit', 'gt', 'ge', 'le', 'choices'}``.
 
     """
+    return {name: dict(spec) for name, spec in _specs(cls).items()}
+
+
+@functools.lru_cache(maxsize=None)
+def _specs(cls: type) -> dict[str, dict[str, Any]]:
+    """:func:`field_specs`, once per class (shared: read, never modify)."""
     out = {}
     for f in dataclasses.fields(cls):
         spec = dict(f.metadata)
@@ -123,7 +130,7 @@ def check_value(cls: type, name: str, value: Any) -> Any:
         Naming the field and the rule when the value is of the wrong type or out of range.
 
     """
-    specs = field_specs(cls)
+    specs = _specs(cls)
     if name not in specs:
         raise ConfigError(f'{name}: unknown parameter (known: {", ".join(sorted(specs))})')
     spec = specs[name]

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -99,9 +100,46 @@ def discretize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     return Ad.copy(), Bd.copy()
 
 
-@functools.lru_cache(maxsize=64)
+class _Linear(NamedTuple):
+    """The fields of a plant that :func:`continuous` reads, and its rate: the cache key."""
+
+    converter_time_constant: float
+    converter_gain: float
+    armature_inductance: float
+    armature_resistance: float
+    motor_constant: float
+    inertia: float
+    viscous_friction: float
+    current_sensor_time_constant: float
+    tacho_time_constant: float
+    rate_hz: float
+
+    @property
+    def dt(self) -> float:
+        """Sample period in seconds (as :attr:`PlantParams.dt`)."""
+        return 1.0 / self.rate_hz
+
+    @classmethod
+    def of(cls, p: PlantParams) -> '_Linear':
+        return cls(*(getattr(p, name) for name in cls._fields))
+
+
+# The discretizations are cached by the linear part of a plant only: parameter sets that
+# differ in friction, delay, dead zone, sensors or protection (an identification's Jacobian
+# columns, the variants of a robust tuning) share one matrix exponential.
+
 def _discretize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
-    """Discretize once per distinct (frozen, hashable) parameter set."""
+    """Discretize once per distinct linear part (the arrays are shared: do not modify)."""
+    return _discretize_linear(_Linear.of(p))
+
+
+def _discretize_effects(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return :func:`_effects_linear` of ``p``'s linear part (shared arrays)."""
+    return _effects_linear(_Linear.of(p))
+
+
+@functools.lru_cache(maxsize=256)
+def _discretize_linear(p: _Linear) -> tuple[np.ndarray, np.ndarray]:
     A, B = continuous(p)
     n, m = B.shape
     M = np.zeros((n + m, n + m))
@@ -111,8 +149,8 @@ def _discretize(p: PlantParams) -> tuple[np.ndarray, np.ndarray]:
     return E[:n, :n].copy(), E[:n, n:].copy()
 
 
-@functools.lru_cache(maxsize=64)
-def _discretize_effects(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@functools.lru_cache(maxsize=256)
+def _effects_linear(p: _Linear) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Return the disturbance column and the stuck-shaft discretization of ``p``.
 
@@ -235,10 +273,14 @@ def check_discrete(Ad: np.ndarray, Bd: np.ndarray) -> str | None:
     return None
 
 
-@functools.lru_cache(maxsize=64)
 def _defect(p: PlantParams) -> str | None:
-    """:func:`check_discrete` of ``p``'s discretization, once per distinct parameter set."""
-    return check_discrete(*_discretize(p))
+    """:func:`check_discrete` of ``p``'s discretization, once per distinct linear part."""
+    return _defect_linear(_Linear.of(p))
+
+
+@functools.lru_cache(maxsize=256)
+def _defect_linear(p: _Linear) -> str | None:
+    return check_discrete(*_discretize_linear(p))
 
 
 @dataclasses.dataclass(frozen=True)
