@@ -150,7 +150,7 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str,
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
-    trips = TripCounter(session.node, f'{ns}/motor_sim')
+    trips = TripCounter(session.node, f'{ns}/motor_sim', session.session.call)
     out = {}
     try:
         pool = pool_of(session, ns, stop)

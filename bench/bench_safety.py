@@ -156,7 +156,7 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     hogs = sv.Supervisor(env, None, max_restarts=0, log=lambda t: None)
     runner = None
-    trips = TripCounter(session.node, f'{ns}/motor_sim')
+    trips = TripCounter(session.node, f'{ns}/motor_sim', session.session.call)
     try:
         system.start_rig(ns, lockstep, sim_params=rig)
         runner = RigRunner(session.node, session.rec, ns, s.simulator, s.controller,

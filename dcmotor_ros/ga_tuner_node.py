@@ -36,7 +36,7 @@ from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import DIAGNOSTICS_QOS, PROGRESS_QOS
-from dcmotor_ros.ros.runtime import configure_middleware, spin_once
+from dcmotor_ros.ros.runtime import BetweenTurns, configure_middleware, spin_once
 
 __all__ = ['GaTuner', 'main', 'TASK']
 
@@ -72,6 +72,8 @@ class GaTuner(ScreenedParameters, Node):
         self.runs = 0
         self.pool = None
         self.recorder_node = None
+        #: What the job thread destroys runs here, between two turns of the main loop.
+        self.between_turns = BetweenTurns()
         self.worker: threading.Thread | None = None
         self._lock = threading.Lock()
         self._state = {'level': diagnostics.OK, 'message': 'idle', 'values': {'stage': 'idle'}}
@@ -192,7 +194,9 @@ class GaTuner(ScreenedParameters, Node):
             if self.recorder_node is not None:
                 self.recorder_node.destroy_node()
                 self.recorder_node = None
-            self._destroy_entities_since(before)
+            # Between two turns of the main thread's executor (destroyed under a turn, an
+            # entity can end the process).
+            self.between_turns.call(lambda: self._destroy_entities_since(before))
             self.exit_code = code
             self._set_state(level, f'run {self.runs}: {message}; idle',
                             {'stage': 'idle', 'run': self.runs, 'exit_code': code})
@@ -357,8 +361,13 @@ def main(args=None):
         else:
             node.get_logger().info('idle: call ~/start to run a tuning, ~/cancel to end it')
             finished = stop
-        while not finished.is_set():
-            spin_once(executor, 0.1)
+        node.between_turns.spinning(True)
+        try:
+            while not finished.is_set():
+                spin_once(executor, 0.1)
+                node.between_turns.run_pending()
+        finally:
+            node.between_turns.spinning(False)
         # Idle, a signal ends the node cleanly (0); a run it interrupts says so (130).
         autostart = autostart or node.running
         code = node.exit_code if autostart else 0

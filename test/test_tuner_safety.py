@@ -408,7 +408,7 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
     trip = yaml.safe_load((ROOT / 'config' / 'rigs' / 'trip.yaml').read_text())[
         '/**/motor_sim']['ros__parameters']
     procs = start_sim('/s3', ros_env, controller=UNPROTECTED, **trip)
-    counter = TripCounter(live.node, '/s3/motor_sim')
+    counter = TripCounter(live.node, '/s3/motor_sim', live.session.call)
     out = tmp_path / 'out'
     params = tmp_path / 'trips.yaml'
     params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {

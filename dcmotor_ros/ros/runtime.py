@@ -31,7 +31,7 @@ from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.qos import PROFILES_FILE
 
-__all__ = ['EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin_once', 'spin',
+__all__ = ['BetweenTurns', 'EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin_once', 'spin',
            'configure_middleware', 'init', 'run']
 
 EXECUTORS = ('events', 'single')
@@ -105,6 +105,69 @@ def spin_once(executor: Executor, timeout: float) -> None:
         executor.spin_once(timeout_sec=timeout)
     except InvalidHandle:
         pass
+
+
+class BetweenTurns:
+    """
+    Calls from other threads run by the thread that spins an executor, between two turns.
+
+    The way to destroy an entity of a node that another thread spins: rclpy's executor lists a
+    turn's entities before it uses them, and one destroyed in between raises (see
+    :func:`spin_once`) or, rarely, ends the process in rclpy's C code.  The spinning thread
+    brackets its loop with :meth:`spinning` and calls :meth:`run_pending` after each turn;
+    :meth:`call` from any thread waits for its turn, or runs at once when no thread spins (or the
+    caller is the one that does).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pending: list[Callable[[], None]] = []
+        self._owner: threading.Thread | None = None
+
+    def spinning(self, active: bool) -> None:
+        """Say that the calling thread starts (True) or ends (False) its spin loop."""
+        with self._lock:
+            self._owner = threading.current_thread() if active else None
+        if not active:
+            self.run_pending()  # calls queued while the loop ended
+
+    def run_pending(self) -> None:
+        """Run the calls queued so far (from the spinning thread, between two turns)."""
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for job in pending:
+            job()
+
+    def call(self, fn: Callable[[], object], timeout: float = 10.0) -> object:
+        """
+        Run ``fn()`` between two turns of the spinning thread; return its result.
+
+        Raises what ``fn`` raised, or TimeoutError when the spinning thread did not take it
+        within ``timeout`` s (it then still runs at the next turn).
+        """
+        done = threading.Event()
+        box: dict = {}
+
+        def job() -> None:
+            try:
+                box['value'] = fn()
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread
+                box['error'] = exc
+            finally:
+                done.set()
+
+        with self._lock:
+            queued = self._owner is not None and self._owner is not threading.current_thread()
+            if queued:
+                self._pending.append(job)
+        if not queued:
+            job()
+        elif not done.wait(timeout):
+            raise TimeoutError(f'no turn of the spinning thread within {timeout:g} s to run '
+                               f'{getattr(fn, "__name__", "a call")}')
+        if 'error' in box:
+            raise box['error']
+        return box.get('value')
 
 
 def spin(node: Node, executor: Executor | None = None) -> None:

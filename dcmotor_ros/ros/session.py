@@ -20,7 +20,7 @@ Examples
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import Any, Callable
 
 import rclpy
 from rclpy.context import Context
@@ -28,7 +28,7 @@ from rclpy.executors import ExternalShutdownException, ShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from .runtime import make_executor, spin_once
+from .runtime import BetweenTurns, make_executor, spin_once
 
 __all__ = ['Session']
 
@@ -56,6 +56,7 @@ class Session:
         self.period = period
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._between = BetweenTurns()
 
     def __enter__(self) -> 'Session':
         return self
@@ -94,12 +95,27 @@ class Session:
             self._thread = threading.Thread(target=self._spin, name='rclpy-session', daemon=True)
             self._thread.start()
 
+    def call(self, fn: Callable[[], Any], timeout: float = 10.0) -> Any:
+        """
+        Run ``fn()`` between two turns of the spin thread (at once when none spins).
+
+        What another thread destroys of the session's spun nodes goes through here
+        (``session.call(lambda: node.destroy_subscription(sub))``):
+        :class:`~dcmotor_ros.ros.runtime.BetweenTurns`.
+        """
+        return self._between.call(fn, timeout)
+
     def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.spin_once()
-            except (ExternalShutdownException, ShutdownException):
-                return
+        self._between.spinning(True)
+        try:
+            while not self._stop.is_set():
+                try:
+                    self.spin_once()
+                except (ExternalShutdownException, ShutdownException):
+                    return
+                self._between.run_pending()
+        finally:
+            self._between.spinning(False)
 
     def close(self, timeout: float = 5.0) -> None:
         """Stop the thread (waiting at most ``timeout`` s), destroy the nodes, shut down."""

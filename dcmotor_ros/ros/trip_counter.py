@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -37,11 +38,16 @@ class TripCounter:
     simulator : str
         Full name of the simulator node (``/rig0/motor_sim``): its statuses carry it as their
         value ``node``.
+    call : callable, optional
+        How :meth:`close` runs the destruction when another thread spins ``node``
+        (:meth:`~dcmotor_ros.ros.session.Session.call`); default: at once.
 
     """
 
-    def __init__(self, node: Node, simulator: str) -> None:
+    def __init__(self, node: Node, simulator: str,
+                 call: Callable[[Callable[[], Any]], Any] | None = None) -> None:
         self.node = node
+        self._call = call or (lambda fn: fn())
         self.simulator = simulator
         self._changed = threading.Condition()
         self._values: dict[str, str] = {}
@@ -75,5 +81,5 @@ class TripCounter:
             return int(self._values['trips'])
 
     def close(self) -> None:
-        """Drop the subscription."""
-        self.node.destroy_subscription(self._sub)
+        """Drop the subscription (through ``call``: between two turns of the spin thread)."""
+        self._call(lambda: self.node.destroy_subscription(self._sub))
