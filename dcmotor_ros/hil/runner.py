@@ -890,8 +890,8 @@ class RigRunner:
         k0 = min(ticks.tick_of_command(first), kb)
         earlier = self._first_beyond(ticks, k0, kb - k0)
         if earlier is not None:
-            breach, kb = earlier, k0 + int(np.flatnonzero(
-                ticks.index[earlier.topic][k0:kb] == earlier.row)[0])
+            k, breach = earlier
+            kb = k0 + k
         if kb - k0 >= samples:
             self.log(f'{self.rig}: {breach.reason(kb - k0)}, after the horizon of '
                      f'{samples} ticks: the step itself stayed within the limits')
@@ -916,7 +916,7 @@ class RigRunner:
         return cut, {'reason': reason, 'tick': kb - k0, 'latency': after,
                      'value': breach.value, 'limit': breach.limit}
 
-    def _first_beyond(self, ticks: Any, k0: int, n: int) -> Breach | None:
+    def _first_beyond(self, ticks: Any, k0: int, n: int) -> tuple[int, Breach] | None:
         """Return the first sample of the ticks ``k0 .. k0 + n - 1`` beyond an abort limit."""
         current, velocity = self._limits
         first = None
@@ -926,7 +926,7 @@ class RigRunner:
             if bad.size and (first is None or bad[0] < first[0]):
                 k = int(bad[0])
                 first = (k, Breach(topic, float(v[k]), limit, int(ticks.index[topic][k0 + k])))
-        return first[1] if first else None
+        return first  # (its tick from k0, the breach)
 
     def _first_applied(self, mark: int, setpoint: float) -> int:
         """Return the position of the first command from ``mark`` on with ``setpoint``."""
@@ -1231,9 +1231,8 @@ class RigRunner:
             raise RigFault(str(exc)) from None
         latched = self._cut_latched(ticks, cut, k0)
         missed = self._first_beyond(ticks, k0, samples)
-        if missed is not None and (latched is None or np.flatnonzero(
-                ticks.index[missed.topic] == missed.row)[0] - k0 <= latched['latched']['tick']):
-            cut['missed'] = missed  # the supervisor's breach, not shown to it in time
+        if missed is not None and (latched is None or missed[0] <= latched['latched']['tick']):
+            cut['missed'] = missed[1]  # the supervisor's breach, not shown to it in time
             return cut
         return latched or cut
 
