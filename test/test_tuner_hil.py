@@ -82,9 +82,13 @@ class Live:
         self.runners.append(r)
         return r
 
+    def close_runners(self) -> None:
+        """Close the runners made so far (each holds its recorder's subscriptions)."""
+        while self.runners:
+            self.runners.pop().close()
+
     def close(self) -> None:
-        for r in self.runners:
-            r.close()
+        self.close_runners()
         self.session.close()
 
 
@@ -95,6 +99,14 @@ def live():
         yield lv
     finally:
         lv.close()
+
+
+@pytest.fixture(autouse=True)
+def _runners_closed_after_each_test(request):
+    """Close a test's runners when it ends: a later test's process is not fed their samples."""
+    yield
+    if 'live' in request.fixturenames:
+        request.getfixturevalue('live').close_runners()
 
 
 def evaluate(runner, gains, generation=0, individual=0, scenario=None):
