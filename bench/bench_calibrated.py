@@ -34,7 +34,7 @@ gap to the true optimum, and the live runs that went wrong on the rig:
 - ``rig_trips``: the trips the rig itself counted during the job, the increase of the
   simulator's ``trips`` (its status on ``/diagnostics``, read from the first status published
   after the job; None when none came within
-  :data:`~dcmotor_ros.ros.trip_counter.STATUS_TIMEOUT`).  The simulator keeps the
+  :data:`~dcmotor_ros.hil.simstatus.STATUS_TIMEOUT`).  The simulator keeps the
   count over resets, so the trips of no run (between runs, after a ``~/clear_fault``) show
   here, and so do runs that tripped twice.
 
@@ -78,7 +78,7 @@ from dcmotor_ros.core.simulate import Scenario  # noqa: E402
 from dcmotor_ros.hil import settings as st  # noqa: E402
 from dcmotor_ros.hil import supervisor as sv  # noqa: E402
 from dcmotor_ros.hil.records import STATUSES  # noqa: E402
-from dcmotor_ros.ros.trip_counter import TripCounter  # noqa: E402
+from dcmotor_ros.hil.simstatus import SimulatorStatus  # noqa: E402
 
 RIGS = ([os.path.join(ROOT, 'config', 'rigs', f'{n}.yaml') for n in ('paper', 'sticky', 'laggy')]
         + [os.path.join(HERE, 'rigs', f'{n}.yaml') for n in ('light', 'heavy', 'noisy')])
@@ -150,18 +150,18 @@ def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str,
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     system.start_rig(ns, True, sim_params=os.path.abspath(rig))
     pool = None
-    trips = TripCounter(session.node, f'{ns}/motor_sim', session.session.call)
+    trips = SimulatorStatus(session.rec, f'{ns}/motor_sim')
     out = {}
     try:
         pool = pool_of(session, ns, stop)
         for box in boxes:
             docs, rig_trips = {}, {}
-            before = trips.read()
+            before = trips.trips()
 
             def job(method: str, doc: dict) -> None:
                 nonlocal before
                 docs[method] = doc
-                after = trips.read()
+                after = trips.trips()
                 rig_trips[method] = None if None in (before, after) else after - before
                 before = after
 

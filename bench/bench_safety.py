@@ -141,7 +141,7 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
     from dcmotor_ros.hil.records import STATUSES
     from dcmotor_ros.hil.safety import Safety, run_current_limit
     from dcmotor_ros.hil.tuning import TuningJob
-    from dcmotor_ros.ros.trip_counter import TripCounter
+    from dcmotor_ros.hil.simstatus import SimulatorStatus
     mode = 'lockstep' if lockstep else 'realtime'
     ns = f'/bs_{mode}'
     s = st.from_mapping({
@@ -156,7 +156,7 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     hogs = sv.Supervisor(env, None, max_restarts=0, log=lambda t: None)
     runner = None
-    trips = TripCounter(session.node, f'{ns}/motor_sim', session.session.call)
+    trips = SimulatorStatus(session.rec, f'{ns}/motor_sim')
     try:
         system.start_rig(ns, lockstep, sim_params=rig)
         runner = RigRunner(session.node, session.rec, ns, s.simulator, s.controller,
@@ -167,13 +167,13 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
         pool = RigPool([runner], s.max_retries, stop, lambda t: None)
         for k in range(load):
             hogs.start(f'hog {k}', [sys.executable, '-c', HOG])
-        before = trips.read(timeout=60)
+        before = trips.trips(timeout=60)
         ctrl = load_config([rig])[1]
         try:
             TuningJob(s, pool, controller=ctrl).run()
         except DcMotorError as exc:  # e.g. no valid evaluation: results.json says the rest
             figures['error'] = str(exc)
-        after = trips.read(timeout=60)
+        after = trips.trips(timeout=60)
     except DcMotorError as exc:  # the rig did not come up: the run's only figure
         return {**figures, 'error': str(exc)}
     finally:

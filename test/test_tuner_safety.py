@@ -27,7 +27,7 @@ from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
-from dcmotor_ros.ros.trip_counter import TripCounter
+from dcmotor_ros.hil.simstatus import SimulatorStatus
 from rosutil import NodeProcess, START_TIMEOUT
 
 pytestmark = pytest.mark.ros
@@ -408,7 +408,7 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
     trip = yaml.safe_load((ROOT / 'config' / 'rigs' / 'trip.yaml').read_text())[
         '/**/motor_sim']['ros__parameters']
     procs = start_sim('/s3', ros_env, controller=UNPROTECTED, **trip)
-    counter = TripCounter(live.node, '/s3/motor_sim', live.session.call)
+    counter = SimulatorStatus(live.rec, '/s3/motor_sim')
     out = tmp_path / 'out'
     params = tmp_path / 'trips.yaml'
     params.write_text(yaml.safe_dump({'ga_tuner': {'ros__parameters': {
@@ -417,11 +417,11 @@ def test_runs_tripped_and_trips_outside_runs_add_up_to_the_rigs_trips(ros_env, l
     proc = None
     try:
         # The first status after start-up: discovery on a loaded machine may take a while.
-        before = counter.read(timeout=START_TIMEOUT)
+        before = counter.trips(timeout=START_TIMEOUT)
         proc = NodeProcess([sys.executable, '-m', 'dcmotor_ros.ga_tuner_node', '--ros-args',
                             '--params-file', str(params)], ros_env)
         assert proc.wait_exit(timeout=120) == 0, proc.output()
-        after = counter.read(timeout=START_TIMEOUT)
+        after = counter.trips(timeout=START_TIMEOUT)
     finally:
         counter.close()
         if proc is not None:

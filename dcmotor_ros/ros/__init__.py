@@ -10,7 +10,6 @@ The rclpy side that the nodes and tools share; the core (:mod:`dcmotor_ros.core`
 - :mod:`.polled`: subscriptions a node reads at its own pace, not through the executor;
 - :mod:`.lockstep`: the simulator's tick gate, the lockstep start;
 - :mod:`.diagnostics`: ``diagnostic_msgs`` status built from plain values;
-- :mod:`.trip_counter`: a simulator's trip count as it publishes it;
 - :mod:`.client`: a synchronous client of other nodes' parameters and services;
 - :mod:`.session`: an rclpy context, its nodes and one executor, for tools and tests;
 - :mod:`.lifetime`: a supervised process does not outlive its supervisor.
