@@ -5,22 +5,15 @@ The ``pid_controller`` node: the cascade PID of the core, one command per measur
 
 A tick is complete when both ``motor/velocity`` and ``motor/current`` have arrived since the
 last command; the node then runs :func:`~dcmotor_ros.core.controller.controller_step` (the
-compiled step of the batch simulator, N = 1) with the latest ``setpoint``, publishes
-``motor/voltage_command`` and then, in the same callback, the setpoint it used on
-``controller/setpoint`` (0 while the envelope is latched: its safe state brakes to 0): the n-th
-sample of one answers the same tick as the n-th of the other.
-Until the first setpoint arrives a complete tick is held unanswered, so a lockstep run equals
-:func:`~dcmotor_ros.core.simulate.simulate` from t = 0.
-
-``~/hold_for_step`` holds the loop at rest for a step: every tick is answered with 0 V and the
-state kept at zero until the first tick whose setpoint is not 0, which the law answers from the
-zero state, as the batch model starts a step (the gains under test never see the rest); a
-``~/reset`` ends the hold too.  Like ``~/reset`` it re-arms a latched envelope: the caller
-brings the motor to rest first (0 V on a turning motor shorts its back-EMF).
-
-Parameter sets are checked with the core's rules and applied between two ticks, the controller
-state kept.  The watchdog, the numeric-health fault and the protection envelope
-(``trip_current``, ``trip_velocity``): docs/nodes.md (pid_controller) and docs/controller.md.
+compiled step of the batch simulator, N = 1) with the latest ``setpoint`` and publishes
+``motor/voltage_command``, then the setpoint it used on ``controller/setpoint``, so the n-th
+sample of one answers the same tick as the n-th of the other.  Until the first setpoint arrives
+a complete tick is held unanswered, so a lockstep run equals
+:func:`~dcmotor_ros.core.simulate.simulate` from t = 0.  ``~/hold_for_step`` holds the loop at
+rest, 0 V, until a step's first tick.  Parameter sets are checked with the core's rules and
+applied between two ticks, the controller state kept.  Services, the watchdog, the
+numeric-health fault and the protection envelope (``trip_current``, ``trip_velocity``):
+docs/nodes.md (pid_controller) and docs/controller.md.
 """
 
 import math

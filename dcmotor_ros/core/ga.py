@@ -3,51 +3,18 @@
 """
 A real-coded genetic algorithm with an ask/tell interface, numpy only.
 
-The pieces, like pymoo's separation:
+The pieces are separated as in pymoo: a *problem* is anything with ``lower``, ``upper``
+(arrays (D,)) and ``evaluate(X) -> cost`` for a whole population ``X`` (N, D) (minimization);
+the *operators* are pure array functions of an explicit :class:`numpy.random.Generator` in
+:mod:`dcmotor_ros.core.operators` (re-exported here), none of which leaves the bounds;
+:class:`GA` is the ask/tell state machine and :func:`minimize` the loop that drives it.
 
-* a *problem* -- anything with ``lower``, ``upper`` (arrays, shape (D,)) and
-  ``evaluate(X) -> cost`` for a whole population ``X`` (N, D) at once (minimization);
-* *operators* -- pure array functions taking an explicit :class:`numpy.random.Generator`, in
-  :mod:`dcmotor_ros.core.operators` (:func:`stochastic_uniform`, :func:`sbx`,
-  :func:`polynomial_mutation`, ...; re-exported here); none of them ever returns a point
-  outside the bounds;
-* :class:`GA` -- the ask/tell state machine, and :func:`minimize`, the loop that drives it.
-
-Two profiles (:func:`make_config`):
-
-``matlab``
-    MATLAB ``ga`` as the seed paper ran it: population 50, ``EliteCount`` ceil(0.05 N) = 3 carried
-    over unevaluated, ``CrossoverFraction`` 0.8 of the other children from scattered crossover,
-    the rest from uniform mutation (rate 0.01 per gene, a fresh uniform value in the bounds),
-    parents by stochastic uniform sampling on rank-scaled fitness (1 / sqrt(rank)), at most 150
-    generations, stop when the average relative change of the best cost over 50 stall
-    generations is <= 1e-6 (the R2014a+ definition).
-``default``
-    Built to find the basin of the optimum in a box of any size.  It works in unit coordinates
-    under a geometric gene metric (:func:`to_unit`, ratio ``scale_ratio`` 1e4: each of the four
-    decades below the top of a range takes a quarter of the coordinate), so a narrow basin of
-    small gains in a wide box is as easy to reach as one of large gains.  Differential
-    evolution's best/1/bin variation (:func:`de_best1bin`: F dithered in [0.5, 1] per
-    generation, CR 0.7, scipy's defaults) with one-to-one survival (a trial replaces its own
-    member when no worse, which keeps several basins alive) from a Latin-hypercube start.
-    Then, within the same evaluation budget (like MATLAB's ``HybridFcn`` but batched), for the
-    last 20 % of it or as soon as the GA stalls: a *bound probe* -- the best point with every
-    combination of genes moved to their lower or upper bound (:func:`face_points`, 80 points
-    for 4 genes) -- and a compass search projected onto the box along the axes and the
-    principal axes of the better half of the population (a ridge across the axes is
-    followed): the step of a direction halves when neither of its two points gains, and
-    doubles when its point is the one taken, until every step is below ``polish_xtol``.  A
-    search that converges with budget left starts again, with steps of at least 0.1, from the
-    best probe points in turn (one per gene at most): a multistart that descends the basins
-    beside the bounds too.  The probe and the projection reach a bound exactly (kp at its
-    maximum, ki and kd at 0 for the paper's ITAE); the probe is an explicit use of that prior
-    (``bound_probe=False`` switches it off; the benchmark shows both).
-
-Costs that are not finite are replaced by :data:`MAX_PENALTY` before any ranking; finite
-costs are kept up to it, so graded penalties (at least :data:`PENALTY`) still order the
-infeasible.  After every
-generation the whole state (population, costs, RNG state, history) can be written to a JSON
-checkpoint; :meth:`GA.load` continues from it to exactly the result of an uninterrupted run.
+:func:`make_config` gives two profiles: ``matlab``, MATLAB ``ga`` as the seed paper ran it, and
+``default``, differential evolution under a geometric gene metric followed by a bound probe and
+a compass-search polish (each step of both: docs/tuning.md, GA profiles).  Costs that are not
+finite become :data:`MAX_PENALTY` before any ranking.  After every generation the whole state
+can be written to a JSON checkpoint; :meth:`GA.load` continues from it to exactly the result of
+an uninterrupted run.
 """
 
 from __future__ import annotations
