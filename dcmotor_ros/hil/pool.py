@@ -9,7 +9,7 @@ sample, a rig that went away mid-step) goes back into the queue, to be taken by 
 it has been tried ``max_retries + 1`` times; then it is recorded as *failed* and penalized, never
 scored on a broken recording.  A rig that failed waits until its nodes are back (up to
 ``wait_timeout``) and works again; when no rig is left the run stops with
-:class:`~dcmotor_ros.hil.runner.RigMissing`.
+:class:`~dcmotor_ros.hil.errors.RigMissing`.
 """
 
 from __future__ import annotations
