@@ -6,10 +6,9 @@ One BLAS thread per process for the package's own commands and the tuner node.
 Their linear algebra is small: 8 x 8 matrix exponentials of the plant's discretization, solves
 and SVDs of least-squares steps with a few columns.  OpenBLAS's worker threads (numpy and scipy
 each bring a copy) gain nothing there and spin between calls, taking the cores from the rig's
-nodes and from each other: identifying a rig from six recordings took 36.5 s with the default
-threads and 16.5 s with one on the 2-core machine, the rig's lockstep loop beside it
-(docs/benchmarks.md).  A user who sets the thread count (``OPENBLAS_NUM_THREADS``,
-``OMP_NUM_THREADS``) keeps it.
+nodes and from each other: on a busy 2-core machine an identification takes more than twice
+as long with the default threads as with one (docs/benchmarks.md).  A user who sets the thread
+count (``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``) keeps it.
 """
 
 from __future__ import annotations

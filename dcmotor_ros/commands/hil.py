@@ -45,8 +45,8 @@ from dcmotor_ros.outputs.files import write_json
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
 
 #: Defaults of ``dcmotor hil`` that differ from the node's: one rig (a lockstep rig keeps about
-#: a core busy: on 2 cores a second one made a run slower, measured 58.6 s with one rig, 67.8 s
-#: with two) and a 1 s horizon.
+#: a core busy, so on 2 cores a second rig slows a run down: docs/benchmarks.md, the tuner) and a
+#: 1 s horizon.
 DEMO = {'rigs': 1, 'horizon': 1.0}
 #: Restarts of a rig's processes (simulator or controller) before the rig is left down.
 MAX_RESTARTS = 3

@@ -408,8 +408,9 @@ class DiscretePlant:
 
 
 # The per-sample functions allocate nothing and are compiled without numba's reference counting
-# (_nrt=False): IR-inlined into the batch loop (inline='always'), their branches kept an atomic
-# incref/decref of every array argument per sample, which tripled the cost of the ideal plant.
+# (_nrt=False): IR-inlined into the batch loop (inline='always'), their branches would otherwise
+# keep an atomic incref/decref of every array argument per sample, which triples the cost of the
+# ideal plant.
 @numba.njit(cache=True, _nrt=False)
 def _sensor(value: float, gain: float, q: np.ndarray) -> float:
     """Saturate and quantize one measurement (engineering units) in sensor volts."""

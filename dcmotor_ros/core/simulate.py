@@ -33,7 +33,7 @@ __all__ = ['Scenario', 'Response', 'simulate', 'reference_velocity', 'DEFAULT_SE
 DEFAULT_SETPOINT = 183.26 / 5.0
 #: Float64 arrays of shape (rows, samples) that :func:`simulate` and the scoring of its response
 #: hold at once, at most: the 4 outputs, reference, load, noise and the metrics' temporaries
-#: (the peak measured with tracemalloc was 11.0 such arrays for 1 row, 9.1 for 20 rows).
+#: (tracemalloc measures a peak of 11.0 such arrays for 1 row, 9.1 for 20 rows).
 ARRAYS = 12
 
 

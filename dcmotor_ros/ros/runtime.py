@@ -95,11 +95,11 @@ def spin_once(executor: Executor, timeout: float) -> None:
     One turn of ``executor`` that survives an entity destroyed by another thread meanwhile.
 
     rclpy's executor lists a node's waitables (a subscription's QoS event handlers) before it
-    marks them in use, and raises ``InvalidHandle`` when one was destroyed in between (rclpy
-    issues 1142, 1206, 1355): a client thread that drops a subscription while this one spins
-    would otherwise end the spin loop, and every later service call of the process would go
-    unanswered.  The destroyed entity has left its node's lists before it is destroyed, so the
-    next turn waits without it; nothing ready is lost (the turn took nothing).
+    marks them in use, and raises ``InvalidHandle`` when one was destroyed in between (upstream:
+    ros2/rclpy issues 1142, 1206, 1355): a client thread that drops a subscription while this
+    one spins would otherwise end the spin loop, and every later service call of the process
+    would go unanswered.  The destroyed entity has left its node's lists before it is destroyed,
+    so the next turn waits without it; nothing ready is lost (the turn took nothing).
     """
     try:
         executor.spin_once(timeout_sec=timeout)
