@@ -170,7 +170,7 @@ def test_bringup_sigkill_leaves_no_node(tmp_path):
         proc.close()
 
 
-def test_the_hanging_gains_of_issue_11_are_refused_at_once(tmp_path):
+def test_gains_whose_arithmetic_overflows_are_refused_at_once(tmp_path):
     # With these gains kd * wd overflows and a controller would command NaN; they are beyond
     # the schema's bounds: one line naming the gain and its rule, exit code 2, no process
     # started (the bounds keep the arithmetic finite, so a loop cannot command NaN:
