@@ -15,11 +15,11 @@ probe that counts ``motor/velocity``:
 - ``sim_rate_hz``: simulated ticks per second of steady time over the flood (the clock keeps
   its rate as far as the machine allows), and ``overruns`` during it;
 - ``velocity_per_s_min``: the fewest ``motor/velocity`` samples the probe received in one
-  whole second of the flood (the finding saw 1/s);
+  whole second of the flood;
 - ``recovered_s``: from the end of the flood (the flooders gone) to the first status that is
   normal again (drive enabled, no foreign publisher, level OK) and stays so for the rest of the
   watch; statuses come every second, so this is an upper bound, and ``null`` when it did not
-  recover (the finding: drive disabled for as long as watched);
+  recover;
 - ``commands_per_tick_after``: commands read per tick over the watch from 1 s after the flood
   (1.0: the controller's command applied every tick), ``ticks_without_command_after``; the same
   over a quiet watch just before the flood (``*_quiet``, with its ``overruns_quiet`` and
@@ -29,8 +29,8 @@ probe that counts ``motor/velocity``:
 
 The peer, in the same run: the same rig with the simulator's command reader made reliable by
 the standard QoS override (``qos_overrides.<ns>/motor/voltage_command.subscription.
-reliability:=reliable``): reliable delivery, the first mechanism that broke the rig before issue
-11, alone (still 20 samples, still read by the tick, so without the executor's queue).
+reliability:=reliable``): reliable delivery alone (still 20 samples, still read by the tick, so
+without the executor's queue).
 ``--json`` prints ``{"readers": {"best_effort" | "reliable": [flood, ...]}}``.
 """
 
