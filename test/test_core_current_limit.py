@@ -20,14 +20,15 @@ from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step
 from dcmotor_ros.core.simulate import Scenario, simulate
 
 RIGS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'rigs'
-#: Worst of the old law (paper bounds, delay 0 and 1; opened bounds, delay 0 and 1; laggy rig).
-WORST_BEFORE = [(8.134, 43.7, 9.628, 14.38), (4.775, 21.98, 9.992, 37.4),
-                (497.2, 1.191, 0.1722, 136.2), (493.4, 378.0, 2.204, 515.4),
-                (420.2, 183.4, 0.5193, 93.87)]
-#: Worst of the new law (model, sticky rig).
-WORST_AFTER = [(350.1, 153.6, 6.509, 57.18), (9.589, 82.31, 8.493, 24.97),
-               (374.5, 613.5, 8.727, 91.19)]
-GAINS = np.array(WORST_BEFORE + WORST_AFTER)
+#: Worst under the clamp alone (paper bounds, delay 0 and 1; opened bounds, delay 0 and 1; laggy
+#: rig).
+WORST_CLAMP_ONLY = [(8.134, 43.7, 9.628, 14.38), (4.775, 21.98, 9.992, 37.4),
+                    (497.2, 1.191, 0.1722, 136.2), (493.4, 378.0, 2.204, 515.4),
+                    (420.2, 183.4, 0.5193, 93.87)]
+#: Worst under the full law: clamp, back-emf compensation, slew limit (model, sticky rig).
+WORST_FULL_LAW = [(350.1, 153.6, 6.509, 57.18), (9.589, 82.31, 8.493, 24.97),
+                  (374.5, 613.5, 8.727, 91.19)]
+GAINS = np.array(WORST_CLAMP_ONLY + WORST_FULL_LAW)
 LIMIT_MARGIN = 1.05
 
 
@@ -50,12 +51,12 @@ def test_worst_gain_sets_stay_within_the_limit(name, plant, ctrl, delay):
 
 
 @pytest.mark.parametrize('delay', [0, 1])
-def test_the_old_law_overshoots_on_the_same_sets(delay):
+def test_the_clamp_alone_overshoots_on_the_same_sets(delay):
     # Without back-emf compensation and slew limit the same sets overshoot: the test above
     # would fail on the law without its current-limit terms.
     bare = ControllerParams(back_emf_gain=0.0, current_slew_rate=0.0)
     resp = simulate(replace(PlantParams(), command_delay=delay), bare,
-                    np.array(WORST_BEFORE[:4]), Scenario())
+                    np.array(WORST_CLAMP_ONLY[:4]), Scenario())
     assert np.max(resp.current_peak / bare.current_limit) > 1.1
 
 

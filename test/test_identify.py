@@ -67,7 +67,7 @@ def test_recovers_known_parameters_of_noiseless_closed_loop_responses(truth):
     for name in FREE:
         got, want = result.identified[name], getattr(truth, name)
         assert got == pytest.approx(want, rel=1e-3, abs=1e-6), name
-    # The bound, for the record; the fit is much closer.
+    # A 1 % bound, for the record; the fit is much closer.
     assert abs(result.identified['inertia'] / truth.inertia - 1) < 0.01
     assert abs(result.identified['armature_resistance'] / truth.armature_resistance - 1) < 0.01
     assert all(f.fitted and f.velocity > 99.9 and f.current > 99.9 for f in result.fits)

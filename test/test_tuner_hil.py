@@ -173,7 +173,7 @@ def test_stiff_gains_on_a_noisy_rig_step_from_an_exact_rest(live, ros_env):
             u0 = controller_step(np.zeros((1, N_CTRL_STATES)), pack(used), [rec.setpoint[0]],
                                  [rec.velocity[0]], [rec.current[0]])
             assert rec.voltage[0] == float(u0[0])
-            assert rec.velocity[0] != 0.0  # the noise is on: a check the old rest would fail
+            assert rec.velocity[0] != 0.0  # the noise is on: the rest is held, not measured
     finally:
         stop_all(procs)
 
