@@ -32,8 +32,10 @@ from .supervisor import EXIT_TOPIC
 
 __all__ = ['RigLink', 'HEARTBEAT_PERIOD', 'STALL', 'NOTICE', 'CALL_TIMEOUT', 'FAULT_GRACE']
 
-#: Fast DDS repairs a sample its reliable reader missed after the writer's next heartbeat,
-#: every 3 s by default: a loop or a recording may stall that long and still be sound.
+#: Fast DDS repairs a sample its reliable reader missed after the writer's next heartbeat:
+#: every 50 ms with the package's profile, every 3 s with Fast DDS's own default, which a rig's
+#: nodes started without the profile have.  The waits allow for the longer one: a loop or a
+#: recording may stall that long and still be sound.
 HEARTBEAT_PERIOD = 3.0
 #: Seconds without any tick before a rig counts as stopped.
 STALL = HEARTBEAT_PERIOD + 3.0
