@@ -65,7 +65,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from bench_tuner import Session, join_domain  # noqa: E402
+from dcmotor_ros.testing.session import join_domain, TunerSession  # noqa: E402
 
 from dcmotor_ros.commands.simulate import load_config  # noqa: E402
 from dcmotor_ros.core import config as cfg  # noqa: E402
@@ -114,7 +114,7 @@ def true_optimum(problem: TuningProblem) -> tuple[float, np.ndarray]:
     return (de_cost, de.x) if de_cost < best.cost else (float(best.cost), best.x)
 
 
-def pool_of(session: Session, ns: str, stop: threading.Event):
+def pool_of(session: TunerSession, ns: str, stop: threading.Event):
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.runner import RigRunner
     runner = RigRunner(session.node, session.rec, ns, '/motor_sim', '/pid_controller',
@@ -140,7 +140,7 @@ def live_count(doc: dict) -> int:
     return int(sum(c[s] for s in STATUSES) + c['retries'])
 
 
-def bench_rig(session: Session, rig: str, env: dict, logs: str, work: str,
+def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
               boxes: list[str], methods: list[str]) -> dict:
     """Run the jobs of one rig, box by box; return ``box -> figures``."""
     name = os.path.splitext(os.path.basename(rig))[0]
@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     env, logs = join_domain(args.domain_id, 'bench_calibrated')
     figures: dict = {'rigs': {}, 'horizon_s': HORIZON, 'cores': os.cpu_count(),
                      'domain_id': int(env['ROS_DOMAIN_ID'])}
-    session = Session()
+    session = TunerSession('bench_calibrated')
     try:
         with tempfile.TemporaryDirectory(prefix='bench_calibrated_') as work:
             for rig in args.rig or RIGS:

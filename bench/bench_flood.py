@@ -6,8 +6,9 @@ Benchmark of a command flood on a live real-time rig (prints figures, asserts no
     python bench/bench_flood.py [--json] [--floods N] [--seconds S] [--publishers P]
 
 A ``motor_sim`` + ``pid_controller`` rig in real time at its defaults, settled on the default
-setpoint; then, N times, P foreign publishers (``test/rosutil.FLOODER``: reliable writers of
-``motor/voltage_command`` sending -5 V as fast as they can) for S seconds, and 6 s of watching.
+setpoint; then, N times, P foreign publishers (``dcmotor_ros.testing.nodes.FLOODER``: reliable
+writers of ``motor/voltage_command`` sending -5 V as fast as they can) for S seconds, and 6 s of
+watching.
 The flood of the fault tests: P = 3, S = 5.  Per flood, from the simulator's own 1 Hz
 statuses on ``/diagnostics`` (``tick`` against ``steady_time``: the simulator's clock) and a
 probe that counts ``motor/velocity``:
@@ -45,25 +46,23 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
-sys.path.insert(0, os.path.join(os.path.dirname(HERE), 'test'))
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from rosutil import flooders, NodeProcess, Probe, START_TIMEOUT  # noqa: E402
-
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT  # noqa: E402
 from dcmotor_ros.ros import diagnostics  # noqa: E402
 from dcmotor_ros.ros.qos import COMMAND_QOS, recorder_qos  # noqa: E402
+from dcmotor_ros.testing.nodes import flooders, NodeProcess, Probe, START_TIMEOUT  # noqa: E402
+from dcmotor_ros.testing.session import join_domain  # noqa: E402
 
 WATCH = 6.0
 READERS = {'best_effort': [], 'reliable': ['reliability:=reliable']}
 
 
 def _isolate() -> None:
-    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ['PYTHONUNBUFFERED'] = '1'
+    """Use a free domain of this run's own, localhost only."""
+    join_domain(None)
 
 
 def _status(status) -> dict:

@@ -30,7 +30,6 @@ Goals: >= 995 Hz, p99 jitter <= 1 ms, lockstep >= 50 % of ping-pong (>= 3x real 
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -50,7 +49,10 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
+from dcmotor_ros.ros.lifetime import PARENT_ENV  # noqa: E402
 from dcmotor_ros.ros.session import Session  # noqa: E402
+from dcmotor_ros.testing.nodes import NodeProcess  # noqa: E402
+from dcmotor_ros.testing.session import join_domain  # noqa: E402
 
 from bench_simulate import every_effect  # noqa: E402
 
@@ -59,33 +61,23 @@ PERIOD_NS = 1_000_000
 
 
 def _isolate() -> None:
-    """Use a domain of this run's own, localhost only (unless the environment says otherwise)."""
-    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    """Use a free domain of this run's own, localhost only."""
+    join_domain(None)
 
 
 def _env(executor: str) -> dict:
-    env = dict(os.environ, DCMOTOR_EXECUTOR=executor, PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join(p for p in (REPO, env.get('PYTHONPATH')) if p)
-    return env
+    # A child of the benchmark dies with it (dcmotor_ros.ros.lifetime), also when it is killed.
+    return dict(os.environ, DCMOTOR_EXECUTOR=executor, PYTHONUNBUFFERED='1',
+                **{PARENT_ENV: str(os.getpid())})
 
 
-def _start(args: list, executor: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, *args], env=_env(executor), cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+def _start(args: list, executor: str) -> NodeProcess:
+    return NodeProcess([sys.executable, *args], _env(executor))
 
 
 def _stop(procs: list) -> None:
     for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(15)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+        p.close()
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -160,7 +152,7 @@ def bench_realtime(executor: str, seconds: float, params: str | None = None) -> 
         _setpoint(probe)
         if not probe.spin_until(lambda: len(cmd) > 500, 60.0):
             raise RuntimeError('no commands from the controller')
-        cpu0 = [_cpu_seconds(p.pid) for p in procs]
+        cpu0 = [_cpu_seconds(p.proc.pid) for p in procs]
         # The window is a span of publication time (source timestamps: this machine's clock),
         # not a count of messages received: on a loaded machine the probe drains one topic's
         # backlog faster than the other's, and counts would pair different times.
@@ -168,7 +160,7 @@ def bench_realtime(executor: str, seconds: float, params: str | None = None) -> 
         probe.spin_for(seconds)
         wall = time.monotonic() - t0
         end = time.time_ns()
-        cpu = [100.0 * (_cpu_seconds(p.pid) - c) / wall for p, c in zip(procs, cpu0)]
+        cpu = [100.0 * (_cpu_seconds(p.proc.pid) - c) / wall for p, c in zip(procs, cpu0)]
         # Drain what was published inside the window, however far behind the probe is.
         if not probe.spin_until(lambda: vel[-1][0] > end and cmd[-1][0] > end, 120.0):
             raise RuntimeError('the probe fell more than 120 s behind the loop (a loaded '

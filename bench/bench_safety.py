@@ -200,9 +200,9 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
 
 def live_runs(args: argparse.Namespace) -> list[dict]:
     """Run part (b): the lockstep GA, then the real-time GA beside ``--load`` CPU hogs."""
-    from bench_tuner import Session, join_domain
+    from dcmotor_ros.testing.session import join_domain, TunerSession
     env, logs = join_domain(args.domain_id, 'bench_safety')
-    session = Session()
+    session = TunerSession('bench_safety')
     try:
         with tempfile.TemporaryDirectory(prefix='bench_safety_') as work:
             return [live_run(session, env, logs, work, lockstep, load, args)

@@ -40,8 +40,8 @@ from dcmotor_ros.core.config import PlantParams  # noqa: E402
 from dcmotor_ros.core.objective import Objective  # noqa: E402
 from dcmotor_ros.core.problem import PAPER_BOUNDS, TuningProblem  # noqa: E402
 from dcmotor_ros.core.simulate import Scenario  # noqa: E402
-from dcmotor_ros.hil import processes as pr  # noqa: E402
 from dcmotor_ros.hil import supervisor as sv  # noqa: E402
+from dcmotor_ros.testing.session import join_domain, TunerSession  # noqa: E402
 
 
 def population(n: int, seed: int = 0) -> np.ndarray:
@@ -63,37 +63,7 @@ def model_rate(horizon: float, seconds: float = 3.0) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def join_domain(domain_id: int | None, name: str) -> tuple[dict, str]:
-    """
-    Put this process in an isolated ROS domain (``domain_id`` or a free one).
-
-    Returns the rigs' environment and the log directory ``out/<name>_logs`` (created).
-    """
-    env = pr.isolated_env(domain_id)
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
-        os.environ[key] = env[key]
-    os.environ.pop('ROS_STATIC_PEERS', None)
-    logs = os.path.join('out', f'{name}_logs')
-    os.makedirs(logs, exist_ok=True)
-    return env, logs
-
-
-class Session:
-    """An rclpy session of this process in the benchmark's domain, spun in a thread."""
-
-    def __init__(self) -> None:
-        from dcmotor_ros.ros.session import Session as RosSession
-        self.session = RosSession('single')
-        self.node = self.session.add_node('bench_tuner')
-        self.rec = self.session.add_node('bench_tuner_recorder', spun=False,
-                                         start_parameter_services=False)
-        self.session.start()
-
-    def close(self) -> None:
-        self.session.close()
-
-
-def hil_rate(session: Session, env: dict, logs: str, rigs: int, lockstep: bool,
+def hil_rate(session: TunerSession, env: dict, logs: str, rigs: int, lockstep: bool,
              X: np.ndarray, horizon: float, tag: str) -> dict:
     """Score ``X`` on ``rigs`` fresh rigs; return evals/s and the live-vs-model gaps."""
     from dcmotor_ros.core.simulate import simulate
@@ -145,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     figures: dict = {'domain_id': int(env['ROS_DOMAIN_ID']), 'evaluations': args.evaluations,
                      'horizon_s': args.horizon, 'cores': os.cpu_count()}
     figures['model_evals_per_s'] = model_rate(args.horizon)
-    session = Session()
+    session = TunerSession('bench_tuner')
     try:
         for mode, lockstep in (('lockstep', True), ('realtime', False)):
             for rigs in (1, 2):

@@ -31,7 +31,7 @@ from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATIO
                                          adc_resolution, experiments, sensor_noise)
 from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
-from rosutil import NodeProcess
+from dcmotor_ros.testing.nodes import NodeProcess
 
 PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
 #: The rig: 1.5 x the paper's inertia, viscous and Coulomb friction (the paper's drive has none).

@@ -14,7 +14,7 @@ import subprocess
 import sys
 
 import pytest
-from rosutil import NodeProcess, Probe, REPO, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, REPO, START_TIMEOUT
 
 from std_msgs.msg import Float64
 

@@ -23,7 +23,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from rosutil import NodeProcess
+from dcmotor_ros.testing.nodes import NodeProcess
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import Objective

@@ -10,7 +10,7 @@ import os
 import signal
 
 import pytest
-from rosutil import START_TIMEOUT, wait_until
+from dcmotor_ros.testing.nodes import START_TIMEOUT, wait_until
 from test_faults_processes import assert_none_left, dcmotor, LONG_RUN, wait_children
 
 from dcmotor_ros.core import ga

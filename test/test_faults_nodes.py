@@ -5,9 +5,10 @@ Fault injection into the live nodes: a flood of foreign commands, absurd values.
 
 Real processes, real DDS.  The flood: a real-time ``motor_sim`` + ``pid_controller`` rig in its
 own namespace, settled on the setpoint, then three foreign publishers of
-``motor/voltage_command`` (each a small rclpy process, ``rosutil.FLOODER``) sending as fast as
-they can; the simulator must count them and, once they are gone, the loop must be back to normal
-within 1 s.  Absurd values: a ``pid_controller`` alone, the test playing the simulator.
+``motor/voltage_command`` (each a small rclpy process, ``dcmotor_ros.testing.nodes.FLOODER``)
+sending as fast as they can; the simulator must count them and, once they are gone, the loop
+must be back to normal within 1 s.  Absurd values: a ``pid_controller`` alone, the test playing
+the simulator.
 """
 
 import math
@@ -16,7 +17,7 @@ import time
 from xml.etree import ElementTree
 
 import pytest
-from rosutil import flooders, NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import flooders, NodeProcess, Probe, START_TIMEOUT
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64

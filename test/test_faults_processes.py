@@ -15,7 +15,7 @@ import signal
 import sys
 
 import pytest
-from rosutil import NodeProcess, START_TIMEOUT, wait_until
+from dcmotor_ros.testing.nodes import NodeProcess, START_TIMEOUT, wait_until
 
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import supervisor as sv

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 import pytest
-from rosutil import REPO, wait_until
+from dcmotor_ros.testing.nodes import REPO, wait_until
 from test_faults_processes import assert_none_left, children, dcmotor
 
 from dcmotor_ros import cli

@@ -34,7 +34,7 @@ import pytest
 import rclpy
 import yaml
 from rclpy.node import Node
-from rosutil import REPO
+from dcmotor_ros.testing.nodes import REPO
 
 from dcmotor_ros.core.config import section_pattern
 from dcmotor_ros.core.errors import ConfigError

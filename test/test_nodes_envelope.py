@@ -12,7 +12,7 @@ then trips it again.
 
 import numpy as np
 import pytest
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64

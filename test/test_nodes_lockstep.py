@@ -16,7 +16,7 @@ import signal
 
 import numpy as np
 import pytest
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState

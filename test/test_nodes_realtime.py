@@ -18,7 +18,7 @@ import math
 import time
 
 import pytest
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState

@@ -16,7 +16,7 @@ import pathlib
 import numpy as np
 import pytest
 import yaml
-from rosutil import dcmotor, NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import dcmotor, NodeProcess, Probe, START_TIMEOUT
 
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 import yaml
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from std_msgs.msg import Float64
 

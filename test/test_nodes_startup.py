@@ -11,7 +11,7 @@ import signal
 
 import pytest
 import yaml
-from rosutil import NodeProcess, Probe, REPO, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, REPO, START_TIMEOUT
 
 pytestmark = pytest.mark.ros
 

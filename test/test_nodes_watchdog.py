@@ -8,7 +8,7 @@ Simulator without commands -> 0 V (drive disabled), said once; controller withou
 """
 
 import pytest
-from rosutil import NodeProcess, Probe, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64

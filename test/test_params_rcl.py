@@ -11,7 +11,7 @@ same for the same node name and namespace.  A file rcl refuses must be refused b
 
 import pytest
 from rclpy.parameter_client import AsyncParameterClient
-from rosutil import NodeProcess, Probe
+from dcmotor_ros.testing.nodes import NodeProcess, Probe
 
 from dcmotor_ros.core.config import ControllerParams, field_specs, read_params_file, replace, \
     ROS_KEYS

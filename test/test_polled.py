@@ -12,7 +12,7 @@ its command reader as the ROS graph shows it.
 import time
 
 import pytest
-from rosutil import NodeProcess, START_TIMEOUT, TIMEOUT, wait_until
+from dcmotor_ros.testing.nodes import NodeProcess, START_TIMEOUT, TIMEOUT, wait_until
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

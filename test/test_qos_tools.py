@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_check_compatible,
                        QoSCompatibility, QoSProfile, ReliabilityPolicy)
-from rosutil import dcmotor, NodeProcess, Probe, START_TIMEOUT, TIMEOUT, wait_until
+from dcmotor_ros.testing.nodes import (dcmotor, NodeProcess, Probe, START_TIMEOUT, TIMEOUT,
+                                       wait_until)
 from std_msgs.msg import Float64
 
 from dcmotor_ros.core.config import ControllerParams, from_mapping, PlantParams, replace

@@ -15,7 +15,7 @@ import sys
 import threading
 
 import pytest
-from rosutil import TIMEOUT, wait_until
+from dcmotor_ros.testing.nodes import TIMEOUT, wait_until
 
 from rcl_interfaces.srv import ListParameters
 from std_msgs.msg import Float64

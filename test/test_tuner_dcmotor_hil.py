@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 from pngs import assert_png, RESPONSE, WIDE
-from rosutil import dcmotor
+from dcmotor_ros.testing.nodes import dcmotor
 
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.metrics import itae

@@ -28,8 +28,8 @@ from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigM
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.ros.qos import PROGRESS_QOS
-from dcmotor_ros.ros.session import Session
-from rosutil import NodeProcess, Probe
+from dcmotor_ros.testing.nodes import NodeProcess, Probe
+from dcmotor_ros.testing.session import TunerSession
 
 pytestmark = pytest.mark.ros
 
@@ -63,16 +63,12 @@ def rig0(ros_env):
         stop_all(procs)
 
 
-class Live:
-    """This test's own rclpy session: a node spun in a thread, and a recorder node."""
+class Live(TunerSession):
+    """This test's own rclpy session (a spun node, a recorder node) and the runners it made."""
 
     def __init__(self) -> None:
-        self.session = Session('single')
-        self.node = self.session.add_node('tuner_test')
-        self.rec = self.session.add_node('tuner_test_recorder', spun=False,
-                                         start_parameter_services=False)
+        super().__init__('tuner_test')
         self.runners = []
-        self.session.start()
 
     def runner(self, rig, controller='/pid_controller', horizon=0.3, wait_timeout=60.0,
                simulator='/motor_sim'):
@@ -89,7 +85,7 @@ class Live:
 
     def close(self) -> None:
         self.close_runners()
-        self.session.close()
+        super().close()
 
 
 @pytest.fixture(scope='module')

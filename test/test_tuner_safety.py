@@ -28,7 +28,7 @@ from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
 from dcmotor_ros.hil.simstatus import SimulatorStatus
-from rosutil import NodeProcess, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, START_TIMEOUT
 
 pytestmark = pytest.mark.ros
 

@@ -24,7 +24,7 @@ from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.ros.client import NodeClient
 from dcmotor_ros.ros.qos import recorder_qos
-from rosutil import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
 
 pytestmark = pytest.mark.ros
 

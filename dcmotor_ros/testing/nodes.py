@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-Helpers of the node tests: node processes, an in-test probe node, waiting on conditions.
+Node processes, an in-process probe node, bounded condition waits: for tests and benchmarks.
 
 Nothing here sleeps to synchronise: :meth:`Probe.wait` spins the probe's executor until a
 condition holds and fails with what it was waiting for after a timeout.
@@ -19,6 +19,7 @@ import tempfile
 import time
 from typing import Any, Callable, Iterator
 
+from dcmotor_ros.hil.processes import package_root
 from dcmotor_ros.ros.client import NodeClient
 from dcmotor_ros.ros.lifetime import PARENT_ENV
 from dcmotor_ros.ros.session import Session
@@ -28,7 +29,7 @@ START_TIMEOUT = 60.0
 TIMEOUT = 30.0
 
 #: The checkout under test: node processes import the package from here, whatever is installed.
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = package_root()
 
 #: Executor of the probe ('single' or 'events'); the probe spins it with spin_once, where the
 #: SingleThreadedExecutor measured faster for many subscriptions.
