@@ -32,7 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
 
 docs: $(STAMP)
-	$(BIN)/python -m dcmotor_ros.docgen
+	$(BIN)/python tools/docgen.py
 
 lint: $(STAMP)
 	$(BIN)/python -m pytest test/test_flake8.py test/test_pep257.py

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import math
 import pathlib
 import re
@@ -19,12 +20,22 @@ import re
 import pytest
 import yaml
 
-from dcmotor_ros import docgen
 from dcmotor_ros.core import config
 from dcmotor_ros.hil import settings
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DOCS = REPO / 'docs'
+
+
+def _tool(name: str):
+    """Import a tool of the repository (``tools/<name>.py``: not part of the package)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / 'tools' / f'{name}.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+docgen = _tool('docgen')
 README = REPO / 'README.md'
 PAGES = [README, *sorted(DOCS.glob('*.md'))]
 ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}

@@ -27,8 +27,6 @@ ALLOWED = {
     'cli': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli'},
     # What the tests and benchmarks share: node processes, probes, the tuner's test session.
     'testing': {'core', 'ros', 'hil', 'testing'},
-    # The manual's generator reads the parser of the cli and the schemas; nothing imports it.
-    'docgen': {'blas', 'core', 'outputs', 'ros', 'hil', 'nodes', 'commands', 'cli', 'docgen'},
 }
 
 

@@ -8,9 +8,9 @@ The parameter tables of the three nodes come from their schemas (:mod:`dcmotor_r
 argument parser, and ``config/ga_tuner.yaml`` from :func:`dcmotor_ros.hil.settings.params_yaml`.
 A generated region sits between ``<!-- generated: NAME (make docs) -->`` and
 ``<!-- end generated -->``; everything outside the markers is left as written.
-``python -m dcmotor_ros.docgen`` rewrites every region and file; ``--check`` only says which
-differ (exit code 1).  It reads the parser of :mod:`dcmotor_ros.cli`, so it sits beside it at
-the top of the house and nothing in the package imports it.
+``python tools/docgen.py`` rewrites every region and file; ``--check`` only says which differ
+(exit code 1).  A tool of the repository, not of the package: it reads the parser of
+:mod:`dcmotor_ros.cli` and the schemas, and is not installed.
 """
 
 from __future__ import annotations
@@ -21,9 +21,11 @@ import re
 import sys
 from typing import Any, Callable
 
-from dcmotor_ros.cli import build_parser
-from dcmotor_ros.core import config
-from dcmotor_ros.hil import settings
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))  # the checkout's package
+
+from dcmotor_ros.cli import build_parser  # noqa: E402
+from dcmotor_ros.core import config  # noqa: E402
+from dcmotor_ros.hil import settings  # noqa: E402
 
 __all__ = ['REPO', 'REGION', 'format_value', 'param_table', 'tuner_table', 'flag_table',
            'subcommands', 'regions', 'render_page', 'add_missing_commands', 'outputs',
@@ -244,7 +246,7 @@ def outputs(repo: pathlib.Path = REPO) -> dict[pathlib.Path, str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Write (or with ``--check`` compare) every generated file; return the exit code."""
-    parser = argparse.ArgumentParser(prog='python -m dcmotor_ros.docgen',
+    parser = argparse.ArgumentParser(prog='python tools/docgen.py',
                                      description=__doc__.strip().splitlines()[0])
     parser.add_argument('--check', action='store_true',
                         help='write nothing; exit 1 when a file differs from what it generates')
