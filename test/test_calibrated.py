@@ -44,7 +44,8 @@ PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters'
 
 
 @pytest.mark.parametrize('values, match', [
-    ({'mode': 'calibrated', 'calibration_tolerance': 0.0}, 'calibration_tolerance: must be in'),
+    ({'mode': 'calibrated', 'calibration_tolerance': 0.0},
+     'calibration_tolerance: must be a finite number > 0 and < 1'),
     ({'calibration_rounds': -1}, 'calibration_rounds: must be an integer >= 0'),
     ({'calibration_steps': [1.0, 0.0]}, 'calibration_steps: must be non-zero fractions'),
     ({'calibration_steps': [2.0]}, 'calibration_steps: must be non-zero fractions'),

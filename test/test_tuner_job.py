@@ -33,7 +33,7 @@ def test_config_file_is_generated_from_the_parameter_table():
 
 
 @pytest.mark.parametrize('values, match', [
-    ({'mode': 'live'}, 'mode: must be one of model, hil, hybrid'),
+    ({'mode': 'live'}, "mode: must be one of 'model', 'hil', 'hybrid'"),
     ({'fitness': 'itea'}, "fitness: unknown metric 'itea'"),
     ({'bounds.wd': [0.0, 5.0]}, r'bounds.wd: must be \[low, high\] with 0 < low'),
     ({'bounds.kp': [3.0, 1.0]}, 'bounds.kp'),
@@ -41,9 +41,9 @@ def test_config_file_is_generated_from_the_parameter_table():
     ({'setpoint': 0.0}, 'setpoint: must be non-zero'),
     ({'rigs': ['rig0']}, 'rigs: must be absolute namespaces'),
     ({'rigs': ['/a', '/a']}, 'rigs: must be distinct'),
-    ({'storage': 'rosbag1'}, 'storage: must be one of mcap, sqlite3'),
-    ({'horizon': -1.0}, 'horizon: must be > 0 s'),
-    ({'measurement_noise_std': -0.1}, 'measurement_noise_std: must be >= 0 rad/s'),
+    ({'storage': 'rosbag1'}, "storage: must be one of 'mcap', 'sqlite3'"),
+    ({'horizon': -1.0}, 'horizon: must be a finite number > 0'),
+    ({'measurement_noise_std': -0.1}, 'measurement_noise_std: must be a finite number >= 0'),
     ({'measurement_noise_std': float('nan')}, 'measurement_noise_std: must be a finite'),
     ({'colour': 'red'}, 'colour: unknown ga_tuner parameter'),
 ])

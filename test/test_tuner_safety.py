@@ -386,7 +386,7 @@ def test_safety_settings_are_checked():
     assert Safety.from_settings(st.from_mapping({})).safe_gains is None
     with pytest.raises(ConfigError, match='safe_gains: four finite numbers'):
         st.from_mapping({'safe_gains': '1, 2, 3'})
-    with pytest.raises(ConfigError, match='rest_velocity_tolerance: must be > 0'):
+    with pytest.raises(ConfigError, match='rest_velocity_tolerance: must be a finite number > 0'):
         st.from_mapping({'rest_velocity_tolerance': 0.0})
 
 

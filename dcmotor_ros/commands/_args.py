@@ -163,6 +163,32 @@ def check_memory(what: str, rows: int, samples: int, available: int | None = Non
                          'memory available')
 
 
+def setting(schema: type, name: str) -> Callable[[str], object]:
+    """
+    Return an argparse ``type=`` for the parameter ``name`` of a schema dataclass.
+
+    The text is read as the parameter's type and checked against its declared rule
+    (:func:`~dcmotor_ros.core.config.check_value`): a flag and the node parameter it sets
+    refuse the same values with the same words.
+    """
+    kind = cfg.field_specs(schema)[name]['type']
+
+    def parse(text: str) -> object:
+        try:
+            value = kind(text) if kind in (int, float) else text
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f'{name}: must be {"an integer" if kind is int else "a number"}, got {text!r}'
+            ) from None
+        try:
+            return cfg.check_value(schema, name, value)
+        except ConfigError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = name  # argparse names the type in its own messages
+    return parse
+
+
 class Given(argparse.Action):
     """
     Store a flag's value, as ``store`` does, and note that it was given (see :func:`given`).

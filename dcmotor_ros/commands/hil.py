@@ -28,11 +28,11 @@ import time
 from typing import Any
 
 from dcmotor_ros.commands._args import (add_overwrite_argument, check_gains, check_memory,
-                                        check_outputs, Given, given, number, UsageError)
+                                        check_outputs, Given, given, number, setting,
+                                        UsageError)
 from dcmotor_ros.commands.simulate import format_metrics, response_json
-from dcmotor_ros.core.config import PlantParams, read_params_file, SimNodeParams
+from dcmotor_ros.core.config import field_specs, PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.errors import CheckpointError
-from dcmotor_ros.core.ga import PROFILES
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND
 from dcmotor_ros.core.problem import parse_bounds
@@ -78,18 +78,29 @@ GA_ONLY = ('mode', 'rigs', 'population', 'generations', 'model_population_size',
 DEFAULT_OUT = 'hil_results'
 
 
+def _setting(name: str):
+    """Return the argparse type of a flag that sets the ga_tuner parameter ``name``."""
+    return setting(st.TunerSettings, name)
+
+
+def _choices(name: str) -> tuple[str, ...]:
+    """Return the values the ga_tuner parameter ``name`` allows."""
+    return field_specs(st.TunerSettings)[name]['choices']
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the flags of ``dcmotor hil``."""
     d = {k: v[0] for k, v in st.PARAMETERS.items()}
     parser.add_argument('--fitness', default=d['fitness'], action=Given, metavar='SPEC',
                         help='objective: a metric or a weighted sum such as itae+10*overshoot; '
                         f'metrics: {", ".join(metric_names())} (default: itae)')
-    parser.add_argument('--noise-std', type=number(float, 0), action=Given, metavar='RAD_S',
+    parser.add_argument('--noise-std', type=_setting('measurement_noise_std'), action=Given,
+                        metavar='RAD_S',
                         default=d['measurement_noise_std'],
                         help='standard deviation of the measured velocity\'s noise: a '
                         f'sustained oscillation must swing more than {NOISE_BAND:g} times it '
                         '(calibrated mode: the identified noise instead) (default: 0)')
-    parser.add_argument('--mode', choices=st.MODES, action=Given, default='hil',
+    parser.add_argument('--mode', choices=_choices('mode'), action=Given, default=d['mode'],
                         help="'hil': every individual on the live loop; 'hybrid': GA on the "
                         "model read from the simulator, top k re-scored live; 'calibrated': the "
                         'rig identified from live experiments (its parameters never read), GA '
@@ -99,48 +110,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar='N', help='simulator + controller pairs, evaluated '
                         f'concurrently (default: {DEMO["rigs"]})')
     parser.add_argument('--max-generations', '--generations', dest='generations', action=Given,
-                        type=number(int, 1), default=d['max_generations'], metavar='N',
+                        type=_setting('max_generations'), default=d['max_generations'],
+                        metavar='N',
                         help='the live GA (mode hil): maximum generations (default: '
                         f'{d["max_generations"]}; --generations: its former name)')
     parser.add_argument('--population-size', '--population', dest='population', action=Given,
-                        type=number(int, 4), default=d['population_size'], metavar='N',
+                        type=_setting('population_size'), default=d['population_size'],
+                        metavar='N',
                         help='the live GA: individuals per generation (default: '
                         f'{d["population_size"]}; --population: its former name)')
-    parser.add_argument('--model-generations', type=number(int, 1), action=Given,
+    parser.add_argument('--model-generations', type=_setting('model_generations'), action=Given,
                         default=d['model_generations'], metavar='N',
                         help='the GA on a model (modes model, hybrid, calibrated): maximum '
                         f'generations (default: {d["model_generations"]})')
-    parser.add_argument('--model-population-size', type=number(int, 4), action=Given,
+    parser.add_argument('--model-population-size', type=_setting('model_population_size'),
+                        action=Given,
                         default=d['model_population_size'], metavar='N',
                         help='the GA on a model: individuals per generation (default: '
                         f'{d["model_population_size"]})')
-    parser.add_argument('--profile', choices=PROFILES, action=Given, default=d['profile'],
+    parser.add_argument('--profile', choices=_choices('profile'), action=Given,
+                        default=d['profile'],
                         help='GA profile (default: default)')
-    parser.add_argument('--seed', type=number(int, 0), action=Given, default=d['seed'],
+    parser.add_argument('--seed', type=_setting('seed'), action=Given, default=d['seed'],
                         metavar='N', help='GA seed (default: 0)')
-    parser.add_argument('--min-phase-margin', type=number(float), action=Given,
+    parser.add_argument('--min-phase-margin', type=_setting('min_phase_margin'), action=Given,
                         default=d['min_phase_margin'], metavar='DEG',
                         help='the GA on a model (modes model, hybrid, calibrated): smallest '
                         'phase margin of the velocity loop on the model [deg], 0 <= DEG < 180; '
                         'refused in mode hil (default: 0, off)')
-    parser.add_argument('--horizon', type=number(float, 0, True), action=Given,
+    parser.add_argument('--horizon', type=_setting('horizon'), action=Given,
                         default=DEMO['horizon'], metavar='S',
                         help=f'recorded time per evaluation [s] (default: {DEMO["horizon"]:g})')
-    parser.add_argument('--setpoint', type=number(float), action=Given, default=d['setpoint'],
+    parser.add_argument('--setpoint', type=_setting('setpoint'), action=Given,
+                        default=d['setpoint'],
                         metavar='RAD_S', help='setpoint step [rad/s] (default: 36.652)')
     parser.add_argument('--bounds', action='append', default=[], metavar='GENE=LO:HI',
                         help="gene ranges over the paper's kp=0:10, ki=0:100, kd=0:10, wd=1:50; "
                         'comma-separated or repeated, e.g. --bounds kp=0:20,kd=0:20; calibrated '
                         'mode widens the default bounds its model\'s best sits on, never bounds '
                         'given here')
-    parser.add_argument('--top-k', type=number(int, 1), action=Given, default=d['hybrid_top_k'],
+    parser.add_argument('--top-k', type=_setting('hybrid_top_k'), action=Given,
+                        default=d['hybrid_top_k'],
                         metavar='K', help='hybrid, calibrated: individuals of the model verified '
                         'live (per round) (default: 3)')
-    parser.add_argument('--calibration-tolerance', type=number(float, 0, True), action=Given,
+    parser.add_argument('--calibration-tolerance', type=_setting('calibration_tolerance'),
+                        action=Given,
                         default=d['calibration_tolerance'], metavar='REL',
                         help='calibrated: relative model-vs-live gap that ends the calibration '
                         '(default: 0.02)')
-    parser.add_argument('--calibration-rounds', type=number(int, 0), action=Given,
+    parser.add_argument('--calibration-rounds', type=_setting('calibration_rounds'),
+                        action=Given,
                         default=d['calibration_rounds'], metavar='N',
                         help='calibrated: re-identifications after the first round, at most '
                         '(default: 3)')
@@ -149,7 +168,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'refused without --overwrite (default: the --resume checkpoint\'s '
                         f'directory, else {DEFAULT_OUT})')
     add_overwrite_argument(parser)
-    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), action=Given, default='mcap',
+    parser.add_argument('--storage', choices=_choices('storage'), action=Given,
+                        default=d['storage'],
                         help='bag storage (default: mcap)')
     parser.add_argument('--realtime', action='store_true',
                         help='run the simulators in real time (1 kHz timer) instead of lockstep')
@@ -163,13 +183,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='use this ROS domain instead of a free one')
     parser.add_argument('--network', action='store_true',
                         help='allow discovery beyond localhost (default: localhost only)')
-    parser.add_argument('--wait-timeout', type=number(float, 0, True), default=60.0,
+    parser.add_argument('--wait-timeout', type=_setting('wait_timeout'), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
-    parser.add_argument('--abort-current', type=number(float), default=d['abort_current'],
+    parser.add_argument('--abort-current', type=_setting('abort_current'),
+                        default=d['abort_current'],
                         metavar='A', help='safety supervisor: abort an evaluation whose '
                         "|current| exceeds A (default 0: 3 x the controller's current_limit)")
-    parser.add_argument('--abort-velocity', type=number(float), default=d['abort_velocity'],
+    parser.add_argument('--abort-velocity', type=_setting('abort_velocity'),
+                        default=d['abort_velocity'],
                         metavar='RAD_S', help='abort an evaluation whose |velocity| exceeds '
                         'RAD_S (default 0: max(3 |setpoint|, |setpoint| + 10))')
     parser.add_argument('--gains', type=number(float), nargs=4, metavar=('KP', 'KI', 'KD', 'WD'),

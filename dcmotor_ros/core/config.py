@@ -21,7 +21,7 @@ import functools
 import math
 import os
 import re
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import yaml
 
@@ -40,7 +40,7 @@ _Loader.add_implicit_resolver(
 __all__ = [
     'PlantParams', 'SimNodeParams', 'ControllerParams', 'ControllerNodeParams',
     'read_params_file', 'section_pattern', 'PARAMS_KEY', 'from_mapping', 'replace',
-    'check_value', 'field_specs', 'rule', 'ROS_KEYS',
+    'check_value', 'field_specs', 'rule', 'parameter', 'ROS_KEYS',
     'PAPER_GAINS', 'ANTIWINDUP_MODES', 'DERIVATIVE_MODES',
 ]
 
@@ -60,12 +60,29 @@ PAPER_GAINS = {
 ROS_KEYS = frozenset({'use_sim_time', 'start_type_description_service'})
 
 
-def _p(default: Any, doc: str, unit: str = '', *, gt: float | None = None,
-       ge: float | None = None, le: float | None = None,
-       choices: tuple[str, ...] | None = None) -> Any:
-    """Declare a dataclass field with its description, unit and rule."""
-    meta = {'doc': doc, 'unit': unit, 'gt': gt, 'ge': ge, 'le': le, 'choices': choices}
+def parameter(default: Any, doc: str, unit: str = '', *, gt: float | None = None,
+              ge: float | None = None, lt: float | None = None, le: float | None = None,
+              choices: tuple[str, ...] | None = None,
+              check: Callable[[Any], str | None] | None = None, rule: str | None = None,
+              read_only: bool = False) -> Any:
+    """
+    Declare a parameter: a dataclass field with its description, unit and rule.
+
+    The type is the default's (a tuple: a list of the type of its first item, never empty).
+    ``gt``, ``ge``, ``lt``, ``le`` bound a number (each item of a list of numbers); ``choices``
+    the values of a string.  ``check(value)``, for a rule the bounds cannot say, returns why
+    the value breaks it (``'must be non-zero, got 0.0'``) or None; ``rule`` says the rule in
+    the docs.
+    ``read_only``: given at start-up only.
+    """
+    meta = {'doc': doc, 'unit': unit, 'gt': gt, 'ge': ge, 'lt': lt, 'le': le,
+            'choices': choices, 'check': check, 'rule': rule, 'read_only': read_only}
     return dataclasses.field(default=default, metadata=meta)
+
+
+_p = parameter
+
+_BOUND_OPS = (('gt', '>'), ('ge', '>='), ('lt', '<'), ('le', '<='))
 
 
 def rule(spec: Mapping[str, Any], quoted: bool = False) -> str:
@@ -73,12 +90,13 @@ def rule(spec: Mapping[str, Any], quoted: bool = False) -> str:
     Say the rule of a field in words: ``'> 0 and <= 1'``, ``'one of a, b'`` ('' when none).
 
     ``quoted`` writes the choices as Python literals (``one of 'a', 'b'``), as error messages do.
+    A rule stated with the field (``rule``) comes after its bounds.
     """
-    if spec['choices']:
+    if spec.get('choices'):
         return 'one of ' + ', '.join(repr(c) if quoted else c for c in spec['choices'])
-    return ' and '.join(f'{op} {spec[key]:g}' for key, op in (('gt', '>'), ('ge', '>='),
-                                                              ('le', '<='))
-                        if spec[key] is not None)
+    said = ' and '.join(f'{op} {spec[key]:g}' for key, op in _BOUND_OPS
+                        if spec.get(key) is not None)
+    return ', '.join(t for t in (said, spec.get('rule') or '') if t)
 
 
 def _number_rule(spec: Mapping[str, Any]) -> str:
@@ -87,8 +105,15 @@ def _number_rule(spec: Mapping[str, Any]) -> str:
 
 def _int_rule(spec: Mapping[str, Any]) -> str:
     """Say the range of an integer field in words."""
-    return ' and '.join(f'{op} {spec[key]:g}' for key, op in (('ge', '>='), ('le', '<='))
-                        if spec[key] is not None)
+    return ' and '.join(f'{op} {spec[key]:g}' for key, op in _BOUND_OPS
+                        if spec.get(key) is not None)
+
+
+def _within(spec: Mapping[str, Any], value: float) -> bool:
+    """Return whether ``value`` keeps the bounds of ``spec``."""
+    return all(spec.get(key) is None or test(value, spec[key]) for key, test in (
+        ('gt', lambda v, b: v > b), ('ge', lambda v, b: v >= b), ('lt', lambda v, b: v < b),
+        ('le', lambda v, b: v <= b)))
 
 
 def field_specs(cls: type) -> dict[str, dict[str, Any]]:
@@ -139,15 +164,12 @@ def check_value(cls: type, name: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f'{name}: must be {_number_rule(spec)}, got {value!r}')
         value = float(value)
-        if not math.isfinite(value) or (spec['gt'] is not None and not value > spec['gt']) or \
-                (spec['ge'] is not None and not value >= spec['ge']) or \
-                (spec['le'] is not None and not value <= spec['le']):
+        if not math.isfinite(value) or not _within(spec, value):
             raise ConfigError(f'{name}: must be {_number_rule(spec)}, got {value!r}')
     elif kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f'{name}: must be an integer, got {value!r}')
-        if (spec['ge'] is not None and not value >= spec['ge']) or \
-                (spec['le'] is not None and not value <= spec['le']):
+        if not _within(spec, value):
             raise ConfigError(f'{name}: must be an integer {_int_rule(spec)}, got {value!r}')
     elif kind is bool:
         if not isinstance(value, bool):
@@ -155,6 +177,37 @@ def check_value(cls: type, name: str, value: Any) -> Any:
     elif kind is str:
         if not isinstance(value, str) or (spec['choices'] and value not in spec['choices']):
             raise ConfigError(f'{name}: must be {rule(spec, quoted=True)}, got {value!r}')
+    elif kind is tuple:
+        value = _check_list(name, spec, value)
+    check = spec.get('check')
+    if check is not None:
+        broken = check(value)
+        if broken:
+            raise ConfigError(f'{name}: {broken}')
+    return value
+
+
+def _check_list(name: str, spec: Mapping[str, Any], value: Any) -> tuple:
+    """Check a list parameter (its items of the type of the default's first); return a tuple."""
+    item = type(spec['default'][0])
+    given = value
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or not len(value):
+        value = None
+    elif item is float:
+        if all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+               for x in value):
+            value = tuple(float(x) for x in value)
+        else:
+            value = None
+    elif all(isinstance(x, item) for x in value):
+        value = tuple(value)
+    else:
+        value = None
+    if value is None:
+        what = 'finite numbers' if item is float else 'strings'
+        raise ConfigError(f'{name}: must be a non-empty list of {what}, got {given!r}')
+    if item is float and not all(_within(spec, x) for x in value):
+        raise ConfigError(f'{name}: must be a list of numbers {rule(spec)}, got {list(value)!r}')
     return value
 
 

@@ -16,16 +16,18 @@ import array
 import dataclasses
 import math
 import os
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple
 
 from dcmotor_ros.core import ga
+from dcmotor_ros.core.config import check_value, field_specs, parameter
+from dcmotor_ros.core.config import rule as config_rule
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND, Objective
-from dcmotor_ros.core.problem import PAPER_BOUNDS, check_min_phase_margin
+from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
 
-__all__ = ['Param', 'PARAMETERS', 'SCHEMA', 'TunerSchema', 'MODES', 'TunerSettings',
+__all__ = ['Param', 'PARAMETERS', 'BOUNDS', 'SCHEMA', 'TunerSchema', 'MODES', 'TunerSettings',
            'from_mapping', 'check_run', 'rig_node', 'rig_topic', 'params_yaml', 'parse_gains']
 
 MODES = ('model', 'hil', 'hybrid', 'calibrated')
@@ -33,7 +35,7 @@ STORAGES = ('mcap', 'sqlite3')
 
 
 class Param(NamedTuple):
-    """One ga_tuner parameter: its default (the type follows it), unit, meaning and rule."""
+    """One ga_tuner parameter as the node declares it: default, unit, meaning, rule in words."""
 
     default: Any
     unit: str
@@ -44,168 +46,173 @@ class Param(NamedTuple):
     read_only: bool = False
 
 
-def _bounds(gene: str, unit: str) -> Param:
-    low = '0 < low' if gene == 'wd' else '0 <= low'
-    return Param([*PAPER_BOUNDS[gene]], unit, f'Range [low, high] of {gene}' +
-                 (' (> 0)' if gene == 'wd' else ''), f'[low, high], {low} < high')
+_GENES = ('kp', 'ki', 'kd', 'wd')
+_BOUND_UNITS = {'kp': 'V/V', 'ki': '1/s', 'kd': 's', 'wd': 'rad/s'}
 
 
-_INT = 'integer >= {}'.format
+def _bounds_rule(gene: str) -> str:
+    return f'[low, high] with 0 {"<" if gene == "wd" else "<="} low < high'
 
-#: name -> :class:`Param`: the schema the node declares its parameters from.
-PARAMETERS: dict[str, Param] = {
-    'fitness': Param('itae', '', 'Objective: a metric (' + ', '.join(metric_names()) + ') or a '
-                     'weighted sum such as itae+10*overshoot, on the tacho-measured velocity',
-                     'a metric or a weighted sum of metrics'),
-    'measurement_noise_std': Param(0.0, 'rad/s', 'Standard deviation of the white noise of '
-                                   'the measured velocity the objective scores: a sustained '
-                                   f'oscillation must swing more than {NOISE_BAND:g} times it, '
-                                   'so that noise is not taken for a limit cycle; calibrated '
-                                   'mode: the velocity noise identified replaces it',
-                                   'finite >= 0'),
-    'profile': Param('default', '', "GA profile: 'default' (differential variation, "
-                     "one-to-one survival, polish) or 'matlab' (MATLAB ga as the paper ran it)",
-                     'one of ' + ', '.join(ga.PROFILES)),
-    'population_size': Param(10, '', 'The live GA (mode hil, every individual scored on '
-                             'the live loop): individuals per generation', _INT(4)),
-    'max_generations': Param(5, '', 'The live GA: maximum generations (default profile: '
-                             'the budget is population_size x max_generations live runs)',
-                             _INT(1)),
-    'model_population_size': Param(50, '', 'The GA on a model (modes model, hybrid, '
-                                   'calibrated): individuals per generation; a model '
-                                   'evaluation costs about a millisecond, not a live run',
-                                   _INT(4)),
-    'model_generations': Param(150, '', 'The GA on a model: maximum generations (the budget '
-                               'of dcmotor tune: 50 x 150 model evaluations)', _INT(1)),
-    'stall_generations': Param(50, '', 'Stall window: when the best cost changed by <= 1e-6 '
-                               '(relative, averaged) over this many generations, the matlab '
-                               'profile stops and the default profile starts its polish',
-                               _INT(1)),
-    'seed': Param(0, '', 'Seed of the GA random generator', _INT(0)),
-    'min_phase_margin': Param(0.0, 'deg', 'The GA on a model (modes model, hybrid, '
-                              'calibrated): smallest phase margin of the velocity loop on the '
-                              'model; gains with a smaller one are penalized like a violated '
-                              'constraint; 0: off; mode hil (no model) refuses a value > 0',
-                              'finite, 0 <= x < 180'),
-    'bounds.kp': _bounds('kp', 'V/V'),
-    'bounds.ki': _bounds('ki', '1/s'),
-    'bounds.kd': _bounds('kd', 's'),
-    'bounds.wd': _bounds('wd', 'rad/s'),
-    'setpoint': Param(DEFAULT_SETPOINT, 'rad/s', 'Velocity setpoint step of every evaluation',
-                      'finite, non-zero'),
-    'horizon': Param(2.0, 's', 'Recorded (simulated) time of every evaluation', 'finite > 0'),
-    'mode': Param('hil', '', "'model': GA on the in-process batch model; 'hil': every "
-                  "individual scored on the live loop; 'hybrid': GA on the model read from the "
-                  "simulator's parameters, the final top k re-scored on the live loop, best HIL "
-                  "score wins; 'calibrated': identification experiments on the live loop, GA on "
-                  'the identified model, the top k verified live, re-identified while the '
-                  "model-vs-live gap exceeds calibration_tolerance (never reads the simulator's "
-                  'parameters)', 'one of ' + ', '.join(MODES)),
-    'hybrid_top_k': Param(3, '', 'Hybrid and calibrated modes: distinct best individuals of the '
-                          'model verified on the live loop (per calibration round)', _INT(1)),
-    'calibration_tolerance': Param(0.02, '', 'Calibrated mode: largest relative gap |live - '
-                                   'model| / model of the best verified gains that ends the '
-                                   'calibration', 'finite, > 0 and < 1'),
-    'calibration_rounds': Param(3, '', 'Calibrated mode: re-identifications (with the '
-                                'verification recordings added) after the first round, at most',
-                                _INT(0)),
-    'widen_bounds': Param(True, '', 'Calibrated mode: when the best gains of the GA on the '
-                          'identified model sit on an upper bound of kp, ki or kd or on the '
-                          'lower bound of wd, widen that bound 4 x (within the controller\'s '
-                          'own limits) and tune the model again, up to 6 times (a model run '
-                          'costs seconds, not live runs); false: the bounds as given',
-                          'true or false'),
-    'calibration_steps': Param([1.0, -1.0, 0.25, -0.25, 0.02, -0.01], '', 'Calibrated mode: the '
-                               'identification experiments, setpoint steps as fractions of '
-                               'setpoint (one recording each, with the safe gains, over horizon)',
-                               'non-empty list of finite non-zero numbers, |x| <= 1'),
-    'controller': Param('/pid_controller', '', 'Controller node, inside each rig namespace',
-                        'a node name'),
-    'simulator': Param('/motor_sim', '', 'Simulator node, inside each rig namespace',
-                       'a node name'),
-    'rigs': Param(['/'], '', 'Rig namespaces (a motor_sim + pid_controller pair each); '
-                  'individuals are evaluated concurrently, one per rig',
-                  'distinct absolute namespaces'),
-    'bag_path': Param('', '', "rosbag2 directory to create (default: '<output_dir>/bag')",
-                      'any string'),
-    'storage': Param('mcap', '', "Bag storage: 'mcap' (Jazzy's default) or 'sqlite3'",
-                     'one of ' + ', '.join(STORAGES)),
-    'output_dir': Param('ga_tuner_results', '', 'Directory of results.json, '
-                        'pid_controller.yaml, report.md, PNGs, the checkpoint and the bag',
-                        'any string'),
-    'apply_best': Param(False, '', 'At the end, set the best gains on every rig\'s controller',
-                        'true or false'),
-    'resume': Param('', '', 'Checkpoint to continue (its settings are used)', 'any string'),
-    'max_retries': Param(3, '', 'Retries of an evaluation whose recording has gaps or whose '
-                         'rig died, before it is marked failed (penalized)', _INT(0)),
-    'wait_timeout': Param(30.0, 's', 'Give up when a rig\'s nodes are missing for this long',
-                          'finite > 0'),
-    'abort_current': Param(0.0, 'A', 'Safety supervisor: a measured |current| above this '
-                           'aborts the evaluation (safe gains and setpoint 0 at once, '
-                           "penalized); <= 0: 3 x the controller's current_limit",
-                           'finite; <= 0 means derived'),
-    'abort_velocity': Param(0.0, 'rad/s', 'Safety supervisor: a measured |velocity| above this '
-                            'aborts the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 '
-                            'rad/s)', 'finite; <= 0 means derived'),
-    'safe_gains': Param('', '', "Gains 'kp, ki, kd, wd' set on an abort and for rest by "
-                        "control; '': the controller's gains when the tuner first sees it",
-                        "'' or four finite numbers, kp, ki, kd >= 0, wd > 0"),
-    'rest_velocity_tolerance': Param(1.5, 'rad/s', 'At rest: |velocity| within this (rest by '
-                                     'control, and the two ticks before every step); 4 steps of '
-                                     'a 10-bit tacho ADC over +-183 rad/s', 'finite > 0'),
-    'rest_current_tolerance': Param(10.0, 'A', 'At rest: |current| within this', 'finite > 0'),
-    'rest_settle_time': Param(0.05, 's', 'Rest by control (a rig without ~/reset): the loop '
-                              'must stay within the rest tolerances this long (simulation time)',
-                              'finite >= 0'),
-    'rest_timeout': Param(10.0, 's', 'Rest by control: give the attempt up (retried) when the '
-                          'loop is not at rest after this much simulation time', 'finite > 0'),
-    'autostart': Param(True, '', 'true: run one tuning at start-up and exit when it ends; '
-                       'false: stay up idle, run a tuning on each ~/start call',
-                       'true or false', read_only=True),
-}
+
+def _bounds_check(gene: str):
+    def check(v: Any) -> str | None:
+        ok = isinstance(v, (list, tuple)) and len(v) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            for x in v) and v[0] < v[1] and v[0] >= 0 and (gene != 'wd' or v[0] > 0)
+        return None if ok else f'must be {_bounds_rule(gene)}, got {v!r}'
+    return check
+
+
+def _fitness(value: str) -> str | None:
+    try:
+        Objective.parse(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _non_zero(value: float) -> str | None:
+    return None if value != 0.0 else f'must be non-zero (the metrics are relative to it), ' \
+                                      f'got {value!r}'
+
+
+def _fractions(value: tuple) -> str | None:
+    if all(x != 0.0 and abs(x) <= 1.0 for x in value):
+        return None
+    return f'must be non-zero fractions with |x| <= 1, got {list(value)!r}'
+
+
+def _node_name(value: str) -> str | None:
+    return None if value.strip('/') else f'must be a node name, got {value!r}'
+
+
+def _namespaces(value: tuple) -> str | None:
+    if len(set(value)) != len(value):
+        return f'must be distinct namespaces, got {list(value)!r}'
+    if not all(rig.startswith('/') for rig in value):
+        return f"must be absolute namespaces such as '/' or '/rig0', got {list(value)!r}"
+    return None
+
+
+def _gains(value: str) -> str | None:
+    try:
+        parse_gains(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+_p = parameter
 
 
 @dataclasses.dataclass(frozen=True)
 class TunerSettings:
-    """Validated settings of a tuning run (see :data:`PARAMETERS` for meanings and units)."""
+    """
+    Validated settings of a tuning run: the ga_tuner node's parameters (the schema).
 
-    fitness: str = PARAMETERS['fitness'][0]
-    measurement_noise_std: float = PARAMETERS['measurement_noise_std'][0]
-    profile: str = PARAMETERS['profile'][0]
-    population_size: int = PARAMETERS['population_size'][0]
-    max_generations: int = PARAMETERS['max_generations'][0]
-    model_population_size: int = PARAMETERS['model_population_size'][0]
-    model_generations: int = PARAMETERS['model_generations'][0]
-    stall_generations: int = PARAMETERS['stall_generations'][0]
-    seed: int = PARAMETERS['seed'][0]
-    min_phase_margin: float = PARAMETERS['min_phase_margin'][0]
-    bounds: tuple = tuple((n, *PAPER_BOUNDS[n]) for n in ('kp', 'ki', 'kd', 'wd'))
-    setpoint: float = DEFAULT_SETPOINT
-    horizon: float = PARAMETERS['horizon'][0]
-    mode: str = PARAMETERS['mode'][0]
-    hybrid_top_k: int = PARAMETERS['hybrid_top_k'][0]
-    calibration_tolerance: float = PARAMETERS['calibration_tolerance'][0]
-    calibration_rounds: int = PARAMETERS['calibration_rounds'][0]
-    widen_bounds: bool = PARAMETERS['widen_bounds'][0]
-    calibration_steps: tuple = tuple(PARAMETERS['calibration_steps'][0])
-    controller: str = PARAMETERS['controller'][0]
-    simulator: str = PARAMETERS['simulator'][0]
-    rigs: tuple = ('/',)
-    bag_path: str = ''
-    storage: str = 'mcap'
-    output_dir: str = PARAMETERS['output_dir'][0]
-    apply_best: bool = False
-    resume: str = ''
-    max_retries: int = PARAMETERS['max_retries'][0]
-    wait_timeout: float = PARAMETERS['wait_timeout'][0]
-    abort_current: float = PARAMETERS['abort_current'][0]
-    abort_velocity: float = PARAMETERS['abort_velocity'][0]
-    safe_gains: str = PARAMETERS['safe_gains'][0]
-    rest_velocity_tolerance: float = PARAMETERS['rest_velocity_tolerance'][0]
-    rest_current_tolerance: float = PARAMETERS['rest_current_tolerance'][0]
-    rest_settle_time: float = PARAMETERS['rest_settle_time'][0]
-    rest_timeout: float = PARAMETERS['rest_timeout'][0]
-    autostart: bool = True
+    Each field is declared once with its default, unit, rule and meaning
+    (:func:`~dcmotor_ros.core.config.parameter`, the mechanism of the core's parameter sets):
+    the node's declarations and descriptors, the checks of :func:`from_mapping`,
+    ``config/ga_tuner.yaml`` and the table of docs/ga_tuner.md come from them.  ``bounds``
+    is the four parameters ``bounds.kp`` ... ``bounds.wd`` (:data:`BOUNDS`).
+    """
+
+    fitness: str = _p('itae', 'Objective: a metric (' + ', '.join(metric_names()) + ') or a '
+                      'weighted sum such as itae+10*overshoot, on the tacho-measured velocity',
+                      check=_fitness, rule='a metric or a weighted sum of metrics')
+    measurement_noise_std: float = _p(
+        0.0, 'Standard deviation of the white noise of the measured velocity the objective '
+        f'scores: a sustained oscillation must swing more than {NOISE_BAND:g} times it, so '
+        'that noise is not taken for a limit cycle; calibrated mode: the velocity noise '
+        'identified replaces it', 'rad/s', ge=0.0)
+    profile: str = _p('default', "GA profile: 'default' (differential variation, one-to-one "
+                      "survival, polish) or 'matlab' (MATLAB ga as the paper ran it)",
+                      choices=tuple(ga.PROFILES))
+    population_size: int = _p(10, 'The live GA (mode hil, every individual scored on the live '
+                              'loop): individuals per generation', ge=4)
+    max_generations: int = _p(5, 'The live GA: maximum generations (default profile: the '
+                              'budget is population_size x max_generations live runs)', ge=1)
+    model_population_size: int = _p(50, 'The GA on a model (modes model, hybrid, calibrated): '
+                                    'individuals per generation; a model evaluation costs '
+                                    'about a millisecond, not a live run', ge=4)
+    model_generations: int = _p(150, 'The GA on a model: maximum generations (the budget of '
+                                'dcmotor tune: 50 x 150 model evaluations)', ge=1)
+    stall_generations: int = _p(50, 'Stall window: when the best cost changed by <= 1e-6 '
+                                '(relative, averaged) over this many generations, the matlab '
+                                'profile stops and the default profile starts its polish', ge=1)
+    seed: int = _p(0, 'Seed of the GA random generator', ge=0)
+    min_phase_margin: float = _p(0.0, 'The GA on a model (modes model, hybrid, calibrated): '
+                                 'smallest phase margin of the velocity loop on the model; '
+                                 'gains with a smaller one are penalized like a violated '
+                                 'constraint; 0: off; mode hil (no model) refuses a value > 0',
+                                 'deg', ge=0.0, lt=180.0)
+    bounds: tuple = tuple((n, *PAPER_BOUNDS[n]) for n in _GENES)
+    setpoint: float = _p(DEFAULT_SETPOINT, 'Velocity setpoint step of every evaluation',
+                         'rad/s', check=_non_zero, rule='non-zero')
+    horizon: float = _p(2.0, 'Recorded (simulated) time of every evaluation', 's', gt=0.0)
+    mode: str = _p('hil', "'model': GA on the in-process batch model; 'hil': every individual "
+                   "scored on the live loop; 'hybrid': GA on the model read from the "
+                   "simulator's parameters, the final top k re-scored on the live loop, best "
+                   "HIL score wins; 'calibrated': identification experiments on the live loop, "
+                   'GA on the identified model, the top k verified live, re-identified while '
+                   'the model-vs-live gap exceeds calibration_tolerance (never reads the '
+                   "simulator's parameters)", choices=MODES)
+    hybrid_top_k: int = _p(3, 'Hybrid and calibrated modes: distinct best individuals of the '
+                           'model verified on the live loop (per calibration round)', ge=1)
+    calibration_tolerance: float = _p(0.02, 'Calibrated mode: largest relative gap |live - '
+                                      'model| / model of the best verified gains that ends the '
+                                      'calibration', gt=0.0, lt=1.0)
+    calibration_rounds: int = _p(3, 'Calibrated mode: re-identifications (with the '
+                                 'verification recordings added) after the first round, at '
+                                 'most', ge=0)
+    widen_bounds: bool = _p(True, 'Calibrated mode: when the best gains of the GA on the '
+                            'identified model sit on an upper bound of kp, ki or kd or on the '
+                            'lower bound of wd, widen that bound 4 x (within the controller\'s '
+                            'own limits) and tune the model again, up to 6 times (a model run '
+                            'costs seconds, not live runs); false: the bounds as given')
+    calibration_steps: tuple = _p((1.0, -1.0, 0.25, -0.25, 0.02, -0.01), 'Calibrated mode: '
+                                  'the identification experiments, setpoint steps as fractions '
+                                  'of setpoint (one recording each, with the safe gains, over '
+                                  'horizon)', check=_fractions, rule='non-zero, |x| <= 1')
+    controller: str = _p('/pid_controller', 'Controller node, inside each rig namespace',
+                         check=_node_name, rule='a node name')
+    simulator: str = _p('/motor_sim', 'Simulator node, inside each rig namespace',
+                        check=_node_name, rule='a node name')
+    rigs: tuple = _p(('/',), 'Rig namespaces (a motor_sim + pid_controller pair each); '
+                     'individuals are evaluated concurrently, one per rig', check=_namespaces,
+                     rule='distinct absolute namespaces')
+    bag_path: str = _p('', "rosbag2 directory to create (default: '<output_dir>/bag')")
+    storage: str = _p('mcap', "Bag storage: 'mcap' (Jazzy's default) or 'sqlite3'",
+                      choices=STORAGES)
+    output_dir: str = _p('ga_tuner_results', 'Directory of results.json, pid_controller.yaml, '
+                         'report.md, PNGs, the checkpoint and the bag')
+    apply_best: bool = _p(False, 'At the end, set the best gains on every rig\'s controller')
+    resume: str = _p('', 'Checkpoint to continue (its settings are used)')
+    max_retries: int = _p(3, 'Retries of an evaluation whose recording has gaps or whose rig '
+                          'died, before it is marked failed (penalized)', ge=0)
+    wait_timeout: float = _p(30.0, 'Give up when a rig\'s nodes are missing for this long', 's',
+                             gt=0.0)
+    abort_current: float = _p(0.0, 'Safety supervisor: a measured |current| above this aborts '
+                              'the evaluation (safe gains and setpoint 0 at once, penalized); '
+                              "<= 0: 3 x the controller's current_limit", 'A',
+                              rule='<= 0 means derived')
+    abort_velocity: float = _p(0.0, 'Safety supervisor: a measured |velocity| above this aborts '
+                               'the evaluation; <= 0: max(3 |setpoint|, |setpoint| + 10 rad/s)',
+                               'rad/s', rule='<= 0 means derived')
+    safe_gains: str = _p('', "Gains 'kp, ki, kd, wd' set on an abort and for rest by control; "
+                         "'': the controller's gains when the tuner first sees it",
+                         check=_gains, rule="'' or four finite numbers, kp, ki, kd >= 0, wd > 0")
+    rest_velocity_tolerance: float = _p(1.5, 'At rest: |velocity| within this (rest by control, '
+                                        'and the two ticks before every step); 4 steps of a '
+                                        '10-bit tacho ADC over +-183 rad/s', 'rad/s', gt=0.0)
+    rest_current_tolerance: float = _p(10.0, 'At rest: |current| within this', 'A', gt=0.0)
+    rest_settle_time: float = _p(0.05, 'Rest by control (a rig without ~/reset): the loop must '
+                                 'stay within the rest tolerances this long (simulation time)',
+                                 's', ge=0.0)
+    rest_timeout: float = _p(10.0, 'Rest by control: give the attempt up (retried) when the '
+                             'loop is not at rest after this much simulation time', 's', gt=0.0)
+    autostart: bool = _p(True, 'true: run one tuning at start-up and exit when it ends; false: '
+                         'stay up idle, run a tuning on each ~/start call', read_only=True)
 
     @property
     def bounds_dict(self) -> dict[str, tuple[float, float]]:
@@ -230,14 +237,62 @@ class TunerSettings:
         return d
 
 
-def _check(cond: bool, name: str, rule: str, value: Any) -> None:
-    if not cond:
-        raise ConfigError(f'{name}: must be {rule}, got {value!r}')
+#: The specs of ``bounds.kp`` ... ``bounds.wd``: the range of each gene, [low, high].
+BOUNDS: dict[str, dict[str, Any]] = {
+    f'bounds.{g}': {'default': [*PAPER_BOUNDS[g]], 'type': list, 'unit': _BOUND_UNITS[g],
+                    'doc': f'Range [low, high] of {g}' + (' (> 0)' if g == 'wd' else ''),
+                    'check': _bounds_check(g), 'rule': _bounds_rule(g), 'read_only': False}
+    for g in _GENES}
+
+
+def _doc_rule(spec: Mapping[str, Any]) -> str:
+    """Say a parameter's rule in words, as the docs table and the descriptor do."""
+    kind = spec['type']
+    if kind is bool:
+        return 'true or false'
+    stated = spec.get('rule') or ''
+    if spec.get('choices'):
+        return config_rule(spec)
+    bounds = config_rule({**spec, 'rule': None})
+    if kind is str:
+        head = '' if stated else 'any string'
+    elif kind is tuple:
+        head = 'a non-empty list of ' + ('numbers' if isinstance(spec['default'][0], float)
+                                         else 'strings')
+    else:
+        head = 'integer' if kind is int else 'finite'
+    head = ' '.join(t for t in (head, bounds) if t)
+    return ', '.join(t for t in (head, stated) if t)
+
+
+def _plain(default: Any) -> Any:
+    return list(default) if isinstance(default, tuple) else default
+
+
+def _parameters() -> dict[str, Param]:
+    specs = {n: sp for n, sp in field_specs(TunerSettings).items()}
+    out: dict[str, Param] = {}
+    for name, spec in specs.items():
+        if name == 'bounds':
+            continue
+        out[name] = Param(_plain(spec['default']), spec['unit'], spec['doc'], _doc_rule(spec),
+                          spec['read_only'])
+        if name == 'min_phase_margin':  # the gene ranges follow the GA's own settings
+            out.update({n: Param(b['default'], b['unit'], b['doc'], b['rule'])
+                        for n, b in BOUNDS.items()})
+    return out
+
+
+#: name -> :class:`Param`: the parameters the node declares, in the order of the docs table.
+PARAMETERS: dict[str, Param] = _parameters()
 
 
 def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     """
     Build validated settings from parameter values (``bounds.kp`` or ``bounds`` dict keys).
+
+    Every value is checked against its declaration (:class:`TunerSettings`, :data:`BOUNDS`),
+    all or nothing.
 
     Raises
     ------
@@ -252,93 +307,18 @@ def from_mapping(values: Mapping[str, Any]) -> TunerSettings:
     bounds = dict(PAPER_BOUNDS)
     for k, v in dict(values.pop('bounds', {}) or {}).items():
         values[f'bounds.{k}'] = v
-    for gene in ('kp', 'ki', 'kd', 'wd'):
+    for gene in _GENES:
         key = f'bounds.{gene}'
         if key in values:
             v = values.pop(key)
-            ok = isinstance(v, (list, tuple)) and len(v) == 2 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                for x in v) and v[0] < v[1] and v[0] >= 0 and (gene != 'wd' or v[0] > 0)
-            _check(ok, key, f'[low, high] with 0 {"<" if gene == "wd" else "<="} low < high',
-                   v)
+            broken = BOUNDS[key]['check'](v)
+            if broken:
+                raise ConfigError(f'{key}: {broken}')
             bounds[gene] = (float(v[0]), float(v[1]))
-    kw: dict[str, Any] = {'bounds': tuple((n, *bounds[n]) for n in ('kp', 'ki', 'kd', 'wd'))}
+    kw: dict[str, Any] = {'bounds': tuple((n, *bounds[n]) for n in _GENES)}
     for name, value in values.items():
-        default = PARAMETERS[name][0]
-        if isinstance(default, bool):
-            _check(isinstance(value, bool), name, 'true or false', value)
-        elif isinstance(default, int):
-            _check(isinstance(value, int) and not isinstance(value, bool), name, 'an integer',
-                   value)
-        elif isinstance(default, float):
-            _check(isinstance(value, (int, float)) and not isinstance(value, bool) and
-                   math.isfinite(value), name, 'a finite number', value)
-            value = float(value)
-        elif isinstance(default, list) and isinstance(default[0], float):
-            # A ROS double array arrives as array.array('d'): any sequence of numbers.
-            _check(isinstance(value, Sequence) and not isinstance(value, str) and
-                   len(value) > 0 and
-                   all(isinstance(x, (int, float)) and not isinstance(x, bool) and
-                       math.isfinite(x) for x in value), name,
-                   'a non-empty list of finite numbers', value)
-            value = tuple(float(x) for x in value)
-        elif isinstance(default, list):
-            _check(isinstance(value, (list, tuple)) and value and
-                   all(isinstance(x, str) for x in value), name, 'a non-empty list of strings',
-                   value)
-            value = tuple(value)
-        else:
-            _check(isinstance(value, str), name, 'a string', value)
-        kw[name] = value
-    s = TunerSettings(**kw)
-    try:
-        Objective.parse(s.fitness)
-    except ValueError as exc:
-        raise ConfigError(f'fitness: {exc}') from None
-    _check(s.measurement_noise_std >= 0.0, 'measurement_noise_std', '>= 0 rad/s',
-           s.measurement_noise_std)
-    _check(s.profile in ga.PROFILES, 'profile', 'one of ' + ', '.join(ga.PROFILES), s.profile)
-    _check(s.mode in MODES, 'mode', 'one of ' + ', '.join(MODES), s.mode)
-    _check(s.storage in STORAGES, 'storage', 'one of ' + ', '.join(STORAGES), s.storage)
-    _check(s.population_size >= 4, 'population_size', 'an integer >= 4', s.population_size)
-    _check(s.max_generations >= 1, 'max_generations', 'an integer >= 1', s.max_generations)
-    _check(s.model_population_size >= 4, 'model_population_size', 'an integer >= 4',
-           s.model_population_size)
-    _check(s.model_generations >= 1, 'model_generations', 'an integer >= 1',
-           s.model_generations)
-    _check(s.stall_generations >= 1, 'stall_generations', 'an integer >= 1',
-           s.stall_generations)
-    _check(s.seed >= 0, 'seed', 'an integer >= 0', s.seed)
-    try:
-        check_min_phase_margin(s.min_phase_margin)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    _check(s.setpoint != 0.0, 'setpoint', 'non-zero (the metrics are relative to it)',
-           s.setpoint)
-    _check(s.horizon > 0.0, 'horizon', '> 0 s', s.horizon)
-    _check(s.hybrid_top_k >= 1, 'hybrid_top_k', 'an integer >= 1', s.hybrid_top_k)
-    _check(0.0 < s.calibration_tolerance < 1.0, 'calibration_tolerance', 'in (0, 1)',
-           s.calibration_tolerance)
-    _check(s.calibration_rounds >= 0, 'calibration_rounds', 'an integer >= 0',
-           s.calibration_rounds)
-    _check(all(x != 0.0 and abs(x) <= 1.0 for x in s.calibration_steps), 'calibration_steps',
-           'non-zero fractions with |x| <= 1', list(s.calibration_steps))
-    _check(s.max_retries >= 0, 'max_retries', 'an integer >= 0', s.max_retries)
-    _check(s.wait_timeout > 0.0, 'wait_timeout', '> 0 s', s.wait_timeout)
-    for name in ('rest_velocity_tolerance', 'rest_current_tolerance', 'rest_timeout'):
-        _check(getattr(s, name) > 0.0, name, '> 0', getattr(s, name))
-    _check(s.rest_settle_time >= 0.0, 'rest_settle_time', '>= 0 s', s.rest_settle_time)
-    try:
-        parse_gains(s.safe_gains)
-    except ValueError as exc:
-        raise ConfigError(f'safe_gains: {exc}') from None
-    _check(len(set(s.rigs)) == len(s.rigs), 'rigs', 'distinct namespaces', list(s.rigs))
-    for rig in s.rigs:
-        _check(rig.startswith('/'), 'rigs', "absolute namespaces such as '/' or '/rig0'",
-               list(s.rigs))
-    for name in ('controller', 'simulator'):
-        _check(bool(getattr(s, name).strip('/')), name, 'a node name', getattr(s, name))
-    return s
+        kw[name] = check_value(TunerSettings, name, value)
+    return TunerSettings(**kw)
 
 
 def check_run(s: TunerSettings) -> None:
