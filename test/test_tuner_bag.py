@@ -3,6 +3,7 @@
 """The run's rosbag2: written with rosbags, read back, re-scored to the logged cost."""
 
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -18,6 +19,7 @@ from dcmotor_ros.core.objective import Objective
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.hil import bag
+from dcmotor_ros.hil.errors import BagError, BagWarning
 from dcmotor_ros.hil.records import Evaluation, Recording, check_recording
 
 GAINS = np.array([[9.917, 7.689, 3.804, 2.019], [3.0, 1.0, 0.5, 10.0], [0.5, 0.0, 0.0, 5.0]])
@@ -124,6 +126,108 @@ def test_a_split_bag_lists_its_closed_files_and_reads_as_one(tmp_path):
     for back in evs:
         got = bag.read_recording(path, back)
         assert float(objective.score_response(got.response())[0]) == back.cost
+
+
+def _three_pieces(path, storage='mcap'):
+    """Write the evaluations of ``_evaluations`` as a bag of three pieces, one in each."""
+    written = list(_evaluations(Objective.parse('itae')))
+    with bag.BagWriter(path, storage) as writer:
+        for rec, ev in written:
+            writer.write_recording(rec)
+            writer.write_evaluation(ev)
+            writer.split()
+    return [path / name for name in writer.files], written
+
+
+def _damage(file, how):
+    """Damage a piece: overwrite its middle half, cut it in half, or delete it."""
+    size = file.stat().st_size
+    if how == 'corrupted':
+        with open(file, 'r+b') as fh:
+            fh.seek(size // 4)
+            fh.write(b'\xff' * (size // 2))
+    elif how == 'truncated':
+        os.truncate(file, size // 2)
+    else:
+        file.unlink()
+
+
+@pytest.mark.parametrize('how', ['corrupted', 'truncated', 'deleted'])
+@pytest.mark.parametrize('storage', bag.STORAGES)
+def test_a_damaged_piece_is_skipped_with_a_warning_naming_it(tmp_path, storage, how):
+    path = tmp_path / 'run'
+    files, written = _three_pieces(path, storage)
+    _damage(files[1], how)
+    with pytest.warns(BagWarning) as caught:
+        evs = bag.read_evaluations(path)
+    (line,) = [str(w.message) for w in caught]  # one line, naming the file and why
+    assert line.startswith(f'{files[1]}: cannot be read (')
+    assert line.endswith(f'); skipped, the other pieces of {path} are read')
+    assert ('(missing)' in line) == (how == 'deleted')
+    assert [e.to_dict() for e in evs] == [written[0][1].to_dict(), written[2][1].to_dict()]
+    lines = []
+    for rec, ev in (written[0], written[2]):  # the other pieces' recordings, tick for tick
+        got = bag.read_recording(path, ev, warn=lines.append)
+        assert np.array_equal(got.stamps, rec.stamps)
+        assert np.array_equal(got.velocity, rec.velocity)
+    topics = bag.bag_topics(path, warn=lines.append)
+    assert topics['/ga_tuner/evaluation'] == ('diagnostic_msgs/msg/DiagnosticStatus', 2)
+    assert topics['/rig0/motor/velocity'] == ('std_msgs/msg/Float64', 2 * len(written[0][0]))
+    assert '/rig1/motor/velocity' not in topics  # only in the damaged piece
+    assert lines and all(line.startswith(f'{files[1]}: cannot be read (') for line in lines)
+    # The damaged piece's own recording: an error naming it, not a count of missing ticks.
+    with pytest.raises(BagError, match=rf'evaluation 0\.1 may lie in a piece that cannot be '
+                       rf'read: {re.escape(str(files[1]))} \('):
+        bag.read_recording(path, written[1][1], warn=lines.append)
+
+
+def test_a_piece_that_reads_short_of_its_index_is_skipped(tmp_path):
+    # A message record made unrecognizable: rosbags passes over it without a word.
+    path = tmp_path / 'run'
+    files, written = _three_pieces(path)
+    data = bytearray(files[1].read_bytes())
+    t = int(written[1][0].stamps[5])
+    at = data.index(struct.pack('<QQ', t, t)) - 15  # opcode, length, channel, sequence
+    assert data[at] == 0x05
+    data[at] = 0x0F
+    files[1].write_bytes(bytes(data))
+    lines = []
+    assert [e.individual for e in bag.read_evaluations(path, warn=lines.append)] == [0, 2]
+    n = 1 + 4 * len(written[1][0]) + 1
+    assert lines == [f'{files[1]}: cannot be read ({n - 1} of the {n} messages its index counts '
+                     f'could be read); skipped, the other pieces of {path} are read']
+
+
+@pytest.mark.parametrize('storage', bag.STORAGES)
+def test_a_bag_of_damaged_pieces_only_is_one_error_naming_each(tmp_path, storage):
+    path = tmp_path / 'run'
+    files, _ = _three_pieces(path, storage)
+    for file, how in zip(files, ('corrupted', 'truncated', 'deleted')):
+        _damage(file, how)
+    lines = []
+    with pytest.raises(BagError) as err:
+        bag.read_evaluations(path, warn=lines.append)
+    text = str(err.value)
+    assert text.startswith(f'{path}: no piece of the bag can be read: {files[0]}: ')
+    assert f'; {files[1]}: ' in text and text.endswith(f'; {files[2]}: missing')
+    assert lines == []  # the error says it all, once
+    with pytest.raises(BagError, match='no piece of the bag can be read'):
+        bag.bag_topics(path)
+
+
+def test_an_unreadable_metadata_file_is_an_error_naming_it(tmp_path):
+    path = tmp_path / 'run'
+    _three_pieces(path)
+    meta = path / 'metadata.yaml'
+    meta.write_text('rosbag2_bagfile_information: [')
+    with pytest.raises(BagError, match=rf'^{re.escape(str(meta))}: cannot be read as YAML \('):
+        bag.read_evaluations(path)
+    meta.write_text('something: else\n')
+    with pytest.raises(BagError, match=rf'^{re.escape(str(meta))}: not a rosbag2 metadata'):
+        bag.read_custom_data(path)
+    meta.unlink()
+    with pytest.raises(BagError, match=rf'^{re.escape(str(path))}: not a rosbag2 directory'):
+        bag.bag_topics(path)
 
 
 #: A writer that closes two generations, writes a third and is killed with SIGKILL mid-file.

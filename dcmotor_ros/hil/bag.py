@@ -10,8 +10,10 @@ message is stamped with the rig's time of the tick it belongs to.  The evaluatio
 the recording between ``start_ns`` and ``end_ns`` be re-scored to the logged cost exactly.
 The bag is split after every generation (:meth:`BagWriter.split`), each file closed and listed
 in a ``metadata.yaml`` rewritten atomically, so a killed tuner leaves a readable bag of every
-finished generation.  :func:`read_step_tests` reads a bag back as step tests for
-identification.  Topics, record fields and layout: docs/ga_tuner.md (The bag).
+finished generation.  The readers go piece by piece (:mod:`~dcmotor_ros.hil.bagpieces`): a
+piece that cannot be read is skipped with a warning naming it, the others are read.
+:func:`read_step_tests` reads a bag back as step tests for identification.  Topics, record
+fields and layout: docs/ga_tuner.md (The bag).
 """
 
 from __future__ import annotations
@@ -24,12 +26,12 @@ import re
 import shutil
 import threading
 from io import BytesIO
-from typing import Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 import yaml
 from rosbags.interfaces import Qos, QosTime
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 # Private: rosbags 0.11.9's public Writer cannot set the mcap channel metadata nor ros_distro.
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.typesys import Stores, get_typestore
@@ -39,6 +41,8 @@ from dcmotor_ros.core.errors import ConfigError, IdentificationError
 from dcmotor_ros.core.identify import StepTest
 from dcmotor_ros.core.simulate import Scenario
 
+from .bagpieces import BagPieces
+from .errors import BagError
 from .records import Evaluation, Recording
 
 __all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'read_custom_data',
@@ -46,6 +50,8 @@ __all__ = ['BagWriter', 'read_evaluations', 'read_recording', 'bag_topics', 'rea
            'STORAGES', 'EVALUATION_TOPIC', 'RIG_TOPICS', 'CONTROLLER_KEY', 'DEFAULT_ROS_DISTRO']
 
 STORAGES = ('mcap', 'sqlite3')
+#: A callable given one line per bag piece that cannot be read (and is skipped).
+Warn = Callable[[str], None]
 EVALUATION_TOPIC = '/ga_tuner/evaluation'
 #: Rig topics (relative to the rig namespace) and their message types.
 RIG_TOPICS = {
@@ -428,45 +434,51 @@ def _parse_evaluation(msg) -> Evaluation:
                       metrics=metrics, **fields)
 
 
-def read_evaluations(path: str | os.PathLike) -> list[Evaluation]:
-    """Read every ``/ga_tuner/evaluation`` record of a bag, in the order written."""
-    with Reader(os.fspath(path)) as reader:
-        conns = [c for c in reader.connections if c.topic == EVALUATION_TOPIC]
-        if not conns:
-            return []
+def _evaluations(bag: BagPieces) -> list[Evaluation]:
+    def parse(msgs: list) -> list[Evaluation]:
         return [_parse_evaluation(_TYPES.deserialize_cdr(data, _STATUS))
-                for _, _, data in reader.messages(connections=conns)]
+                for _, _, _, data in msgs]
+
+    return bag.read({EVALUATION_TOPIC}, parse=parse)
 
 
-def bag_topics(path: str | os.PathLike) -> dict[str, tuple[str, int]]:
-    """Return ``topic -> (message type, message count)`` from a bag's metadata."""
-    with Reader(os.fspath(path)) as reader:
-        return {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
-
-
-def read_recording(path: str | os.PathLike, ev: Evaluation) -> Recording:
+def read_evaluations(path: str | os.PathLike, warn: Warn | None = None) -> list[Evaluation]:
     """
-    Read the recording of one evaluation back from a bag.
+    Read every ``/ga_tuner/evaluation`` record of a bag, in the order written.
 
-    The messages of the evaluation's rig stamped between ``ev.start_ns`` and ``ev.end_ns`` are
-    collected per topic; the setpoint of each tick is the last setpoint message at or before it.
+    The bag is read piece by piece (:class:`~dcmotor_ros.hil.bagpieces.BagPieces`): the records
+    of a piece that cannot be read are left out, ``warn`` called with a line naming it (default:
+    a :class:`~dcmotor_ros.hil.errors.BagWarning`).
 
     Raises
     ------
-    ValueError
-        When the topics of the window do not hold one message per tick each.
+    BagError
+        Naming the bag and each file's reason when ``metadata.yaml`` or every piece is
+        unreadable.
 
     """
+    return _evaluations(BagPieces(path, warn))
+
+
+def bag_topics(path: str | os.PathLike, warn: Warn | None = None) -> dict[str, tuple[str, int]]:
+    """
+    Return ``topic -> (message type, message count)`` of the readable pieces of a bag.
+
+    A piece that cannot be read is skipped and counts nothing (``warn`` as
+    :func:`read_evaluations`); :class:`BagError` when none can be read.
+    """
+    return BagPieces(path, warn).counts()
+
+
+def _window(bag: BagPieces, ev: Evaluation) -> Recording:
     want = {_topic(ev.rig, n): n for n in RIG_TOPICS}
     series: dict[str, list] = {n: [] for n in RIG_TOPICS}
-    with Reader(os.fspath(path)) as reader:
-        conns = [c for c in reader.connections if c.topic in want]
-        if not conns:
-            raise ValueError(f'no topics of rig {ev.rig!r} in {path}')
-        for conn, stamp, data in reader.messages(connections=conns,
-                                                 start=ev.start_ns, stop=ev.end_ns + 1):
-            name = want[conn.topic]
-            series[name].append((stamp, _TYPES.deserialize_cdr(data, conn.msgtype)))
+    msgs = bag.read(want, ev.start_ns, ev.end_ns + 1, check=False)
+    if not msgs:
+        raise ValueError(f'no messages of rig {ev.rig!r} from {ev.start_ns} to {ev.end_ns} ns '
+                         f'in {bag.path}')
+    for topic, msgtype, stamp, data in msgs:
+        series[want[topic]].append((stamp, _TYPES.deserialize_cdr(data, msgtype)))
     # Setpoint messages before the window's first tick also hold; none is written before it.
     for v in series.values():
         v.sort(key=lambda sm: sm[0])
@@ -496,18 +508,49 @@ def read_recording(path: str | os.PathLike, ev: Evaluation) -> Recording:
                      effort=first(m.effort for m in js))
 
 
-def read_custom_data(path: str | os.PathLike) -> dict[str, str]:
-    """Return the custom data pairs of a bag's ``metadata.yaml`` (empty when it has none)."""
-    meta = os.path.join(os.fspath(path), 'metadata.yaml')
+def _recording(bag: BagPieces, ev: Evaluation) -> Recording:
     try:
-        with open(meta, encoding='utf-8') as fh:
-            doc = yaml.safe_load(fh) or {}
-    except OSError as exc:
-        raise IdentificationError(f'{path}: not a rosbag2 directory ({meta}: '
-                                  f'{exc.strerror})') from None
-    info = doc.get('rosbag2_bagfile_information', {}) if isinstance(doc, dict) else {}
-    data = info.get('custom_data') or {}
-    return {str(k): str(v) for k, v in data.items()}
+        return _window(bag, ev)
+    except ValueError as exc:
+        lost = bag.skipped_in(ev.start_ns, ev.end_ns)
+        if not lost or isinstance(exc, BagError):
+            raise
+        raise BagError(f'{bag.path}: the recording of evaluation {ev.generation}.'
+                       f'{ev.individual} may lie in a piece that cannot be read: ' + '; '.join(
+                           f'{f} ({why})' for f, why in lost.items())) from None
+
+
+def read_recording(path: str | os.PathLike, ev: Evaluation,
+                   warn: Warn | None = None) -> Recording:
+    """
+    Read the recording of one evaluation back from a bag.
+
+    The messages of the evaluation's rig stamped between ``ev.start_ns`` and ``ev.end_ns`` are
+    collected per topic from every readable piece (``warn`` as :func:`read_evaluations`); the
+    setpoint of each tick is the last setpoint message at or before it.
+
+    Raises
+    ------
+    ValueError
+        When the topics of the window do not hold one message per tick each.
+    BagError
+        When the window may lie in a piece that cannot be read (naming it), or no piece can.
+
+    """
+    return _recording(BagPieces(path, warn), ev)
+
+
+def read_custom_data(path: str | os.PathLike) -> dict[str, str]:
+    """
+    Return the custom data pairs of a bag's ``metadata.yaml`` (empty when it has none).
+
+    Raises
+    ------
+    BagError
+        Naming ``metadata.yaml`` when it is missing or cannot be read.
+
+    """
+    return BagPieces(path).custom_data()
 
 
 def step_test(rec: Recording, gains: Iterable[float], controller: cfg.ControllerParams,
@@ -547,7 +590,7 @@ def step_test(rec: Recording, gains: Iterable[float], controller: cfg.Controller
 
 
 def read_step_tests(path: str | os.PathLike, controller: cfg.ControllerParams | None = None,
-                    ) -> tuple[list[StepTest], list[str]]:
+                    warn: Warn | None = None) -> tuple[list[StepTest], list[str]]:
     """
     Read every valid evaluation of a tuner's bag as a step test to identify from.
 
@@ -558,22 +601,32 @@ def read_step_tests(path: str | os.PathLike, controller: cfg.ControllerParams | 
     controller : ControllerParams, optional
         The controller to assume when the bag does not record its own (bags written before
         the ``controller`` custom data); default: ``ControllerParams()``.
+    warn : callable, optional
+        Called with one line per piece of the bag that cannot be read (naming the file and
+        why); the evaluations of the other pieces are read.  Default: a
+        :class:`~dcmotor_ros.hil.errors.BagWarning`.
 
     Returns
     -------
     tests : list of StepTest
         One per valid evaluation, in the order recorded, named ``BAG#generation.individual``.
     notes : list of str
-        What was assumed or left out (rejected or failed evaluations, a missing controller).
+        What was assumed or left out (rejected or failed evaluations, a missing controller, an
+        evaluation whose recording is in a piece that cannot be read).
 
     Raises
     ------
     IdentificationError
-        Naming the bag (and the evaluation) when it cannot be read or a recording is unfit.
+        Naming the bag (and the evaluation, or each piece's reason) when it cannot be read or a
+        recording is unfit.
 
     """
     path = os.fspath(path)
-    custom = read_custom_data(path)
+    try:
+        pieces = BagPieces(path, warn)
+        custom = pieces.custom_data()
+    except BagError as exc:
+        raise IdentificationError(str(exc)) from None
     notes = []
     if CONTROLLER_KEY in custom:
         try:
@@ -587,9 +640,9 @@ def read_step_tests(path: str | os.PathLike, controller: cfg.ControllerParams | 
         notes.append(f'{path}: no controller parameters in the bag; assumed ' + (
             'the given ones' if controller is not None else 'the defaults (ControllerParams())'))
     try:
-        evs = read_evaluations(path)
-    except Exception as exc:  # noqa: BLE001 - rosbags raises several unrelated types
-        raise IdentificationError(f'{path}: cannot read the bag: {exc}') from None
+        evs = _evaluations(pieces)
+    except BagError as exc:
+        raise IdentificationError(str(exc)) from None
     tests = []
     left = [ev for ev in evs if not ev.valid]
     if left:
@@ -600,13 +653,17 @@ def read_step_tests(path: str | os.PathLike, controller: cfg.ControllerParams | 
             continue
         name = f'{os.path.basename(path.rstrip(os.sep))}#{ev.generation}.{ev.individual}'
         try:
-            rec = read_recording(path, ev)
+            rec = _recording(pieces, ev)
+        except BagError as exc:
+            notes.append(f'{name} left out: {exc}')
+            continue
         except ValueError as exc:
             raise IdentificationError(f'{path}: evaluation {ev.generation}.{ev.individual}: '
                                       f'{exc}') from None
         tests.append(step_test(rec, ev.gains, ctrl, name))
     if not tests:
-        raise IdentificationError(f'{path}: no valid evaluation recorded')
+        raise IdentificationError(f'{path}: no valid evaluation recorded' + (
+            ' in the pieces that can be read' if pieces.skipped else ''))
     return tests, notes
 
 

@@ -1,11 +1,16 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
-"""Why a live evaluation or a tuning run did not go through (all rooted in DcMotorError)."""
+"""
+Why a live evaluation, a tuning run or the reading of a bag did not go through.
+
+The errors are rooted in DcMotorError; :class:`BagWarning` is the warning of a bag piece that
+cannot be read and is skipped.
+"""
 
 from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
 __all__ = ['Interrupted', 'Cancelled', 'RigFault', 'RigMissing', 'NotAController',
-           'NotASimulator', 'Diverged', 'NoValidEvaluation']
+           'NotASimulator', 'Diverged', 'NoValidEvaluation', 'BagError', 'BagWarning']
 
 
 class Cancelled(DcMotorError, RuntimeError):
@@ -48,3 +53,15 @@ class NoValidEvaluation(DcMotorError, RuntimeError):
 
 class Diverged(DcMotorError, ArithmeticError):
     """The loop diverged with the gains under test (a non-finite command): penalize, no retry."""
+
+
+class BagError(DcMotorError, ValueError):
+    """
+    A bag cannot be read: its ``metadata.yaml``, or every one of its pieces.
+
+    The message names the bag and each file with the reason it cannot be read.
+    """
+
+
+class BagWarning(UserWarning):
+    """A piece (storage file) of a bag cannot be read: it is skipped, the others are read."""
