@@ -5,6 +5,8 @@
 import dataclasses
 import json
 import math
+import os
+import re
 
 import numpy as np
 import pytest
@@ -187,6 +189,41 @@ def test_bag_without_controller_assumes_the_given_one(tmp_path):
         bag.read_step_tests(tmp_path)
 
 
+def test_a_damaged_piece_of_a_bag_is_left_out_of_the_step_tests(tmp_path):
+    _write_bag(tmp_path / 'bag', split=True)
+    piece = tmp_path / 'bag' / 'bag_1.mcap'
+    os.truncate(piece, piece.stat().st_size // 2)
+    lines = []
+    tests, _ = bag.read_step_tests(tmp_path / 'bag', warn=lines.append)
+    assert [t.name for t in tests] == ['bag#0.0', 'bag#0.2', 'bag#0.3']
+    assert len(lines) == 1 and lines[0].startswith(f'{piece}: cannot be read (')
+    for other in (tmp_path / 'bag').glob('bag_*.mcap'):
+        other.unlink()
+    with pytest.raises(IdentificationError, match=rf'no piece of the bag can be read: '
+                       rf'{re.escape(str(tmp_path / "bag" / "bag_0.mcap"))}: missing; '):
+        bag.read_step_tests(tmp_path / 'bag', warn=lines.append)
+
+
+def test_cli_identifies_from_the_readable_pieces_and_names_the_skipped_one(tmp_path, capsys):
+    _write_bag(tmp_path / 'bag', split=True)
+    piece = tmp_path / 'bag' / 'bag_1.mcap'
+    data = bytearray(piece.read_bytes())
+    data[len(data) // 4:3 * len(data) // 4] = b'\xff' * (len(data) // 2)
+    piece.write_bytes(bytes(data))
+    out = tmp_path / 'out'
+    rc = main(['identify', str(tmp_path / 'bag'), '--out', str(out), '--free', ','.join(FREE),
+               '--quiet'])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert f'dcmotor identify: warning: {piece}: cannot be read (' in err
+    result = json.loads((out / 'identify.json').read_text())
+    assert len(result['skipped_pieces']) == 1 and str(piece) in result['skipped_pieces'][0]
+    assert [f['name'] for f in result['fit_percent']] == ['bag#0.0', 'bag#0.2', 'bag#0.3']
+    for name in FREE:
+        assert result['identified'][name] == pytest.approx(getattr(TRUTH, name), rel=1e-3,
+                                                           abs=1e-6)
+
+
 def test_cli_identifies_a_bag_and_writes_the_three_files(tmp_path, capsys):
     _write_bag(tmp_path / 'bag')
     # A dcmotor hil --gains --json file of the same rig; every 4th recording is held out.
@@ -211,7 +248,7 @@ def test_cli_identifies_a_bag_and_writes_the_three_files(tmp_path, capsys):
     assert [f['fitted'] for f in fits] == [True, True, True, True, False]
     assert [f['name'] for f in fits] == ['bag#0.0', 'bag#0.1', 'bag#0.2', 'one.json', 'bag#0.3']
     assert all(f['velocity'] > 99.9 and f['current'] > 99.9 for f in fits)
-    assert set(result['identified']) == set(FREE)
+    assert set(result['identified']) == set(FREE) and result['skipped_pieces'] == []
     assert 'inertia' in capsys.readouterr().out
 
 

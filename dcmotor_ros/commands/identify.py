@@ -9,7 +9,8 @@ out to validate on, and writes to ``--out``: ``identified.yaml`` (a motor_sim pa
 for ``dcmotor simulate --config``), ``identify.json`` and ``identify.png``.
 
 Flags, output paths and the recordings are checked before the fit (exit code 2 for one that
-is refused); a fit that cannot be made is a failure of the work (exit code 1).
+is refused); a fit that cannot be made is a failure of the work (exit code 1).  A bag piece
+that cannot be read is named in a warning (and in ``identify.json``) and the fit uses the rest.
 """
 
 from __future__ import annotations
@@ -98,11 +99,12 @@ def read_json(path: str, controller: cfg.ControllerParams) -> ident.StepTest:
                           controller, scenario, os.path.basename(path))
 
 
-def _read(paths: list[str], controller: cfg.ControllerParams, log) -> list[ident.StepTest]:
+def _read(paths: list[str], controller: cfg.ControllerParams, log,
+          warn) -> list[ident.StepTest]:
     tests = []
     for path in paths:
         if os.path.isdir(path):
-            got, notes = read_step_tests(path, controller)
+            got, notes = read_step_tests(path, controller, warn)
             for n in notes:
                 log(f'note: {n}')
             tests += got
@@ -149,6 +151,12 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f'dcmotor identify: {text}', file=sys.stderr, flush=True)
 
+    skipped: list[str] = []  # the bag pieces that cannot be read, one line each
+
+    def warn(text: str) -> None:
+        skipped.append(text)
+        print(f'dcmotor identify: warning: {text}', file=sys.stderr, flush=True)
+
     nominal, controller = load_config(args.config, args.namespace)
     try:  # what the fit is given, refused before it starts
         params, _ = ident.free_parameters(free, nominal)
@@ -160,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args.out, {'--json': args.json}, overwrite=args.overwrite)
     k = args.validate_every
     try:
-        tests = _read(args.inputs, controller, log)
+        tests = _read(args.inputs, controller, log, warn)
         out = {i for i in range(len(tests)) if k and len(tests) >= k and (i + 1) % k == 0}
         held = [t for i, t in enumerate(tests) if i in out]
         fitted = [t for i, t in enumerate(tests) if i not in out]
@@ -185,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
     doc = result.to_dict()
     doc['fit_percent'] = [dataclasses.asdict(f) for f in fits]
     doc['inputs'] = list(args.inputs)
+    doc['skipped_pieces'] = skipped
     doc['controller'] = dataclasses.asdict(tests[0].controller)
     written = [os.path.join(args.out, 'identified.yaml')]
     with open(written[0], 'w', encoding='utf-8') as fh:
