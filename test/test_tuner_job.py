@@ -4,6 +4,7 @@
 
 import dataclasses
 import json
+import os
 import pathlib
 import threading
 
@@ -91,6 +92,7 @@ def test_model_mode_outputs(tmp_path):
     assert min(e.cost for e in evs) == doc['cost']
     report = (out / 'report.md').read_text()
     assert 'Mode **model**' in report and '![response](response.png)' in report
+    assert doc['bag_skipped'] == [] and 'cannot be read' not in report
     yaml_text = (out / 'pid_controller.yaml').read_text()
     assert f'kp: {doc["gains"]["kp"]!r}' in yaml_text
 
@@ -112,6 +114,26 @@ def test_model_mode_reports_the_margins_and_holds_the_phase_margin(tmp_path):
     assert 'penalized a phase margin below 60 deg' in report
 
 
+def test_a_damaged_piece_of_the_bag_is_named_in_the_report(tmp_path):
+    piece = tmp_path / 'out' / 'bag' / 'bag_0.mcap'
+
+    def damage(entry):  # the first generation's piece, once it is closed
+        if entry['generation'] == 0:
+            os.truncate(piece, piece.stat().st_size // 2)
+
+    lines = []
+    doc = TuningJob(_settings(tmp_path), progress=damage, log=lines.append).run()
+    (skipped,) = doc['bag_skipped']
+    assert skipped.startswith(f'{piece}: cannot be read (')
+    assert f'warning: {skipped}' in lines
+    assert json.loads((tmp_path / 'out' / 'results.json').read_text())['bag_skipped'] == [
+        skipped]
+    report = (tmp_path / 'out' / 'report.md').read_text()
+    assert f'\n- {skipped}\n' in report
+    # The topic table counts the readable pieces: 3 generations of 8.
+    assert '| `/ga_tuner/evaluation` | diagnostic_msgs/msg/DiagnosticStatus | 24 |' in report
+
+
 def test_a_constraint_the_live_mode_cannot_apply_is_refused(tmp_path):
     with pytest.raises(ConfigError, match='min_phase_margin: 30 deg constrains the GA on a model'):
         TuningJob(_settings(tmp_path, mode='hil', min_phase_margin=30.0), live=object())
@@ -129,6 +151,8 @@ def test_interrupted_model_run_resumes_to_the_same_result(tmp_path):
     with pytest.raises(Interrupted):
         TuningJob(s, progress=after_two, stop=stop).run()
     assert bag.read_evaluations(tmp_path / 'b' / 'out' / 'bag')  # closed and readable
+    # The resume continues from the checkpoint alone: a damaged bag does not matter to it.
+    (tmp_path / 'b' / 'out' / 'bag' / 'bag_0.mcap').unlink()
     resumed = TuningJob(dataclasses.replace(s, resume=s.checkpoint)).run()
     assert resumed['gains'] == full['gains'] and resumed['cost'] == full['cost']
     assert resumed['evaluations'] == full['evaluations']

@@ -38,7 +38,7 @@ from dcmotor_ros.outputs.files import (LOAD_SAFE, gains_margins, tune_record, wr
 
 from . import settings as st
 from .bag import BagWriter, bag_topics, controller_custom_data
-from .errors import Cancelled, Interrupted, NoValidEvaluation
+from .errors import BagError, Cancelled, Interrupted, NoValidEvaluation
 from .safety import LIMIT_SHARE, run_current_limit, run_limit_parameters
 from .records import STATUSES, Evaluation, Recording
 
@@ -523,9 +523,19 @@ class TuningJob:
         from dcmotor_ros.outputs import hil_report
         hybrid_model = self.problem.simulate(np.array(
             [[r['gains'][n] for n in GAIN_NAMES] for r in hybrid])) if hybrid else None
+        record['bag_skipped'] = []  # the pieces of the bag that cannot be read, one line each
+
+        def skipped(text: str) -> None:
+            record['bag_skipped'].append(text)
+            self.log(f'warning: {text}')
+
+        try:
+            topics = bag_topics(self.bags[-1], warn=skipped)
+        except BagError as exc:
+            topics = {}
+            skipped(str(exc))
         record['files'] = hil_report.write_outputs(s.output_dir, record, model_resp, rec, hybrid,
-                                                   bag_topics(self.bags[-1]), hybrid_model,
-                                                   loop)
+                                                   topics, hybrid_model, loop)
         record['files']['results.json'] = os.path.join(s.output_dir, 'results.json')
         record['files']['checkpoint'] = s.checkpoint
         if failure:  # no gains to offer: results.json and the report say why

@@ -52,7 +52,8 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     figures : mapping
         ``name -> file name`` of the PNGs (relative to the report).
     topics : mapping
-        ``topic -> (type, count)`` of the run's (last) bag.
+        ``topic -> (type, count)`` of the readable pieces of the run's (last) bag; the pieces
+        that cannot be read are listed from the document's ``bag_skipped``.
 
     Returns
     -------
@@ -162,6 +163,9 @@ def render(doc: Mapping[str, Any], figures: Mapping[str, str],
     L += ['', '| topic | type | messages |', '|---|---|---|']
     for name in sorted(topics):
         L.append(f'| `{name}` | {topics[name][0]} | {topics[name][1]} |')
+    if doc.get('bag_skipped'):
+        L += ['', 'Pieces of the bag that cannot be read (skipped, not counted above):', '']
+        L += [f'- {line}' for line in doc['bag_skipped']]
     L.append('')
     return '\n'.join(L)
 
@@ -285,8 +289,8 @@ def write_outputs(out: str, doc: dict, model_resp: Response, rec: Any,
     hybrid : sequence of dict
         Hybrid rows (with their ``_recording``).
     topics : mapping
-        ``topic -> (message type, message count)`` of the run's (last) bag, for the topic
-        table (:func:`dcmotor_ros.hil.bag.bag_topics`).
+        ``topic -> (message type, message count)`` of the readable pieces of the run's (last)
+        bag, for the topic table (:func:`dcmotor_ros.hil.bag.bag_topics`).
     hybrid_model : Response, optional
         The model's responses of the hybrid rows, in their order.
     margins : Margins, optional
