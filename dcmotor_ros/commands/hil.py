@@ -40,7 +40,7 @@ from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import processes as pr
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.hil import supervisor as sv
-from dcmotor_ros.outputs.files import write_json
+from dcmotor_ros.outputs.files import ros_params_yaml, write_json
 
 HELP = 'Run the HIL system (rigs + ga_tuner) in an isolated ROS domain and tune the PID.'
 
@@ -394,11 +394,14 @@ def check(args: argparse.Namespace) -> dict | None:
 
 def _params_file(values: dict, out: str) -> str:
     """Write the ga_tuner's parameters to ``out/ga_tuner_params.yaml``; return its path."""
-    import yaml
     path = os.path.join(out, 'ga_tuner_params.yaml')
+    entries = []
+    for key, value in values.items():  # a mapping (bounds) is its dotted parameters
+        pairs = value.items() if isinstance(value, dict) else [('', value)]
+        entries += [(f'{key}.{sub}' if sub else key, v, '') for sub, v in pairs]
     with open(path, 'w', encoding='utf-8') as fh:
-        fh.write('# Parameters dcmotor hil gave the ga_tuner (--ros-args --params-file).\n')
-        yaml.safe_dump({'/**/ga_tuner': {'ros__parameters': values}}, fh, sort_keys=False)
+        fh.write(ros_params_yaml('/**/ga_tuner', entries, [
+            'Parameters dcmotor hil gave the ga_tuner (--ros-args --params-file).']))
     return path
 
 

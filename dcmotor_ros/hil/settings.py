@@ -26,6 +26,7 @@ from dcmotor_ros.core.metrics import metric_names
 from dcmotor_ros.core.objective import NOISE_BAND, Objective
 from dcmotor_ros.core.problem import PAPER_BOUNDS
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT
+from dcmotor_ros.outputs.files import ros_params_yaml
 
 __all__ = ['Param', 'PARAMETERS', 'BOUNDS', 'SCHEMA', 'TunerSchema', 'MODES', 'TunerSettings',
            'from_mapping', 'check_run', 'rig_node', 'rig_topic', 'params_yaml', 'parse_gains']
@@ -431,26 +432,10 @@ def rig_topic(rig: str, topic: str) -> str:
 
 def params_yaml() -> str:
     """Render ``config/ga_tuner.yaml`` (every parameter with its default and description)."""
-    lines = ['# ga_tuner parameters. Load with `ros2 run dcmotor_ros ga_tuner --ros-args '
-             '--params-file config/ga_tuner.yaml`.', "'/**/ga_tuner':", '  ros__parameters:']
-    for name, (default, unit, doc, *_) in PARAMETERS.items():
-        unit = f' [{unit}]' if unit else ''
-        indent = '    '
-        if name.startswith('bounds.'):
-            if name == 'bounds.kp':
-                lines.append('    # Gene ranges [low, high] (parameters bounds.kp ... bounds.wd)')
-                lines.append('    bounds:')
-            indent = '      '
-            name = name[len('bounds.'):]
-        lines.append(f'{indent}# {doc}{unit}')
-        if isinstance(default, bool):
-            text = 'true' if default else 'false'
-        elif isinstance(default, str):
-            text = "'" + default + "'"
-        elif isinstance(default, list):
-            text = '[' + ', '.join(repr(x) if isinstance(x, float) else f"'{x}'"
-                                   for x in default) + ']'
-        else:
-            text = repr(default)
-        lines.append(f'{indent}{name}: {text}')
-    return '\n'.join(lines) + '\n'
+    return ros_params_yaml(
+        '/**/ga_tuner',
+        ((name, p.default, p.doc + (f' [{p.unit}]' if p.unit else ''))
+         for name, p in PARAMETERS.items()),
+        ['ga_tuner parameters. Load with `ros2 run dcmotor_ros ga_tuner --ros-args '
+         '--params-file config/ga_tuner.yaml`.'],
+        {'bounds': 'Gene ranges [low, high] (parameters bounds.kp ... bounds.wd)'})

@@ -22,7 +22,7 @@ import dataclasses
 import json
 import math
 import os
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -30,7 +30,8 @@ from dcmotor_ros.core.config import ControllerParams, PlantParams, field_specs, 
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.margins import Margins, margins
 
-__all__ = ['jsonable', 'write_json', 'params_yaml', 'write_params_file', 'tune_record',
+__all__ = ['jsonable', 'write_json', 'ros_params_yaml', 'params_yaml', 'write_params_file',
+           'with_unit', 'tune_record',
            'gains_margins', 'margins_json', 'SECTION', 'READ_ONLY', 'LOAD_SAFE']
 
 #: Section name of the controller's files: the pid_controller node in any namespace.
@@ -73,11 +74,52 @@ def write_json(path: str | os.PathLike, doc: Any) -> str:
 
 
 def _yaml_value(v: Any) -> str:
+    """Render a parameter value as ROS 2 parameter files (and rcl's parser) read it."""
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
     if isinstance(v, str):
         return "'" + v.replace("'", "''") + "'"
     if isinstance(v, float):
         return repr(v)
+    if isinstance(v, (list, tuple)):
+        return '[' + ', '.join(_yaml_value(x) for x in v) + ']'
     return str(v)
+
+
+def ros_params_yaml(section: str, params: Iterable[tuple[str, Any, str]],
+                    header: Sequence[str] = (), groups: Mapping[str, str] | None = None) -> str:
+    """
+    Render one node's section of a ROS 2 parameters file (``--ros-args --params-file``).
+
+    Parameters
+    ----------
+    section : str
+        The node's key, e.g. ``/**/pid_controller``.
+    params : iterable of (name, value, comment)
+        In order; each under its comment ('' for none).  A dotted name (``bounds.kp``) is
+        written nested, under its prefix.
+    header : sequence of str
+        Comment lines for the top of the file.
+    groups : mapping, optional
+        Prefix -> the comment written above it.
+
+    """
+    lines = [f'# {h}' for h in header]
+    lines += [f"'{section}':", '  ros__parameters:']
+    opened = None
+    for name, value, comment in params:
+        prefix, _, key = name.rpartition('.')
+        if prefix != opened:
+            opened = prefix
+            if prefix:
+                if (groups or {}).get(prefix):
+                    lines.append(f'    # {groups[prefix]}')
+                lines.append(f'    {prefix}:')
+        indent = '      ' if prefix else '    '
+        if comment:
+            lines.append(f'{indent}# {comment}')
+        lines.append(f'{indent}{key}: {_yaml_value(value)}')
+    return '\n'.join(lines) + '\n'
 
 
 def params_yaml(controller: ControllerParams, header: Sequence[str] = (),
@@ -101,21 +143,21 @@ def params_yaml(controller: ControllerParams, header: Sequence[str] = (),
         YAML text.
 
     """
-    lines = [f'# {h}' for h in header]
+    header = list(header)
     skipped = READ_ONLY if load_safe else ()
     if load_safe:
         kept = ', '.join(f'{n} = {_yaml_value(getattr(controller, n))}' for n in READ_ONLY)
-        lines += ['# Load-safe: without the read-only parameters, which a running controller '
-                  'keeps', f'# (tuned with {kept}). Load onto a running controller with',
-                  '# `ros2 param load /<namespace>/pid_controller pid_controller.load.yaml`.']
-    lines += [f"'{SECTION}':", '  ros__parameters:']
-    for name, spec in field_specs(ControllerParams).items():
-        if name in skipped:
-            continue
-        unit = f' [{spec["unit"]}]' if spec['unit'] else ''
-        lines.append(f'    # {spec["doc"]}{unit}')
-        lines.append(f'    {name}: {_yaml_value(getattr(controller, name))}')
-    return '\n'.join(lines) + '\n'
+        header += ['Load-safe: without the read-only parameters, which a running controller '
+                   'keeps', f'(tuned with {kept}). Load onto a running controller with',
+                   '`ros2 param load /<namespace>/pid_controller pid_controller.load.yaml`.']
+    return ros_params_yaml(SECTION, ((name, getattr(controller, name), with_unit(spec))
+                                     for name, spec in field_specs(ControllerParams).items()
+                                     if name not in skipped), header)
+
+
+def with_unit(spec: Mapping[str, Any]) -> str:
+    """Return a parameter's description with its unit: ``'Armature resistance [Ohm]'``."""
+    return spec['doc'] + (f' [{spec["unit"]}]' if spec.get('unit') else '')
 
 
 def write_params_file(path: str | os.PathLike, controller: ControllerParams,
