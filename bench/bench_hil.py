@@ -61,8 +61,9 @@ PERIOD_NS = 1_000_000
 
 
 def _isolate() -> None:
-    """Use a free domain of this run's own, localhost only."""
-    join_domain(None)
+    """Use the domain ROS_DOMAIN_ID names, else a free one of this run's own; localhost only."""
+    given = os.environ.get('ROS_DOMAIN_ID')
+    join_domain(int(given) if given else None)
 
 
 def _env(executor: str) -> dict:

@@ -14,9 +14,12 @@ import subprocess
 import sys
 
 import pytest
-from dcmotor_ros.testing.nodes import NodeProcess, Probe, REPO, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
 
 from std_msgs.msg import Float64
+
+#: The checkout under test (its config/, launch/, setup.py and package.xml).
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 import pytest
-from dcmotor_ros.testing.nodes import REPO, wait_until
+from dcmotor_ros.testing.nodes import wait_until
 from test_faults_processes import assert_none_left, children, dcmotor
 
 from dcmotor_ros import cli
@@ -26,6 +26,9 @@ from dcmotor_ros.commands import _args
 from dcmotor_ros.core.config import ControllerParams, PlantParams
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
+
+#: The checkout under test (its config/, launch/, setup.py and package.xml).
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 #: (arguments, what the one line must say).
 REFUSALS = [

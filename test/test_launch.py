@@ -34,11 +34,13 @@ import pytest
 import rclpy
 import yaml
 from rclpy.node import Node
-from dcmotor_ros.testing.nodes import REPO
 
 from dcmotor_ros.core.config import section_pattern
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.hil.supervisor import rig_commands
+
+#: The checkout under test (its config/, launch/, setup.py and package.xml).
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 pytestmark = pytest.mark.ros
 

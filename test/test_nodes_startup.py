@@ -11,7 +11,10 @@ import signal
 
 import pytest
 import yaml
-from dcmotor_ros.testing.nodes import NodeProcess, Probe, REPO, START_TIMEOUT
+from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT
+
+#: The checkout under test (its config/, launch/, setup.py and package.xml).
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 pytestmark = pytest.mark.ros
 

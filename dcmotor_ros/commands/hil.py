@@ -368,8 +368,6 @@ def check(args: argparse.Namespace) -> dict | None:
             them = 'them' if len(idle) > 1 else 'it'
             raise UsageError(f'{", ".join(idle)}: no use with --gains (one live evaluation on '
                              f'one rig, no GA): drop {them}, or drop --gains')
-    if args.setpoint == 0.0:
-        raise UsageError('--setpoint: must be non-zero (the metrics are relative to it)')
     if args.out is None:
         args.out = os.path.dirname(args.resume) or '.' if args.resume else DEFAULT_OUT
     if args.sim_params:

@@ -90,13 +90,12 @@ def rule(spec: Mapping[str, Any], quoted: bool = False) -> str:
     Say the rule of a field in words: ``'> 0 and <= 1'``, ``'one of a, b'`` ('' when none).
 
     ``quoted`` writes the choices as Python literals (``one of 'a', 'b'``), as error messages do.
-    A rule stated with the field (``rule``) comes after its bounds.
+    A rule a field states in words (its ``check``'s) is not said here.
     """
     if spec.get('choices'):
         return 'one of ' + ', '.join(repr(c) if quoted else c for c in spec['choices'])
-    said = ' and '.join(f'{op} {spec[key]:g}' for key, op in _BOUND_OPS
+    return ' and '.join(f'{op} {spec[key]:g}' for key, op in _BOUND_OPS
                         if spec.get(key) is not None)
-    return ', '.join(t for t in (said, spec.get('rule') or '') if t)
 
 
 def _number_rule(spec: Mapping[str, Any]) -> str:
@@ -176,7 +175,8 @@ def check_value(cls: type, name: str, value: Any) -> Any:
             raise ConfigError(f'{name}: must be true or false, got {value!r}')
     elif kind is str:
         if not isinstance(value, str) or (spec['choices'] and value not in spec['choices']):
-            raise ConfigError(f'{name}: must be {rule(spec, quoted=True)}, got {value!r}')
+            raise ConfigError(f'{name}: must be {rule(spec, quoted=True) or "a string"}, '
+                              f'got {value!r}')
     elif kind is tuple:
         value = _check_list(name, spec, value)
     check = spec.get('check')

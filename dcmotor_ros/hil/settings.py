@@ -254,7 +254,7 @@ def _doc_rule(spec: Mapping[str, Any]) -> str:
     stated = spec.get('rule') or ''
     if spec.get('choices'):
         return config_rule(spec)
-    bounds = config_rule({**spec, 'rule': None})
+    bounds = config_rule(spec)
     if kind is str:
         head = '' if stated else 'any string'
     elif kind is tuple:

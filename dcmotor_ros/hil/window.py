@@ -92,6 +92,7 @@ class StepWindow:
         rec = link.recorder
         cursor = [self.mark]
         found: list[int] = []
+        hole: list[float] = []  # since when a command with the setpoint waits behind a hole
 
         def check() -> bool:
             sp = rec.applied_setpoints(cursor[0])
@@ -100,6 +101,15 @@ class StepWindow:
                 found.append(cursor[0] + at)
                 return True
             nan = np.flatnonzero(np.isnan(sp))  # not taken yet: look again from there
+            if nan.size and np.any(sp[nan[0]:] == self.setpoint):
+                # A setpoint sample before the step's command is missing: its repair comes
+                # within REPAIR_WAIT s, or it is lost.
+                hole.append(time.monotonic())
+                if hole[-1] - hole[0] > REPAIR_WAIT:
+                    raise link.failure(f"controller/setpoint: a sample before the step's "
+                                       f'first command still missing after {REPAIR_WAIT:g} s')
+            else:
+                hole.clear()
             cursor[0] += int(nan[0]) if nan.size else sp.size
             return fired.is_set()
 
