@@ -14,10 +14,12 @@ outlive it (:mod:`dcmotor_ros.ros.lifetime`).
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
 import threading
+import time
 from typing import Callable
 
 import rclpy
@@ -32,7 +34,7 @@ from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.qos import PROFILES_FILE
 
 __all__ = ['BetweenTurns', 'EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin_once', 'spin',
-           'configure_middleware', 'init', 'run']
+           'configure_middleware', 'init', 'run', 'bound_the_stop', 'STOP_BOUND']
 
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'
@@ -54,10 +56,45 @@ def configure_middleware() -> None:
 
 _STOP = threading.Event()
 
+#: Seconds a node may take to stop after a stop signal; then it ends at once (128 + signal).
+STOP_BOUND = 10.0
+
 
 def _request_stop(signum: int, frame: object) -> None:
     on_stop_signal()
     _STOP.set()
+
+
+def bound_the_stop(name: str, bound: float = STOP_BOUND) -> None:
+    """
+    End the process ``bound`` s after a stop signal if it has not ended by then.
+
+    The stop is normally over in about a second (the spin loop sees the flag, the node is
+    destroyed, the context shut down); a process whose main thread is stuck in the middleware
+    meanwhile would never end.  The signal reaches a watcher thread through Python's wakeup
+    fd, written by the C-level handler even while the main thread is blocked in C.  The watcher
+    ends the process with one line and exit code 128 + the signal; should it not get the
+    interpreter in time (the main thread holding it), SIGALRM, armed for 2 s later, ends the
+    process all the same (an earlier alarm, an orphan's, stays).  Call from the main thread,
+    after the handlers are set.
+    """
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+    signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+
+    def watch() -> None:
+        got = os.read(read, 1)
+        signum = got[0] if got else signal.SIGTERM
+        backstop = int(math.ceil(bound)) + 2
+        left = signal.alarm(backstop)
+        if 0 < left < backstop:
+            signal.alarm(left)
+        time.sleep(bound)  # a process that stopped in time is gone before this returns
+        os.write(2, f'{name}: still stopping {bound:g} s after signal {signum}; ended at once\n'
+                 .encode())
+        os._exit(128 + signum)
+
+    threading.Thread(target=watch, name='stop-bound', daemon=True).start()
 
 
 def init(args: list[str] | None = None) -> None:
@@ -197,6 +234,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
 
     """
     init(args)  # rclpy.init, with a stop signal ending spin() between two callbacks
+    bound_the_stop(name)
     node = None
     try:
         node = make_node()
