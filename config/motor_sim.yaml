@@ -1,7 +1,7 @@
 # motor_sim parameters: the seed paper's drive (Tables 1 and 3). Load with
 # `ros2 run dcmotor_ros motor_sim --ros-args --params-file config/motor_sim.yaml`
 # or `dcmotor simulate --config config/motor_sim.yaml`. The section applies to motor_sim in any
-# namespace (`-r __ns:=/rig0`); rate_hz and mode are read-only (start-up values).
+# namespace (`-r __ns:=/rig0`); rate_hz, mode and the scheduling are read-only (start-up values).
 '/**/motor_sim':
   ros__parameters:
     # Sample and PWM rate; the plant is discretized exactly (zero-order hold) at 1/rate_hz [Hz]
@@ -70,3 +70,9 @@
     reset_service: true
     # hardware_id of the /diagnostics status (the rig); '': the node namespace
     hardware_id: ''
+    # 0: normal scheduling; 1-99: SCHED_FIFO at this priority for every thread of the node (needs CAP_SYS_NICE or an rtprio limit; refused: one warning, normal scheduling); real time only (motor_sim mode 'realtime', pid_controller use_sim_time false)
+    realtime_priority: 0
+    # Cores the node runs on, a CPU list such as '1', '0,1' or '0-3'; '': any core (a core the process may not use: refused at start-up)
+    cpu_affinity: ''
+    # Lock the process memory at start-up (mlockall), so no page of it is swapped out or faulted in again during the ticks (refused: one warning)
+    lock_memory: false

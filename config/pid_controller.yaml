@@ -1,7 +1,7 @@
 # pid_controller parameters: the paper's ITAE gains (Table 4) and the derived current PI.
 # Load with `ros2 run dcmotor_ros pid_controller --ros-args --params-file config/pid_controller.yaml`.
 # The section applies to pid_controller in any namespace (`-r __ns:=/rig0`); rate_hz is
-# read-only (a start-up value).
+# read-only, as is the scheduling (start-up values).
 '/**/pid_controller':
   ros__parameters:
     # Velocity PID proportional gain (paper Kp) [V/V]
@@ -52,3 +52,9 @@
     diagnostics_period: 1.0
     # hardware_id of the /diagnostics status (the rig); '': the node namespace
     hardware_id: ''
+    # 0: normal scheduling; 1-99: SCHED_FIFO at this priority for every thread of the node (needs CAP_SYS_NICE or an rtprio limit; refused: one warning, normal scheduling); real time only (motor_sim mode 'realtime', pid_controller use_sim_time false)
+    realtime_priority: 0
+    # Cores the node runs on, a CPU list such as '1', '0,1' or '0-3'; '': any core (a core the process may not use: refused at start-up)
+    cpu_affinity: ''
+    # Lock the process memory at start-up (mlockall), so no page of it is swapped out or faulted in again during the ticks (refused: one warning)
+    lock_memory: false

@@ -34,10 +34,11 @@ from std_srvs.srv import Trigger
 
 import numpy as np
 
+from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.core.config import field_specs, PlantParams, replace, SimNodeParams
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.core.plant import DiscretePlant, plant_output, plant_step, SensorNoise
-from dcmotor_ros.ros import diagnostics
+from dcmotor_ros.ros import diagnostics, realtime
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.polled import PolledSubscriptions
 from dcmotor_ros.ros.lockstep import TickGate
@@ -70,6 +71,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                                         read_only=('rate_hz', 'mode', 'reset_service'))
         plant, sim = self._params[PlantParams], self._params[SimNodeParams]
         self._lockstep = sim.mode == 'lockstep'
+        self._scheduling = realtime.configure(sim, not self._lockstep, self.get_logger().warning)
+        self._collector = realtime.TickCollector()
         self._plant = DiscretePlant.from_params(plant)
         self.add_on_set_parameters_callback(self._check_plant)
         self._fault = ''  # why the state last turned non-finite, until a healthy status
@@ -148,8 +151,10 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
             self._gate.watch((self._pub_velocity, self._pub_current), commands)
         else:
             self.create_timer(1.0 / plant.rate_hz, self._on_tick, clock=self._steady)
+        self.create_timer(realtime.IDLE_COLLECT_PERIOD, self._collector.idle, clock=self._steady)
         self.get_logger().info(
-            f'{sim.mode} at {plant.rate_hz:g} Hz; watchdog {sim.watchdog_timeout:g} s')
+            f'{sim.mode} at {plant.rate_hz:g} Hz; watchdog {sim.watchdog_timeout:g} s; '
+            f'{self._scheduling.describe()}')
         self._rate = plant.rate_hz
         self._t0 = self._last_command = time.monotonic()
         self._k0 = self._k
@@ -177,6 +182,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         for _ in range(max(owed, 1)):
             self._publish_tick()
             self._advance()
+        self._collector.after_tick()
 
     def _on_command(self, msg: Float64) -> None:
         if not math.isfinite(msg.data):
@@ -197,6 +203,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                 self.get_logger().info('lockstep: voltage command received, running')
             self._advance()
             self._publish_tick()
+            self._collector.after_tick()
 
     def _on_load(self, msg: Float64) -> None:
         if not (math.isfinite(msg.data) and abs(msg.data) <= MAX_LOAD_TORQUE):
@@ -390,7 +397,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                   'ticks_without_command': self._ticks_without_command,
                   'watchdog_trips': self._watchdog_trips,
                   'foreign_command_publishers': ' '.join(foreign),
-                  'faults': self._faults, 'fault': self._fault}
+                  'faults': self._faults, 'fault': self._fault,
+                  **self._scheduling.values()}
         if healthy:
             self._fault = ''
         self._commands_max, self._excess_reported = 0, self._excess
@@ -412,6 +420,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
 
 def main(args=None) -> int:
     """Run the ``motor_sim`` node until SIGINT/SIGTERM; exit code 2 on a bad parameter."""
+    limit_blas_threads()  # no BLAS worker threads to hand work to, on its cores
     return run(MotorSim, 'motor_sim', args)
 
 

@@ -19,6 +19,7 @@ docs/nodes.md (pid_controller) and docs/controller.md.
 import math
 import sys
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -27,10 +28,11 @@ from std_srvs.srv import Trigger
 
 import numpy as np
 
+from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.core.config import ControllerNodeParams, ControllerParams
 from dcmotor_ros.core.controller import (CTRL_STATE_NAMES, N_CTRL_STATES, TRIP_SIGNALS,
                                          controller_step, pack, trip_signal, trip_value)
-from dcmotor_ros.ros import diagnostics
+from dcmotor_ros.ros import diagnostics, realtime
 from dcmotor_ros.ros.params import ParameterBinding, ScreenedParameters
 from dcmotor_ros.ros.qos import (COMMAND_QOS, COMMAND_SUB_QOS, DIAGNOSTICS_QOS,
                                  MEASUREMENT_SUB_QOS, OVERRIDABLE, own)
@@ -50,6 +52,10 @@ class PidController(ScreenedParameters, Node):
         super().__init__('pid_controller')
         self._params = ParameterBinding(self, [ControllerParams, ControllerNodeParams],
                                         on_change=self._on_params, read_only=('rate_hz',))
+        self._scheduling = realtime.configure(
+            self._params[ControllerNodeParams],
+            not self.get_parameter('use_sim_time').value, self.get_logger().warning)
+        self._collector = realtime.TickCollector()
         self._packed = pack(self._params[ControllerParams])
         self._state = np.zeros((1, N_CTRL_STATES))
         # Load the compiled kernel now, not in the first tick (numba's cache loads lazily).
@@ -88,9 +94,12 @@ class PidController(ScreenedParameters, Node):
         self._watchdog_timer = None
         self._diag_timer = None
         self._make_timers()
+        self.create_timer(realtime.IDLE_COLLECT_PERIOD, self._collector.idle,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         node = self._params[ControllerNodeParams]
         self.get_logger().info(f'gains kp, ki, kd, wd = {self._params[ControllerParams].gains}; '
-                               f'watchdog {node.watchdog_timeout:g} s; waiting for a setpoint')
+                               f'watchdog {node.watchdog_timeout:g} s; '
+                               f'{self._scheduling.describe()}; waiting for a setpoint')
 
     # -- callbacks: translate messages to floats, one core call, floats to messages --------
 
@@ -182,6 +191,7 @@ class PidController(ScreenedParameters, Node):
             self._starved = False
             self.get_logger().info('measurements resumed: control running')
             self._publish_diagnostics()
+        self._collector.after_tick()
 
     def _run_law(self) -> bool:
         """One step of the cascade law (the command, the fault); True if it latched a trip."""
@@ -293,7 +303,7 @@ class PidController(ScreenedParameters, Node):
                        'starved': self._starved, 'faults': self._faults,
                        'fault': self._fault, 'held_for_step': self._held,
                        'envelope_latched': self._latched(),
-                       'envelope_trips': self._trips})
+                       'envelope_trips': self._trips, **self._scheduling.values()})
         values.update({f'envelope_{k}': v for k, v in self._trip.items()})
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))
         values.update({f'invalid_{k.replace("motor/", "")}': v for k, v in self._invalid.items()})
@@ -307,6 +317,7 @@ class PidController(ScreenedParameters, Node):
 
 def main(args=None) -> int:
     """Run the ``pid_controller`` node until SIGINT/SIGTERM; exit code 2 on a bad parameter."""
+    limit_blas_threads()  # no BLAS worker threads to hand work to, on its cores
     return run(PidController, 'pid_controller', args)
 
 

@@ -4,7 +4,8 @@
 Launch the HIL system: N rigs (motor_sim + pid_controller) and, optionally, the ga_tuner.
 
 ``ros2 launch dcmotor_ros hil.launch.py [rigs:=N] [namespace:=NS] [lockstep:=true]
-[tuner:=true] [tuner_params:=FILE]``; without a full ROS install, ``dcmotor bringup`` (one rig)
+[rt_priority:=P] [cpu_affinity:=LIST] [lock_memory:=true] [tuner:=true]
+[tuner_params:=FILE]``; without a full ROS install, ``dcmotor bringup`` (one rig)
 and ``dcmotor hil`` (rigs and tuner) do the same.
 
 The rigs' namespaces: with ``rigs:=1`` (the default) ``namespace`` itself (default: the root
@@ -49,6 +50,14 @@ def _nodes(context):
         raise ValueError(f'rigs: must be an integer >= 1, got {count}')
     lockstep = _true(arg['lockstep'])
     namespaces = rig_namespaces(count, arg['namespace'])
+    # Real-time scheduling of both nodes (docs/nodes.md); the nodes check the values.
+    scheduling = {}
+    if int(arg['rt_priority']):
+        scheduling['realtime_priority'] = int(arg['rt_priority'])
+    if arg['cpu_affinity']:
+        scheduling['cpu_affinity'] = arg['cpu_affinity']
+    if _true(arg['lock_memory']):
+        scheduling['lock_memory'] = True
     nodes = []
     for ns in namespaces:
         clock = [('/clock', f'{ns}/clock')] if ns != '/' else []
@@ -56,12 +65,12 @@ def _nodes(context):
             Node(package=PACKAGE, executable='motor_sim', name='motor_sim', namespace=ns,
                  output='screen',
                  parameters=[os.path.join(config, 'motor_sim.yaml'),
-                             {'mode': 'lockstep' if lockstep else 'realtime'}],
+                             {'mode': 'lockstep' if lockstep else 'realtime', **scheduling}],
                  remappings=clock),
             Node(package=PACKAGE, executable='pid_controller', name='pid_controller',
                  namespace=ns, output='screen',
                  parameters=[os.path.join(config, 'pid_controller.yaml'),
-                             {'use_sim_time': lockstep}],
+                             {'use_sim_time': lockstep, **scheduling}],
                  remappings=clock),
         ]
     if _true(arg['tuner']):
@@ -82,6 +91,14 @@ def generate_launch_description():
         DeclareLaunchArgument('lockstep', default_value='false',
                               description='simulators in lockstep, controllers on simulated '
                               'time'),
+        DeclareLaunchArgument('rt_priority', default_value='0',
+                              description='SCHED_FIFO priority 1-99 of the rig nodes (real '
+                              'time only; 0: normal scheduling)'),
+        DeclareLaunchArgument('cpu_affinity', default_value='',
+                              description="cores of the rig nodes, a CPU list ('1', '0-1'; "
+                              "'': any)"),
+        DeclareLaunchArgument('lock_memory', default_value='false',
+                              description="lock the rig nodes' memory"),
         DeclareLaunchArgument('tuner', default_value='false',
                               description='start the ga_tuner on the rigs'),
         DeclareLaunchArgument('tuner_params', default_value='',

@@ -261,13 +261,15 @@ def test_launch_file_names_what_exists(monkeypatch):
 
 
 @pytest.mark.parametrize('old, new, match', [
-    ("{'mode': 'lockstep' if lockstep else 'realtime'}",
+    ("{'mode': 'lockstep' if lockstep else 'realtime', **scheduling}",
      "{'mode': 'lockstep' if lockstep else 'realtime', 'inertial': 1.0}",
      'inertial: unknown parameter'),
-    ("{'mode': 'lockstep' if lockstep else 'realtime'}", "{'mode': 'turbo'}", 'mode.*one of'),
-    ("{'use_sim_time': lockstep}", "{'use_sim_time': lockstep, 'gain': 2.0}",
+    ("{'mode': 'lockstep' if lockstep else 'realtime', **scheduling}", "{'mode': 'turbo'}",
+     'mode.*one of'),
+    ("{'use_sim_time': lockstep, **scheduling}", "{'use_sim_time': lockstep, 'gain': 2.0}",
      'gain: unknown parameter'),
-    ("{'use_sim_time': lockstep}", "{'use_sim_time': True}", 'rig_commands has'),
+    ("{'use_sim_time': lockstep, **scheduling}", "{'use_sim_time': True}", 'rig_commands has'),
+    ('scheduling = {}', "scheduling = {'realtime_priority': 100}", 'realtime_priority'),
     ("executable='pid_controller'", "executable='pid'", "executable 'pid' is none"),
     ("name='motor_sim'", "name='simulator'", "node name 'simulator'"),
     ("PACKAGE = 'dcmotor_ros'", "PACKAGE = 'dcmotor'", "unknown package 'dcmotor'"),

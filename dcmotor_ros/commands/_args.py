@@ -26,9 +26,9 @@ from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import ConfigError, DcMotorError
 from dcmotor_ros.core.simulate import ARRAYS, memory_bytes
 
-__all__ = ['UsageError', 'number', 'finite', 'check_gains', 'check_memory', 'available_memory',
-           'size_text', 'Given', 'given', 'add_overwrite_argument', 'check_outputs',
-           'EARLIER_RESULTS', 'MIN_FREE']
+__all__ = ['add_scheduling_arguments', 'scheduling_overrides', 'UsageError', 'number', 'finite',
+           'check_gains', 'check_memory', 'available_memory', 'size_text', 'Given', 'given',
+           'add_overwrite_argument', 'check_outputs', 'EARLIER_RESULTS', 'MIN_FREE']
 
 #: What a run of a ``dcmotor`` command leaves in its ``--out`` directory: a directory that
 #: holds one of these holds an earlier run's results, which a new run there would overwrite.
@@ -285,3 +285,39 @@ def check_outputs(out: str | None, files: Mapping[str, str | None] | None = None
             except OSError as exc:
                 raise UsageError(f'{flag}: {path}: cannot write ({exc.strerror})') from None
         _writable_dir(flag, path, os.path.dirname(os.path.abspath(path)))
+
+
+def add_scheduling_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--rt-priority``, ``--cpu`` and ``--lock-memory``: both nodes of every rig."""
+    group = parser.add_argument_group(
+        'real-time scheduling of the rig nodes (real time only; docs/nodes.md)')
+    group.add_argument('--rt-priority', type=setting(cfg.SchedulingParams, 'realtime_priority'),
+                       default=0, metavar='P',
+                       help='SCHED_FIFO priority 1-99 of both nodes (their realtime_priority; '
+                       'default 0: normal scheduling)')
+    group.add_argument('--cpu', type=setting(cfg.SchedulingParams, 'cpu_affinity'), default='',
+                       metavar='LIST',
+                       help="cores of both nodes, a CPU list such as '1' or '0-1' (their "
+                       "cpu_affinity; default: any)")
+    group.add_argument('--lock-memory', action='store_true',
+                       help='lock the nodes\' memory (their lock_memory)')
+
+
+def scheduling_overrides(args: argparse.Namespace, real_time: bool) -> dict[str, object]:
+    """
+    Return the scheduling parameters the flags set (only those given), for every rig node.
+
+    Raises
+    ------
+    UsageError
+        For ``--rt-priority`` without real time.
+
+    """
+    if args.rt_priority and not real_time:
+        raise UsageError(f'--rt-priority {args.rt_priority}: real time only (add --realtime); '
+                         'a lockstep loop at SCHED_FIFO would take the cores from everything '
+                         'else')
+    values = {'realtime_priority': args.rt_priority, 'cpu_affinity': args.cpu,
+              'lock_memory': args.lock_memory}
+    defaults = cfg.SchedulingParams()
+    return {k: v for k, v in values.items() if v != getattr(defaults, k)}

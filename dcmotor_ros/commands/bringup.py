@@ -21,7 +21,8 @@ import argparse
 import os
 import sys
 
-from dcmotor_ros.commands._args import UsageError
+from dcmotor_ros.commands._args import (add_scheduling_arguments, scheduling_overrides,
+                                        UsageError)
 from dcmotor_ros.hil import supervisor as sv
 
 HELP = 'start motor_sim and pid_controller (one pair per --ns) as processes; Ctrl-C stops all'
@@ -39,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='ros__parameters file for motor_sim (e.g. config/motor_sim.yaml)')
     parser.add_argument('--controller-params', metavar='FILE',
                         help='ros__parameters file for pid_controller')
+    add_scheduling_arguments(parser)
 
 
 def _namespaces(args: argparse.Namespace) -> list[str]:
@@ -72,9 +74,10 @@ def _namespaces(args: argparse.Namespace) -> list[str]:
 
 def commands(args: argparse.Namespace) -> list[list[str]]:
     """Return the command line of every node process, simulators first."""
+    scheduling = scheduling_overrides(args, not args.lockstep)
     return [argv for ns in _namespaces(args)
             for _, argv in sv.rig_commands(ns, args.lockstep, args.sim_params,
-                                           args.controller_params)]
+                                           args.controller_params, scheduling)]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,12 +86,14 @@ def run(args: argparse.Namespace) -> int:
         print(f'dcmotor bringup: {text}', file=sys.stderr, flush=True)
 
     namespaces = _namespaces(args)
+    scheduling = scheduling_overrides(args, not args.lockstep)
     # No restarts: a node that ends by itself ends the bringup, as ``ros2 launch`` does.
     system = sv.Supervisor(dict(os.environ), max_restarts=0, log=log)
     with sv.handle_signals():
         try:
             for ns in namespaces:
-                system.start_rig(ns, args.lockstep, args.sim_params, args.controller_params)
+                system.start_rig(ns, args.lockstep, args.sim_params, args.controller_params,
+                                 scheduling)
             print(f'dcmotor bringup: {len(system.children)} nodes started; Ctrl-C stops them',
                   flush=True)
             child, code = system.serve(lambda child, code: True)

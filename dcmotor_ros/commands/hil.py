@@ -27,9 +27,9 @@ import threading
 import time
 from typing import Any
 
-from dcmotor_ros.commands._args import (add_overwrite_argument, check_gains, check_memory,
-                                        check_outputs, Given, given, number, setting,
-                                        UsageError)
+from dcmotor_ros.commands._args import (add_overwrite_argument, add_scheduling_arguments,
+                                        check_gains, check_memory, check_outputs, Given, given,
+                                        number, scheduling_overrides, setting, UsageError)
 from dcmotor_ros.commands.simulate import format_metrics, response_json
 from dcmotor_ros.core.config import field_specs, PlantParams, read_params_file, SimNodeParams
 from dcmotor_ros.core.errors import CheckpointError
@@ -183,6 +183,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='use this ROS domain instead of a free one')
     parser.add_argument('--network', action='store_true',
                         help='allow discovery beyond localhost (default: localhost only)')
+    add_scheduling_arguments(parser)
     parser.add_argument('--wait-timeout', type=_setting('wait_timeout'), default=60.0,
                         metavar='S', help='give up when the rigs are not up after S s '
                         '(default: 60)')
@@ -368,6 +369,7 @@ def check(args: argparse.Namespace) -> dict | None:
             them = 'them' if len(idle) > 1 else 'it'
             raise UsageError(f'{", ".join(idle)}: no use with --gains (one live evaluation on '
                              f'one rig, no GA): drop {them}, or drop --gains')
+    args.scheduling = scheduling_overrides(args, args.realtime)
     if args.out is None:
         args.out = os.path.dirname(args.resume) or '.' if args.resume else DEFAULT_OUT
     if args.sim_params:
@@ -476,7 +478,8 @@ def _tune(args: argparse.Namespace, values: dict, env: dict, where: str) -> int:
         try:
             if args.mode != 'model':
                 for rig in rigs:
-                    system.start_rig(rig, not args.realtime, args.sim_params)
+                    system.start_rig(rig, not args.realtime, args.sim_params,
+                                     scheduling=args.scheduling)
             session = _Session(env, args.quiet)
             session.announce(rigs)
             system.on_death.append(session.process_exit)
@@ -561,7 +564,8 @@ def _single(args: argparse.Namespace, env: dict, where: str) -> int:
     session = runner = worker = None
     with sv.handle_signals():
         try:
-            system.start_rig('/rig0', not args.realtime, args.sim_params)
+            system.start_rig('/rig0', not args.realtime, args.sim_params,
+                             scheduling=args.scheduling)
             session = Session('single')
             node = session.add_node('dcmotor_hil')
             rec_node = session.add_node('dcmotor_hil_recorder', spun=False,

@@ -39,6 +39,7 @@ _Loader.add_implicit_resolver(
 
 __all__ = [
     'PlantParams', 'SimNodeParams', 'ControllerParams', 'ControllerNodeParams',
+    'SchedulingParams', 'parse_cpulist', 'format_cpulist',
     'read_params_file', 'section_pattern', 'PARAMS_KEY', 'from_mapping', 'replace',
     'check_value', 'field_specs', 'rule', 'parameter', 'ROS_KEYS',
     'PAPER_GAINS', 'ANTIWINDUP_MODES', 'DERIVATIVE_MODES',
@@ -175,8 +176,11 @@ def check_value(cls: type, name: str, value: Any) -> Any:
             raise ConfigError(f'{name}: must be true or false, got {value!r}')
     elif kind is str:
         if not isinstance(value, str) or (spec['choices'] and value not in spec['choices']):
+            # A number given on the command line (-p name:=1) arrives as a number.
+            hint = (f" (a number as a string: -p {name}:=\"'{value}'\")"
+                    if isinstance(value, (int, float)) and not isinstance(value, bool) else '')
             raise ConfigError(f'{name}: must be {rule(spec, quoted=True) or "a string"}, '
-                              f'got {value!r}')
+                              f'got {value!r}{hint}')
     elif kind is tuple:
         value = _check_list(name, spec, value)
     check = spec.get('check')
@@ -329,8 +333,80 @@ class PlantParams:
                               f'quantized), got {self.sensor_full_scale!r}')
 
 
+def parse_cpulist(text: str) -> tuple[int, ...]:
+    """
+    Read a Linux CPU list (``'1'``, ``'0,2'``, ``'0-3'``, ``''`` for none), sorted, each once.
+
+    Raises
+    ------
+    ValueError
+        Saying what is wrong with the list.
+
+    """
+    cpus: set[int] = set()
+    for part in (p.strip() for p in text.split(',')):
+        if not part and not text.strip():
+            continue
+        low, sep, high = part.partition('-')
+        try:
+            first, last = int(low), int(high if sep else low)
+        except ValueError:
+            raise ValueError(f'{part!r} is not a core number or a range a-b') from None
+        if first < 0 or last < first:
+            raise ValueError(f'{part!r} is not a core number or a range a-b with a <= b')
+        cpus.update(range(first, last + 1))
+    return tuple(sorted(cpus))
+
+
+def format_cpulist(cpus) -> str:
+    """Write cores as a CPU list, ranges folded: ``(0, 1, 2, 5)`` -> ``'0-2,5'``."""
+    out, run = [], []
+    for cpu in sorted(cpus):
+        if run and cpu == run[-1] + 1:
+            run.append(cpu)
+            continue
+        if run:
+            out.append(f'{run[0]}-{run[-1]}' if len(run) > 1 else str(run[0]))
+        run = [cpu]
+    if run:
+        out.append(f'{run[0]}-{run[-1]}' if len(run) > 1 else str(run[0]))
+    return ','.join(out)
+
+
+def _check_cpulist(text: str) -> str | None:
+    """Say why ``text`` is not a CPU list (the schema's check), or None."""
+    try:
+        parse_cpulist(text)
+    except ValueError as exc:
+        return f"must be a CPU list such as '1', '0,1' or '0-3' ('' = any core): {exc}"
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
-class SimNodeParams:
+class SchedulingParams:
+    """
+    Real-time scheduling of a node process, applied at start-up (both nodes; docs/nodes.md).
+
+    Real time only: in lockstep the loop runs as fast as it can and SCHED_FIFO would take the
+    cores from everything else.
+    """
+
+    realtime_priority: int = _p(0, '0: normal scheduling; 1-99: SCHED_FIFO at this priority '
+                                'for every thread of the node (needs CAP_SYS_NICE or an rtprio '
+                                'limit; refused: one warning, normal scheduling); real time '
+                                "only (motor_sim mode 'realtime', pid_controller use_sim_time "
+                                'false)', ge=0, le=99, read_only=True)
+    cpu_affinity: str = _p('', "Cores the node runs on, a CPU list such as '1', '0,1' or '0-3'"
+                           "; '': any core (a core the process may not use: refused at "
+                           'start-up)', check=_check_cpulist, rule='a CPU list',
+                           read_only=True)
+    lock_memory: bool = _p(False, 'Lock the process memory at start-up (mlockall), so no page '
+                           'of it is swapped out or faulted in again during the ticks '
+                           '(refused: one warning)', read_only=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class SimNodeParams(SchedulingParams):
     """
     Parameters of the ``motor_sim`` node that are not physics.
 
@@ -464,7 +540,7 @@ class ControllerParams:
 
 
 @dataclasses.dataclass(frozen=True)
-class ControllerNodeParams:
+class ControllerNodeParams(SchedulingParams):
     """Parameters of the ``pid_controller`` node that are not the control law."""
 
     watchdog_timeout: float = _p(0.1, 'No measurement for this long -> 0 V commanded and '

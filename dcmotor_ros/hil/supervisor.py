@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import threading
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Iterator, Mapping, Sequence
 
 from dcmotor_ros.ros.lifetime import PARENT_ENV, STOP_SIGNALS
 
@@ -87,7 +87,8 @@ def exit_text(code: int) -> str:
 
 
 def rig_commands(namespace: str, lockstep: bool = True, sim_params: str | None = None,
-                 controller_params: str | None = None) -> list[tuple[str, list[str]]]:
+                 controller_params: str | None = None,
+                 scheduling: Mapping[str, object] | None = None) -> list[tuple[str, list[str]]]:
     """
     Return ``(node, argv)`` of the simulator and the controller of one rig, simulator first.
 
@@ -102,6 +103,9 @@ def rig_commands(namespace: str, lockstep: bool = True, sim_params: str | None =
         do not mix.
     sim_params, controller_params : str, optional
         ``ros__parameters`` files of the two nodes (the flags above override them).
+    scheduling : mapping, optional
+        Values of :class:`~dcmotor_ros.core.config.SchedulingParams` for both nodes
+        (``realtime_priority``, ``cpu_affinity``, ``lock_memory``), over the files' values.
 
     """
     ns = '/' + namespace.strip('/')
@@ -117,8 +121,17 @@ def rig_commands(namespace: str, lockstep: bool = True, sim_params: str | None =
             ros += ['-p', f'mode:={"lockstep" if lockstep else "realtime"}']
         else:
             ros += ['-p', f'use_sim_time:={"true" if lockstep else "false"}']
+        for name, value in (scheduling or {}).items():
+            ros += ['-p', f'{name}:={_yaml_value(value)}']
         out.append((node, [sys.executable, '-m', module, '--ros-args', *ros]))
     return out
+
+
+def _yaml_value(value: object) -> str:
+    """Write a parameter value as ``-p name:=value`` reads it (YAML): a string stays one."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return f"'{value}'" if isinstance(value, str) else str(value)
 
 
 def tuner_command(params_file: str) -> list[str]:
@@ -284,12 +297,14 @@ class Supervisor:
         return child
 
     def start_rig(self, rig: str, lockstep: bool, sim_params: str | None = None,
-                  controller_params: str | None = None) -> list[Child]:
-        """Start the simulator and the controller of ``rig``; return them."""
+                  controller_params: str | None = None,
+                  scheduling: Mapping[str, object] | None = None) -> list[Child]:
+        """Start the simulator and the controller of ``rig`` (see :func:`rig_commands`)."""
         tag = rig.strip('/').replace('/', '_') or 'root'
         return [self.start(f'{node} of {"/" + rig.strip("/")}', argv, rig=rig,
                            log_name=f'{node}_{tag}')
-                for node, argv in rig_commands(rig, lockstep, sim_params, controller_params)]
+                for node, argv in rig_commands(rig, lockstep, sim_params, controller_params,
+                                               scheduling)]
 
     def wake(self) -> None:
         """Make :meth:`serve` return ``(None, None)`` (from any thread: a job is done)."""

@@ -32,6 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 from dcmotor_ros.core.errors import ConfigError
 from dcmotor_ros.ros.lifetime import on_stop_signal, STOP_SIGNALS
 from dcmotor_ros.ros.qos import PROFILES_FILE
+from dcmotor_ros.ros.realtime import collect_between_ticks
 
 __all__ = ['BetweenTurns', 'EXECUTORS', 'DEFAULT_EXECUTOR', 'make_executor', 'spin_once', 'spin',
            'configure_middleware', 'init', 'run', 'bound_the_stop', 'STOP_BOUND']
@@ -224,7 +225,10 @@ def spin(node: Node, executor: Executor | None = None) -> None:
 
 def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """
-    Run the node ``make_node()`` until a stop signal: a node executable's whole ``main``.
+    Run the node ``make_node()`` until a stop signal: a rig node executable's whole ``main``.
+
+    Once the node is built the garbage collector runs only when the node calls it, between its
+    ticks (:class:`~dcmotor_ros.ros.realtime.TickCollector`).
 
     Returns
     -------
@@ -238,6 +242,7 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
     node = None
     try:
         node = make_node()
+        collect_between_ticks()
         spin(node)
     except ConfigError as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
