@@ -111,8 +111,9 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                                                   **events, **OVERRIDABLE)
         self._pub_joint = self.create_publisher(JointState, 'motor/joint_states',
                                                 own(MEASUREMENT_QOS), **OVERRIDABLE)
-        self._pub_temperature = self.create_publisher(Temperature, 'motor/temperature',
-                                                      own(MEASUREMENT_QOS), **OVERRIDABLE)
+        self._pub_temperature = self.create_publisher(
+            Temperature, 'motor/temperature', own(MEASUREMENT_QOS, every=TEMPERATURE_EVERY),
+            **OVERRIDABLE)
         self._pub_clock = self.create_publisher(ClockMsg, '/clock', CLOCK_QOS) \
             if self._lockstep else None
         self._pub_diag = self.create_publisher(DiagnosticArray, diagnostics.TOPIC,

@@ -75,9 +75,20 @@ PROGRESS_QOS = _profile(10, latched=True)
 OVERRIDABLE = {'qos_overriding_options': QoSOverridingOptions.with_default_policies()}
 
 
-def own(qos: QoSProfile) -> QoSProfile:
-    """Return a copy of ``qos`` for one endpoint created with :data:`OVERRIDABLE`."""
-    return copy.copy(qos)
+def own(qos: QoSProfile, every: int = 1) -> QoSProfile:
+    """
+    Return a copy of ``qos`` for one endpoint created with :data:`OVERRIDABLE`.
+
+    ``every``: the endpoint carries one sample every ``every`` ticks; its ``depth`` is divided
+    by it (at least 1), so that it keeps the same span of time as a writer of every tick does
+    (:data:`WRITER_DEPTH` samples: 5 s at 1 kHz), not ``every`` times as long: the middleware
+    holds every kept sample in memory, so a sparse writer with the full depth would grow its
+    history for minutes (``motor/temperature``, every 100th tick: 500 s).
+    """
+    out = copy.copy(qos)
+    if every > 1:
+        out.depth = max(qos.depth // every, 1)
+    return out
 
 
 def recorder_qos(depth: int = 10000, latched: bool = True) -> QoSProfile:
