@@ -20,7 +20,18 @@ every effect of docs/rigs.md on (``config/rigs/laggy.yaml`` plus the friction an
 ``config/rigs/sticky.yaml`` and an armed trip: ``bench_simulate.every_effect``); goal: no
 measurable cost (>= 995 Hz and p99 jitter <= 1 ms still).
 
-``python bench/bench_hil.py [--json] [--seconds S] [--cli-tries N [--cli-only]]``;
+Under load: ``--load N`` runs N CPU-bound processes beside the real-time rig, and the
+scheduling flags (``--rt-priority P``, ``--cpu LIST``, ``--lock-memory``: both nodes'
+``realtime_priority``, ``cpu_affinity``, ``lock_memory``) set the rig's scheduling; the run then
+measures lockstep and ping-pong idle (EventsExecutor), and the real-time rig beside the load
+twice, as configured and at normal priority.  Its ``--json`` has the configured run's
+``rate_hz``, ``jitter_p99_ms``, ``jitter_max_ms``, ``latency_p99_ms`` and ``overruns`` (the
+simulator's count over the window) at the top level and the other run's under
+``without_priority``.  Goals there: rate >= 999 Hz, jitter p99 <= 0.2 ms and max <= 1 ms over
+60 s, 0 overruns, latency p99 <= 0.3 ms.
+
+``python bench/bench_hil.py [--json] [--seconds S] [--cli-tries N [--cli-only]]
+[--load N] [--rt-priority P] [--cpu LIST] [--lock-memory]``;
 ``--json`` prints ``rate_hz``, ``jitter_p99_ms``, ``latency_p99_ms``, ``lockstep_ticks_per_s``,
 ``pingpong_per_s``, ``lockstep_ratio`` of the better executor (and everything under
 ``executors``), and ``cli_realtime_itae_gaps`` with ``--cli-tries``.
@@ -44,9 +55,12 @@ sys.path.insert(0, REPO)
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from dcmotor_ros.commands._args import add_scheduling_arguments  # noqa: E402
+from dcmotor_ros.hil.supervisor import parameter_args  # noqa: E402
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
 from dcmotor_ros.ros.lifetime import PARENT_ENV  # noqa: E402
@@ -57,6 +71,8 @@ from dcmotor_ros.testing.session import join_domain  # noqa: E402
 from bench_simulate import every_effect  # noqa: E402
 
 EXECUTORS = ('events', 'single')
+#: Nice value of this process (the probe) while ``--load`` hogs run (theirs is 0).
+PROBE_NICE = -10
 PERIOD_NS = 1_000_000
 
 
@@ -118,7 +134,8 @@ class _Probe:
         self.session.close()
 
 
-def _nodes(executor: str, lockstep: bool, params: str | None = None) -> list:
+def _nodes(executor: str, lockstep: bool, params: str | None = None,
+           scheduling: dict | None = None) -> list:
     sim = ['-m', 'dcmotor_ros.motor_sim_node', '--ros-args', '-p', 'watchdog_timeout:=1.0']
     if params:
         sim += ['--params-file', params]
@@ -127,7 +144,32 @@ def _nodes(executor: str, lockstep: bool, params: str | None = None) -> list:
     if lockstep:
         sim += ['-p', 'mode:=lockstep']
         ctrl += ['-p', 'use_sim_time:=true']
+    # The scheduling as dcmotor hil and bringup pass it (-p values of both nodes).
+    for argv in (sim, ctrl):
+        argv += parameter_args(scheduling or {})
     return [_start(sim, executor), _start(ctrl, executor)]
+
+
+def _hogs(count: int) -> list:
+    """Start ``count`` CPU-bound processes (they die with the benchmark)."""
+    return [NodeProcess([sys.executable, '-c', 'while True: pass'],
+                        dict(os.environ, **{PARENT_ENV: str(os.getpid())}))
+            for _ in range(count)]
+
+
+def _overruns(probe: '_Probe') -> list:
+    """Record the simulator's ``overruns`` count from its /diagnostics statuses."""
+    out: list = []
+
+    def on_status(msg, info) -> None:
+        for status in msg.status:
+            if status.name.startswith('motor_sim'):
+                values = {kv.key: kv.value for kv in status.values}
+                if 'overruns' in values:
+                    out.append((info['source_timestamp'], int(values['overruns'])))
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_status,
+                                   recorder_qos(depth=100, latched=False))
+    return out
 
 
 def _setpoint(probe: _Probe) -> None:
@@ -142,17 +184,29 @@ def _percentile(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else float('nan')
 
 
-def bench_realtime(executor: str, seconds: float, params: str | None = None) -> dict:
-    """Real-time loop: rate, jitter, latency, CPU (``params``: the simulator's file)."""
-    procs = _nodes(executor, lockstep=False, params=params)
+def bench_realtime(executor: str, seconds: float, params: str | None = None,
+                   scheduling: dict | None = None) -> dict:
+    """
+    Real-time loop: rate, jitter, latency, overruns, CPU.
+
+    ``params``: the simulator's file; ``scheduling``: both nodes' scheduling parameters.
+    """
+    procs = _nodes(executor, lockstep=False, params=params, scheduling=scheduling)
     probe = _Probe()
     try:
-        vel = probe.record(Float64, 'motor/velocity', recorder_qos(depth=50000, latched=False))
+        overruns = _overruns(probe)
+        # Room for every sample of the window and more: a probe that falls behind must not
+        # lose samples (a lost sample would read as a late tick).
+        depth = max(50000, int(3 * seconds * 1000))
+        vel = probe.record(Float64, 'motor/velocity', recorder_qos(depth=depth, latched=False))
         cmd = probe.record(Float64, 'motor/voltage_command',
-                           recorder_qos(depth=50000, latched=False))
+                           recorder_qos(depth=depth, latched=False))
         _setpoint(probe)
         if not probe.spin_until(lambda: len(cmd) > 500, 60.0):
             raise RuntimeError('no commands from the controller')
+        # A status before the window: the overruns of the start-up are not the window's.
+        if not probe.spin_until(lambda: overruns, 5.0):
+            raise RuntimeError('no /diagnostics status from the simulator')
         cpu0 = [_cpu_seconds(p.proc.pid) for p in procs]
         # The window is a span of publication time (source timestamps: this machine's clock),
         # not a count of messages received: on a loaded machine the probe drains one topic's
@@ -166,6 +220,11 @@ def bench_realtime(executor: str, seconds: float, params: str | None = None) -> 
         if not probe.spin_until(lambda: vel[-1][0] > end and cmd[-1][0] > end, 120.0):
             raise RuntimeError('the probe fell more than 120 s behind the loop (a loaded '
                                'machine): no figures')
+        # The simulator's status of every second: its overrun count across the window.
+        probe.spin_until(lambda: overruns and overruns[-1][0] > end, 5.0)
+        inside = [n for t, n in overruns if t <= end]
+        before = [n for t, n in overruns if t < start]
+        window_overruns = inside[-1] - before[-1] if inside and before else -1
         v = np.array([t for t, _ in vel], dtype=np.int64)
         c = np.array([t for t, _ in cmd], dtype=np.int64)
         v = v[(v >= start) & (v <= end)]
@@ -181,6 +240,7 @@ def bench_realtime(executor: str, seconds: float, params: str | None = None) -> 
                 'jitter_max_ms': float(jitter.max()),
                 'latency_p50_ms': _percentile(latency, 50),
                 'latency_p99_ms': _percentile(latency, 99),
+                'overruns': window_overruns,
                 'cpu_motor_sim_pct': cpu[0], 'cpu_pid_controller_pct': cpu[1]}
     finally:
         probe.close()
@@ -309,6 +369,66 @@ def _print_gaps(gaps: list) -> None:
           + f' (min {100 * min(gaps):.2f} %; load average {load:.2f})')
 
 
+def _print_realtime(label: str, r: dict) -> None:
+    print(f'  {label:<22} rate {r["rate_hz"]:7.1f} Hz   jitter p50/p99/max '
+          f'{r["jitter_p50_ms"]:.3f}/{r["jitter_p99_ms"]:.3f}/{r["jitter_max_ms"]:.3f} ms   '
+          f'latency p50/p99 {r["latency_p50_ms"]:.3f}/{r["latency_p99_ms"]:.3f} ms   '
+          f'overruns {r["overruns"]}   CPU {r["cpu_motor_sim_pct"]:.0f} % / '
+          f'{r["cpu_pid_controller_pct"]:.0f} %')
+
+
+def _configured(args: argparse.Namespace, scheduling: dict) -> int:
+    """
+    The real-time rig beside ``--load`` CPU hogs, with the scheduling and without it.
+
+    Lockstep and ping-pong are measured first, idle (their goals are idle figures), with the
+    default executor; then the hogs start, and the real-time rig runs once as configured and
+    once at normal priority, the same load beside both; the probe runs at nice
+    :data:`PROBE_NICE` then.
+    """
+    executor = 'events'
+    idle = bench_lockstep(executor, args.seconds)
+    idle.update(bench_pingpong(executor, args.seconds))
+    idle['lockstep_ratio'] = idle['lockstep_ticks_per_s'] / idle['pingpong_per_s']
+    if args.load:
+        # The probe is the measuring instrument: at nice 0 beside the hogs it gets a third of
+        # what the nodes leave and falls minutes behind a 60 s window.
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, PROBE_NICE)
+        except PermissionError:
+            print(f'bench_hil: nice {PROBE_NICE} refused: the probe may fall behind',
+                  file=sys.stderr)
+    hogs = _hogs(args.load)
+    try:
+        load = os.getloadavg()
+        configured = bench_realtime(executor, args.seconds, scheduling=scheduling)
+        without = bench_realtime(executor, args.seconds) if scheduling else None
+    finally:
+        _stop(hogs)
+    if args.json:
+        keys = ('rate_hz', 'jitter_p50_ms', 'jitter_p99_ms', 'jitter_max_ms', 'latency_p50_ms',
+                'latency_p99_ms', 'overruns', 'cpu_motor_sim_pct', 'cpu_pid_controller_pct')
+        out = {**{k: configured[k] for k in keys}, **idle, 'load': args.load,
+               'scheduling': scheduling, 'executor': executor, 'seconds': args.seconds}
+        if without is not None:
+            out['without_priority'] = {k: without[k] for k in keys}
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f'bench_hil: {os.cpu_count()} CPUs, {args.load} CPU hog(s) beside the rig (load '
+          f'average {load[0]:.2f} as the runs began); window {args.seconds:g} s; executor '
+          f'{executor}')
+    print(f'  lockstep (idle)        {idle["lockstep_ticks_per_s"]:.0f} ticks/s '
+          f'({idle["lockstep_ticks_per_s"] / 1000:.2f}x real time)   ping-pong '
+          f'{idle["pingpong_per_s"]:.0f}/s   ratio {idle["lockstep_ratio"]:.2f}')
+    _print_realtime(', '.join(f'{k} {v}' for k, v in scheduling.items()) or 'normal priority',
+                    configured)
+    if without is not None:
+        _print_realtime('without the scheduling', without)
+    print('  goals under load with the priority: rate >= 999 Hz, jitter p99 <= 0.2 ms and '
+          'max <= 1 ms, 0 overruns, latency p99 <= 0.3 ms')
+    return 0
+
+
 def main() -> int:
     """Run every measurement for every executor and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -318,6 +438,11 @@ def main() -> int:
                         help='also run dcmotor hil --gains --realtime N times (ITAE gap)')
     parser.add_argument('--cli-only', action='store_true',
                         help='only the --cli-tries runs, not the executor measurements')
+    parser.add_argument('--load', type=int, default=0, metavar='N',
+                        help='run N CPU-bound processes beside the real-time rig, and measure '
+                        'it with the scheduling of --rt-priority/--cpu/--lock-memory and '
+                        'without (the lockstep and ping-pong figures stay idle)')
+    add_scheduling_arguments(parser)
     parser.add_argument('--role', choices=('echo', 'ping'), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.role == 'echo':
@@ -335,6 +460,11 @@ def main() -> int:
         else:
             _print_gaps(gaps)
         return 0
+    scheduling = {k: v for k, v in (('realtime_priority', args.rt_priority),
+                                    ('cpu_affinity', args.cpu),
+                                    ('lock_memory', args.lock_memory)) if v}
+    if args.load or scheduling:
+        return _configured(args, scheduling)
     results = {}
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', prefix='every_effect_') as fh:
         yaml.safe_dump({'/**/motor_sim': {'ros__parameters': every_effect()}}, fh)

@@ -9,11 +9,12 @@ bounds and in :data:`OPENED` bounds, at 0, 1 and 2 ticks of ``command_delay`` (1
 real-time loop adds), on the paper's plant, the rigs of ``config/rigs`` (delay replaced) and the
 paper's plant with the controller as (b) runs it (``model@270A``: limit and slew rate lowered).
 (b) Live: a ``hil`` GA in the opened bounds, first lockstep, then real time with ``--load`` CPU
-hogs beside it, each on a fresh rig: the paper's drive whose bridge trips at 1.3 x
-``--abort-current`` after 1 ms (:func:`write_rig`), its pid_controller at its defaults.  An
-``--abort-current`` below the controller's 523 A limit lowers that limit to 0.9 x it for the
-run; ``--abort-velocity`` (default 1.2 x setpoint) lets a share of random gain sets abort on
-overshoot.  Per run: valid and aborted evaluations, the rig's own trips (the increase of its
+hogs beside it and the real-time rig's nodes at ``--rt-priority`` (SCHED_FIFO 50, memory locked, by
+default: docs/nodes.md, Real-time scheduling), each on a fresh rig: the paper's drive whose bridge
+trips at 1.3 x ``--abort-current`` after 1 ms (:func:`write_rig`), its pid_controller at its
+defaults.  An ``--abort-current`` below the controller's 523 A limit lowers that limit to 0.9 x it
+for the run; ``--abort-velocity`` (default 1.2 x setpoint) lets a share of random gain sets abort
+on overshoot.  Per run: valid and aborted evaluations, the rig's own trips (the increase of its
 ``trips`` on /diagnostics over the job) and the abort latency ``safe_tick - breach_tick``, ticks
 from the breach sample to the first tick the rig ran a safe-state command (aborts without a
 recorded ``safe_tick`` are counted as ``latency_unrecorded``).
@@ -22,7 +23,8 @@ tick in lockstep, <= 3 ticks at p99 in real time under load; >= 1 valid evaluati
 
 Usage: ``python bench/bench_safety.py [--json] [--no-live] [--samples N] [--seed S]
 [--population N] [--generations N] [--horizon S] [--abort-current A] [--abort-velocity V]
-[--load N] [--domain-id ID]``.  ``--json`` prints one object: ``peak_ratio`` (delay in ticks ->
+[--load N] [--rt-priority P] [--cpu LIST] [--[no-]lock-memory] [--domain-id ID]``.
+``--json`` prints one object: ``peak_ratio`` (delay in ticks ->
 the largest ratio), ``by_bounds``, ``by_plant``, ``worst`` (the worst gain set per bounds and
 delay) and ``runs`` (one entry per run of (b)).  Benchmarks print figures; they never assert.
 """
@@ -43,7 +45,9 @@ import yaml
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
+from dcmotor_ros.commands._args import setting  # noqa: E402
 from dcmotor_ros.commands.simulate import load_config  # noqa: E402
+from dcmotor_ros.core.config import SchedulingParams  # noqa: E402
 from dcmotor_ros.core.config import ControllerParams, PlantParams, replace  # noqa: E402
 from dcmotor_ros.core.errors import DcMotorError  # noqa: E402
 from dcmotor_ros.core.problem import PAPER_BOUNDS  # noqa: E402
@@ -151,14 +155,19 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
         'output_dir': os.path.join(work, mode),
         **{f'bounds.{g}': list(v) for g, v in OPENED.items()}})
     rig = write_rig(os.path.join(work, 'rig.yaml'), args.abort_current)
-    figures = {'mode': mode, 'load': load}
+    # The real-time rig runs as a HIL rig should on a shared machine: its scheduling
+    # (docs/nodes.md, Real-time scheduling); lockstep never takes a priority.
+    scheduling = {} if lockstep else {k: v for k, v in (
+        ('realtime_priority', args.rt_priority), ('cpu_affinity', args.cpu),
+        ('lock_memory', args.lock_memory)) if v}
+    figures = {'mode': mode, 'load': load, 'scheduling': scheduling}
     stop = threading.Event()
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
     hogs = sv.Supervisor(env, None, max_restarts=0, log=lambda t: None)
     runner = None
     trips = SimulatorStatus(session.rec, f'{ns}/motor_sim')
     try:
-        system.start_rig(ns, lockstep, sim_params=rig)
+        system.start_rig(ns, lockstep, sim_params=rig, scheduling=scheduling)
         runner = RigRunner(session.node, session.rec, ns, s.simulator, s.controller,
                            Scenario(setpoint=s.setpoint, horizon=s.horizon), s.objective(),
                            wait_timeout=120, stop=stop, log=lambda t: None,
@@ -246,6 +255,9 @@ def print_tables(rows: list[dict], runs: list[dict], args: argparse.Namespace) -
         if 'valid' not in r:
             print(f'{r["mode"]:9s} {r["load"]:4d} failed: {r["error"]}')
             continue
+        if r.get('scheduling'):
+            said = ', '.join(f'{k} {v}' for k, v in r['scheduling'].items())
+            print(f'  the rig\'s nodes: {said}')
         print(f'{r["mode"]:9s} {r["load"]:4d} {r["evaluations"]:5d} {r["valid"]:5d} '
               f'{r["aborted"]:5d} {r["tripped"]:4d} '
               f'{r["aborted_on"]["current"]:>2d}/{r["aborted_on"]["velocity"]:<2d} '
@@ -271,6 +283,14 @@ def main(argv=None) -> int:
     ap.add_argument('--abort-velocity', type=float, default=1.2 * DEFAULT_SETPOINT,
                     help='(b): abort limit, rad/s (default 1.2 x setpoint)')
     ap.add_argument('--load', type=int, default=2, help='(b): CPU hogs beside the real-time run')
+    ap.add_argument('--rt-priority', type=setting(SchedulingParams, 'realtime_priority'),
+                    default=50, metavar='P',
+                    help='(b): SCHED_FIFO priority of the real-time rig\'s nodes (0: normal '
+                    'scheduling; default 50)')
+    ap.add_argument('--cpu', type=setting(SchedulingParams, 'cpu_affinity'), default='',
+                    metavar='LIST', help='(b): cores of the real-time rig\'s nodes')
+    ap.add_argument('--lock-memory', action=argparse.BooleanOptionalAction, default=True,
+                    help='(b): lock the real-time rig\'s memory (default: yes)')
     ap.add_argument('--domain-id', type=int, metavar='ID',
                     help='(b): ROS domain of the rigs and this process (default: a free one)')
     args = ap.parse_args(argv)

@@ -28,7 +28,8 @@ from typing import Callable, Iterator, Mapping, Sequence
 from dcmotor_ros.ros.lifetime import PARENT_ENV, STOP_SIGNALS
 
 __all__ = ['STOP_SIGNALS', 'STOP_TIMEOUT', 'EXIT_TOPIC', 'Signalled', 'handle_signals',
-           'exit_code', 'exit_text', 'rig_commands', 'tuner_command', 'Child', 'Supervisor']
+           'exit_code', 'exit_text', 'parameter_args', 'rig_commands', 'tuner_command', 'Child',
+           'Supervisor']
 
 #: Seconds a child has to end after its stop signal before SIGKILL.
 STOP_TIMEOUT = 10.0
@@ -121,17 +122,18 @@ def rig_commands(namespace: str, lockstep: bool = True, sim_params: str | None =
             ros += ['-p', f'mode:={"lockstep" if lockstep else "realtime"}']
         else:
             ros += ['-p', f'use_sim_time:={"true" if lockstep else "false"}']
-        for name, value in (scheduling or {}).items():
-            ros += ['-p', f'{name}:={_yaml_value(value)}']
+        ros += parameter_args(scheduling or {})
         out.append((node, [sys.executable, '-m', module, '--ros-args', *ros]))
     return out
 
 
-def _yaml_value(value: object) -> str:
-    """Write a parameter value as ``-p name:=value`` reads it (YAML): a string stays one."""
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    return f"'{value}'" if isinstance(value, str) else str(value)
+def parameter_args(values: Mapping[str, object]) -> list[str]:
+    """Return ``-p name:=value`` arguments that rcl reads back as ``values`` (YAML)."""
+    def text(value: object) -> str:
+        if isinstance(value, bool):
+            return 'true' if value else 'false'
+        return f"'{value}'" if isinstance(value, str) else str(value)
+    return [a for name, value in values.items() for a in ('-p', f'{name}:={text(value)}')]
 
 
 def tuner_command(params_file: str) -> list[str]:
