@@ -61,6 +61,8 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.commands._args import add_scheduling_arguments  # noqa: E402
 from dcmotor_ros.hil.supervisor import parameter_args  # noqa: E402
+from dcmotor_ros.blas import limit_blas_threads  # noqa: E402
+from dcmotor_ros.ros import realtime  # noqa: E402
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
 from dcmotor_ros.ros.runtime import configure_middleware, make_executor  # noqa: E402
 from dcmotor_ros.ros.lifetime import PARENT_ENV  # noqa: E402
@@ -387,12 +389,14 @@ def _configured(args: argparse.Namespace, scheduling: dict) -> int:
     :data:`PROBE_NICE` then.
     """
     executor = 'events'
+    limit_blas_threads()  # no BLAS worker threads to livelock with at FIFO priority
     idle = bench_lockstep(executor, args.seconds)
     idle.update(bench_pingpong(executor, args.seconds))
     idle['lockstep_ratio'] = idle['lockstep_ticks_per_s'] / idle['pingpong_per_s']
+    # The probe is the measuring instrument: at nice 0 beside the hogs it gets a third of what
+    # the nodes leave and falls minutes behind a 60 s window.  It runs one step below the
+    # nodes: SCHED_FIFO 1 while they run at a priority, nice PROBE_NICE while they do not.
     if args.load:
-        # The probe is the measuring instrument: at nice 0 beside the hogs it gets a third of
-        # what the nodes leave and falls minutes behind a 60 s window.
         try:
             os.setpriority(os.PRIO_PROCESS, 0, PROBE_NICE)
         except PermissionError:
@@ -401,7 +405,13 @@ def _configured(args: argparse.Namespace, scheduling: dict) -> int:
     hogs = _hogs(args.load)
     try:
         load = os.getloadavg()
+        probe_fifo = args.load and scheduling.get('realtime_priority', 0) > 1
+        if probe_fifo:
+            for line in realtime.apply(1, (), False).warnings:
+                print(f'bench_hil: {line}', file=sys.stderr)
         configured = bench_realtime(executor, args.seconds, scheduling=scheduling)
+        if probe_fifo:
+            realtime.apply_normal()
         without = bench_realtime(executor, args.seconds) if scheduling else None
     finally:
         _stop(hogs)

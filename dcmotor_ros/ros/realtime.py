@@ -28,8 +28,8 @@ import resource
 from dcmotor_ros.core.config import format_cpulist, parse_cpulist
 from dcmotor_ros.core.errors import ConfigError
 
-__all__ = ['apply', 'configure', 'Applied', 'TickCollector', 'collect_between_ticks',
-           'IDLE_COLLECT_PERIOD']
+__all__ = ['apply', 'apply_normal', 'configure', 'Applied', 'TickCollector',
+           'collect_between_ticks', 'IDLE_COLLECT_PERIOD']
 
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 #: Period of the nodes' full collection (:meth:`TickCollector.idle`), s.
@@ -112,9 +112,7 @@ def apply(priority: int, cpus: tuple[int, ...], lock_memory: bool) -> Applied:
             done.priority = priority
         except PermissionError:
             limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
-            # Threads set before the refusal go back to normal: all or nothing.
-            _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER,
-                                                           os.sched_param(0)))
+            apply_normal()  # threads set before the refusal go back: all or nothing
             done.warnings.append(
                 f'realtime_priority {priority}: SCHED_FIFO refused (the process has no '
                 f'CAP_SYS_NICE and its rtprio limit is {limit}): running at normal priority')
@@ -159,6 +157,11 @@ class TickCollector:
     def idle(self) -> None:
         """Collect every generation (not the frozen start-up)."""
         gc.collect()
+
+
+def apply_normal() -> None:
+    """Set every thread of this process back to normal scheduling (SCHED_OTHER)."""
+    _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0)))
 
 
 def configure(params, real_time: bool, warn) -> Applied:
