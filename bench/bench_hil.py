@@ -381,7 +381,7 @@ def _print_realtime(label: str, r: dict) -> None:
 
 def _configured(args: argparse.Namespace, scheduling: dict) -> int:
     """
-    The real-time rig beside ``--load`` CPU hogs, with the scheduling and without it.
+    Measure the real-time rig beside ``--load`` CPU hogs, with the scheduling and without it.
 
     Lockstep and ping-pong are measured first, idle (their goals are idle figures), with the
     default executor; then the hogs start, and the real-time rig runs once as configured and
