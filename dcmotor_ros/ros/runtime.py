@@ -61,8 +61,21 @@ _STOP = threading.Event()
 STOP_BOUND = 10.0
 
 
+#: Seconds from a stop signal to the SIGALRM backstop, once :func:`bound_the_stop` ran.
+_BACKSTOP: list[int] = []
+
+
+def _arm_backstop() -> None:
+    """Arm SIGALRM for the backstop; an alarm already due sooner (an orphan's) stays."""
+    if _BACKSTOP:
+        left = signal.alarm(_BACKSTOP[0])
+        if 0 < left <= _BACKSTOP[0]:
+            signal.alarm(left)
+
+
 def _request_stop(signum: int, frame: object) -> None:
     on_stop_signal()
+    _arm_backstop()
     _STOP.set()
 
 
@@ -74,22 +87,23 @@ def bound_the_stop(name: str, bound: float = STOP_BOUND) -> None:
     destroyed, the context shut down); a process whose main thread is stuck in the middleware
     meanwhile would never end.  The signal reaches a watcher thread through Python's wakeup
     fd, written by the C-level handler even while the main thread is blocked in C.  The watcher
-    ends the process with one line and exit code 128 + the signal; should it not get the
-    interpreter in time (the main thread holding it), SIGALRM, armed for 2 s later, ends the
-    process all the same (an earlier alarm, an orphan's, stays).  Call from the main thread,
-    after the handlers are set.
+    ends the process with one line and exit code 128 + the signal.  The watcher blocks the stop
+    signals, so the kernel delivers them to the main thread, whose blocking call they
+    interrupt; the first of the watcher and the main thread's handler to run arms SIGALRM for
+    2 s after the bound, which ends the process all the same should the watcher not get the
+    interpreter in time (the main thread holding it; an earlier alarm, an orphan's, stays).
+    Call from the main thread, after the handlers are set.
     """
     read, write = os.pipe()
     os.set_blocking(write, False)
     signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+    _BACKSTOP[:] = [int(math.ceil(bound)) + 2]
 
     def watch() -> None:
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         got = os.read(read, 1)
         signum = got[0] if got else signal.SIGTERM
-        backstop = int(math.ceil(bound)) + 2
-        left = signal.alarm(backstop)
-        if 0 < left < backstop:
-            signal.alarm(left)
+        _arm_backstop()
         time.sleep(bound)  # a process that stopped in time is gone before this returns
         os.write(2, f'{name}: still stopping {bound:g} s after signal {signum}; ended at once\n'
                  .encode())
