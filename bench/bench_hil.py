@@ -59,7 +59,8 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from dcmotor_ros.commands._args import add_scheduling_arguments  # noqa: E402
+from dcmotor_ros.commands._args import (add_scheduling_arguments,  # noqa: E402
+                                        scheduling_overrides)
 from dcmotor_ros.hil.supervisor import parameter_args  # noqa: E402
 from dcmotor_ros.blas import limit_blas_threads  # noqa: E402
 from dcmotor_ros.ros import realtime  # noqa: E402
@@ -470,9 +471,7 @@ def main() -> int:
         else:
             _print_gaps(gaps)
         return 0
-    scheduling = {k: v for k, v in (('realtime_priority', args.rt_priority),
-                                    ('cpu_affinity', args.cpu),
-                                    ('lock_memory', args.lock_memory)) if v}
+    scheduling = scheduling_overrides(args, real_time=True)
     if args.load or scheduling:
         return _configured(args, scheduling)
     results = {}

@@ -45,7 +45,7 @@ import yaml
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from dcmotor_ros.commands._args import setting  # noqa: E402
+from dcmotor_ros.commands._args import scheduling_overrides, setting  # noqa: E402
 from dcmotor_ros.commands.simulate import load_config  # noqa: E402
 from dcmotor_ros.core.config import SchedulingParams  # noqa: E402
 from dcmotor_ros.core.config import ControllerParams, PlantParams, replace  # noqa: E402
@@ -157,9 +157,7 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
     rig = write_rig(os.path.join(work, 'rig.yaml'), args.abort_current)
     # The real-time rig runs as a HIL rig should on a shared machine: its scheduling
     # (docs/nodes.md, Real-time scheduling); lockstep never takes a priority.
-    scheduling = {} if lockstep else {k: v for k, v in (
-        ('realtime_priority', args.rt_priority), ('cpu_affinity', args.cpu),
-        ('lock_memory', args.lock_memory)) if v}
+    scheduling = {} if lockstep else scheduling_overrides(args, real_time=True)
     figures = {'mode': mode, 'load': load, 'scheduling': scheduling}
     stop = threading.Event()
     system = sv.Supervisor(env, logs, max_restarts=0, log=lambda t: None)
