@@ -17,7 +17,8 @@ for the run; ``--abort-velocity`` (default 1.2 x setpoint) lets a share of rando
 on overshoot.  Per run: valid and aborted evaluations, the rig's own trips (the increase of its
 ``trips`` on /diagnostics over the job) and the abort latency ``safe_tick - breach_tick``, ticks
 from the breach sample to the first tick the rig ran a safe-state command (aborts without a
-recorded ``safe_tick`` are counted as ``latency_unrecorded``).
+recorded ``safe_tick`` are counted as ``latency_unrecorded``) and the simulator's stalls beyond
+its catch-up (``sim_overruns``, ``sim_dropped_ticks``: the simulated plant waited).
 Goals: peak <= 1.05 x current_limit at 0 and 1 tick; 0 rig trips in every run; latency <= 1
 tick in lockstep, <= 3 ticks at p99 in real time under load; >= 1 valid evaluation per run.
 
@@ -181,6 +182,9 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
         except DcMotorError as exc:  # e.g. no valid evaluation: results.json says the rest
             figures['error'] = str(exc)
         after = trips.trips(timeout=60)
+        # The simulator's stalls beyond its catch-up over the run (docs/nodes.md, real time).
+        stalls = {k: int(trips.latest().get('values', {}).get(k, 0))
+                  for k in ('overruns', 'dropped_ticks')}
     except DcMotorError as exc:  # the rig did not come up: the run's only figure
         return {**figures, 'error': str(exc)}
     finally:
@@ -200,6 +204,7 @@ def live_run(session, env: dict, logs: str, work: str, lockstep: bool, load: int
             'tripped': int(counts['tripped']), 'failed': int(counts['failed']),
             'outside_trips': int(counts.get('outside_trips', 0)),
             'rig_trips': None if None in (before, after) else after - before,
+            'sim_overruns': stalls['overruns'], 'sim_dropped_ticks': stalls['dropped_ticks'],
             **aborts(doc['bags']),
             'current_limit': run_current_limit(s.abort_current, ctrl.current_limit),
             'wall_s': doc['job_wall_time_s']}
@@ -248,7 +253,7 @@ def print_tables(rows: list[dict], runs: list[dict], args: argparse.Namespace) -
 
     print(f'{"mode":9s} {"load":>4s} {"evals":>5s} {"valid":>5s} {"abort":>5s} {"trip":>4s} '
           f'{"I/v":>5s} {"outside":>7s} {"rig trips":>9s} {"lat med":>7s} {"lat p99":>7s} '
-          f'{"lat max":>7s} {"unrec":>5s} {"wall s":>7s}')
+          f'{"lat max":>7s} {"unrec":>5s} {"stalls":>6s} {"wall s":>7s}')
     for r in runs:
         if 'valid' not in r:
             print(f'{r["mode"]:9s} {r["load"]:4d} failed: {r["error"]}')
@@ -263,7 +268,8 @@ def print_tables(rows: list[dict], runs: list[dict], args: argparse.Namespace) -
               f'{cell(r["abort_latency_ticks_median"]):>7s} '
               f'{cell(r["abort_latency_ticks_p99"]):>7s} '
               f'{cell(r["abort_latency_ticks_max"]):>7s} {r["latency_unrecorded"]:5d} '
-              f'{r["wall_s"]:7.1f}' + (f'  ({r["error"]})' if 'error' in r else ''))
+              f'{r["sim_overruns"]:6d} {r["wall_s"]:7.1f}' +
+              (f'  ({r["error"]})' if 'error' in r else ''))
 
 
 def main(argv=None) -> int:

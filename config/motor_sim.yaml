@@ -66,6 +66,8 @@
     mode: 'realtime'
     # No voltage command for this long -> 0 V applied (drive disabled) until commands resume; 0 disables the watchdog [s]
     watchdog_timeout: 0.1
+    # Real time: the most ticks one late timer call runs, with the command held over them; after a longer stall the simulated time waits (the debt dropped, an overrun counted), so the controller answers every tick of the plant but those [ticks]
+    max_catch_up: 2
     # Offer ~/reset (state back to rest); false: no ~/reset, as a real rig cannot be put back at rest by a service
     reset_service: true
     # hardware_id of the /diagnostics status (the rig); '': the node namespace

@@ -50,8 +50,6 @@ __all__ = ['MotorSim', 'main', 'DIAGNOSTICS_PERIOD', 'TEMPERATURE_EVERY', 'MAX_L
 
 #: Period of the simulator's /diagnostics status, s (and at once on a watchdog change).
 DIAGNOSTICS_PERIOD = 1.0
-#: Ticks a late real-time timer call may catch up at once; a longer stall is an overrun.
-MAX_CATCH_UP = 10
 #: ``motor/temperature`` is published on every tick k with k % TEMPERATURE_EVERY == 0 (10 Hz at
 #: 1 kHz: the winding's thermal time constants are seconds to minutes).
 TEMPERATURE_EVERY = 100
@@ -99,6 +97,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         self._waiting_since = None
         self._wait_reported = False
         self._overruns = 0
+        self._dropped_ticks = 0  # ticks of the stalls beyond max_catch_up, not simulated
         self._commands = 0  # commands read since the previous tick
         self._commands_total = self._excess = self._excess_reported = 0
         self._commands_max = 0  # most commands in one tick since the last status
@@ -174,11 +173,14 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                                        'disabled (0 V applied)')
             self._u[0] = 0.0
         # Simulated time follows the steady clock: a timer call that came late (the process was
-        # not scheduled) runs the ticks it owes, up to MAX_CATCH_UP; beyond that the debt is
-        # dropped and counted as an overrun.
+        # not scheduled) runs the ticks it owes, up to max_catch_up, the command held over them.
+        # After a longer stall the plant waits instead (the debt is dropped, an overrun counted):
+        # ticks the controller never saw would run it blind (8 held ticks took the paper's drive
+        # from 93 A to its 390 A bridge trip).
         owed = int((now - self._t0) * self._rate) - (self._k - self._k0)
-        if owed > MAX_CATCH_UP:
+        if owed > self._params[SimNodeParams].max_catch_up:
             self._overruns += 1
+            self._dropped_ticks += owed - 1
             self._t0, self._k0, owed = now, self._k, 1
         for _ in range(max(owed, 1)):
             self._publish_tick()
@@ -389,7 +391,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                   'velocity': float(self._x[0, _VEL]),
                   'invalid_voltage_commands': self._invalid['motor/voltage_command'],
                   'invalid_load_torques': self._invalid['motor/load_torque'],
-                  'overruns': self._overruns, 'stale_commands_dropped': self._stale_dropped,
+                  'overruns': self._overruns, 'dropped_ticks': self._dropped_ticks,
+                  'stale_commands_dropped': self._stale_dropped,
                   'tripped': self._tripped, 'trips': int(self._plant.trips(self._x)[0]),
                   'temperature': float(self._plant.temperature(self._x)[0]),
                   'full_scale_ticks': self._full_scale_ticks,

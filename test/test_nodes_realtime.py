@@ -15,6 +15,7 @@ apart, and be answered.
 
 import dataclasses
 import math
+import signal
 import time
 
 import pytest
@@ -323,3 +324,40 @@ def test_resets(rig):
     # Time is kept monotonic through the reset.
     stamps = [t for t, _, _ in joints]
     assert all(b - a == 10**6 for a, b in zip(stamps, stamps[1:]))
+
+
+def _stall(rig, seconds):
+    """Stop the simulator process for ``seconds`` (SIGSTOP, SIGCONT): a stall of its timer."""
+    rig.sim.proc.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        rig.sim.proc.send_signal(signal.SIGCONT)
+
+
+def _status_after(rig, since):
+    """Wait for a simulator status of a tick after ``since`` (a status dict); return it."""
+    rig.wait(lambda: int((_status(rig, 'motor_sim: drive') or {'tick': -1})['tick']) >
+             int(since['tick']) + 100, 'a simulator status after the stall')
+    return _status(rig, 'motor_sim: drive')
+
+
+def test_a_stall_longer_than_the_catch_up_freezes_the_plant_and_is_counted(rig):
+    rig.wait(lambda: _status(rig, 'motor_sim: drive') is not None, 'a simulator status')
+    start = _status(rig, 'motor_sim: drive')
+    _stall(rig, 0.3)
+    after = _status_after(rig, start)
+    # One stall beyond max_catch_up (2 ticks at the defaults): the ticks of the stall are not
+    # run blind with the command held, they are dropped and counted.  (A loaded machine may
+    # add stalls of its own: at least.)
+    assert int(after['overruns']) >= int(start['overruns']) + 1
+    assert int(after['dropped_ticks']) >= int(start['dropped_ticks']) + 200
+    # With a catch-up longer than the stall, simulated time keeps wall time through it.
+    assert rig.sim_client.set_parameters({'max_catch_up': 1000})[0].successful
+    start = _status_after(rig, after)
+    _stall(rig, 0.3)
+    after = _status_after(rig, start)
+    ticks = int(after['tick']) - int(start['tick'])
+    wall = float(after['steady_time']) - float(start['steady_time'])
+    assert int(after['dropped_ticks']) == int(start['dropped_ticks'])
+    assert ticks == pytest.approx(wall * 1000.0, abs=5)

@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -138,6 +139,14 @@ def test_live_step_equals_the_batch_model(rig0, live):
         assert ev.cost == pytest.approx(Objective.parse('itae').score_response(ref)[0],
                                         rel=1e-12)
         assert np.all(np.diff(rec.stamps) == 1_000_000)
+    # The step over, the gains under test brake the motor (setpoint 0) instead of holding the
+    # step's speed until the next rest: the simulator's shaft comes to rest by itself.
+    ev, _ = evaluate(runner, PAPER)
+    assert ev.valid, ev.reason
+    deadline = time.monotonic() + 30.0
+    while abs(float(runner.status()['values']['velocity'])) > 0.5:
+        assert time.monotonic() < deadline, f'not braked after the step: {runner.status()}'
+        time.sleep(0.05)
     # The hold of the current loop is released after every evaluation.
     held = ('current_kp', 'current_ki', 'back_emf_gain')
     assert runner._get(runner.params, held) == {n: getattr(ControllerParams(), n) for n in held}

@@ -420,6 +420,10 @@ class SimNodeParams(SchedulingParams):
     watchdog_timeout: float = _p(0.1, 'No voltage command for this long -> 0 V applied (drive '
                                  'disabled) until commands resume; 0 disables the watchdog',
                                  's', ge=0.0, le=3600.0)
+    max_catch_up: int = _p(2, 'Real time: the most ticks one late timer call runs, with the '
+                           'command held over them; after a longer stall the simulated time '
+                           'waits (the debt dropped, an overrun counted), so the controller '
+                           'answers every tick of the plant but those', 'ticks', ge=1, le=1000)
     reset_service: bool = _p(True, 'Offer ~/reset (state back to rest); false: no ~/reset, as '
                              'a real rig cannot be put back at rest by a service')
     hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "

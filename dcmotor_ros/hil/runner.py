@@ -564,6 +564,11 @@ class RigRunner:
             if found is not None:
                 cut, breach = window.complete(
                     lambda ticks: window.cut_aborted(ticks, first, found))
+            else:
+                # The step is recorded: the gains under test brake the motor within the current
+                # limit from now on, rather than hold the step's speed until the next rest (or,
+                # after the last run, until the rig gets its safe gains back).
+                self.setpoint_pub.publish(Float64(data=0.0))
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:

@@ -66,6 +66,9 @@ class LiveScorer(Protocol):
     def take_outside_trips(self) -> dict[str, int]:
         """Return rig -> its trips outside any run's step since the last call."""
 
+    def restore(self) -> list[str]:
+        """Give every rig's controller its safe gains, own limit and envelope back; problems."""
+
     def use_objective(self, objective: Objective) -> None:
         """Score every evaluation from now on with ``objective``."""
 
@@ -483,6 +486,9 @@ class TuningJob:
         else:
             gains, cost, source, rec = result.x, result.cost, 'model', None
         if self.live is not None:
+            if not s.apply_best:  # the rigs' own gains back before their trips are counted
+                for problem in self.live.restore():
+                    self.log(f'warning: {problem}')
             self._take_outside_trips()  # those after the last run
         failure = self._failure(source)
         model_resp = self.problem.simulate(gains[None, :])
