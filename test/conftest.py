@@ -4,9 +4,11 @@
 Test-session isolation for every ROS 2 test.
 
 The session gets its own ROS_DOMAIN_ID (one no DDS participant on this machine uses, so two
-sessions on one machine do not meet) and localhost-only discovery, set before any test imports
-rclpy; node processes started by tests inherit them.  Tests that need ROS use the ``ros_env``
-fixture for the environment of the processes they start.
+sessions on one machine do not meet) and localhost-only discovery, set before any test module
+imports rclpy; node processes started by tests inherit them.  With parallel workers
+(pytest-xdist, ``make test``) each worker is a session of its own: the controller hands every
+worker a different free domain.  Tests that need ROS use the ``ros_env`` fixture for the
+environment of the processes they start.
 """
 
 import os
@@ -17,10 +19,40 @@ import pytest
 from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.hil.processes import free_domain_id
 
-# Domain ids 0..101 are safe with Fast DDS default ports; keep clear of 0 (the default one).
-# DCMOTOR_TEST_DOMAIN_ID pins it, for test sessions run side by side on purpose.
-os.environ['ROS_DOMAIN_ID'] = (os.environ.get('DCMOTOR_TEST_DOMAIN_ID')
-                               or str(free_domain_id()))
+#: The domains the xdist controller handed to its workers so far (not bound yet when handed).
+_HANDED: set = set()
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """xdist controller: give the worker ``node`` a free domain no other worker has."""
+    own = int(os.environ['ROS_DOMAIN_ID'])
+    domain = free_domain_id(taken=_HANDED | {own})
+    _HANDED.add(domain)
+    node.workerinput['dcmotor_domain_id'] = domain
+
+
+def pytest_configure(config):
+    """
+    Isolate the session's ROS traffic before the test modules are imported.
+
+    Domain ids 1..101 are safe with Fast DDS default ports; 0 (the default one) is avoided.
+    ``DCMOTOR_TEST_DOMAIN_ID`` pins it, for test sessions run side by side on purpose (an
+    xdist worker then takes that id plus its number).
+    """
+    worker = getattr(config, 'workerinput', None)
+    pinned = os.environ.get('DCMOTOR_TEST_DOMAIN_ID')
+    if pinned and worker is not None:
+        domain = int(pinned) + int(worker['workerid'].lstrip('gw')) + 1
+    elif pinned:
+        domain = int(pinned)
+    elif worker is not None:
+        domain = worker['dcmotor_domain_id']
+    else:
+        domain = free_domain_id()
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')

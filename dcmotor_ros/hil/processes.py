@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import random
+from collections.abc import Collection
 
 __all__ = ['free_domain_id', 'isolated_env', 'package_root']
 
@@ -40,16 +41,17 @@ def _bound_udp_ports() -> set[int]:
     return ports
 
 
-def free_domain_id(rng: random.Random | None = None) -> int:
+def free_domain_id(rng: random.Random | None = None, taken: Collection[int] = ()) -> int:
     """
     Return a ROS domain id that no DDS participant on this machine is using.
 
     A domain is taken when a UDP port of its range (7400 + 250 d ... + 249, the RTPS port
-    mapping) is bound; the candidates are tried in random order (``rng``).
+    mapping) is bound, or when it is in ``taken`` (handed out but not bound yet); the
+    candidates are tried in random order (``rng``).
     """
     rng = rng or random.Random()
     bound = _bound_udp_ports()
-    candidates = list(DOMAINS)
+    candidates = [d for d in DOMAINS if d not in taken]
     rng.shuffle(candidates)
     for d in candidates:
         base = 7400 + 250 * d
