@@ -25,7 +25,7 @@ _HANDED: set = set()
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_configure_node(node):
-    """xdist controller: give the worker ``node`` a free domain no other worker has."""
+    """Give the worker ``node`` a free domain no other worker has."""
     own = int(os.environ['ROS_DOMAIN_ID'])
     domain = free_domain_id(taken=_HANDED | {own})
     _HANDED.add(domain)

@@ -365,6 +365,10 @@ def test_an_abort_current_below_the_controllers_limit_lowers_it(rig, live, ros_e
     evs = bag.read_evaluations(doc['bags'][0])
     # Valid: the supervisor saw no sample beyond 300 A in any step.
     assert evs and all(e.status == 'valid' for e in evs), [e.reason for e in evs]
+    # The model the run compares with has the run's limit too: on this lockstep rig (the
+    # paper's drive) it gives the live cost of the best gains.
+    assert doc['model_cost'] == pytest.approx(doc['cost'], rel=1e-9), (doc['model_cost'],
+                                                                       doc['cost'])
     tuned = yaml.safe_load((out / 'pid_controller.yaml').read_text())
     tuned = tuned['/**/pid_controller']['ros__parameters']
     # The slew rate of the current reference is scaled with the limit (the law's shape kept).

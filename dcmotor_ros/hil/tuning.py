@@ -186,6 +186,18 @@ class TuningJob:
         self.live = live
         self.objective = settings.objective()
         self.scenario = Scenario(setpoint=settings.setpoint, horizon=settings.horizon)
+        limit = run_current_limit(settings.abort_current, self.controller.current_limit)
+        if live is not None and limit < self.controller.current_limit:
+            # The rigs' runners set it with every gain set (RigRunner.run_current_limit), and
+            # the model the run scores, tunes or compares with has it too.
+            self.log(f"the controller's current_limit {self.controller.current_limit:g} A is "
+                     f'lowered to {limit:g} A for the run ({LIMIT_SHARE:g} x abort_current '
+                     f'{settings.abort_current:g} A; its current_slew_rate with it): every '
+                     'step, abort and rest stays within it, and the tuned parameter file holds '
+                     'both')
+            self.controller = cfg.replace(self.controller, **run_limit_parameters(
+                settings.abort_current, self.controller.current_limit,
+                self.controller.current_slew_rate))
         self.problem = TuningProblem(self.objective, self.plant, self.scenario, self.controller,
                                      settings.bounds_dict, settings.min_phase_margin)
         # The budget follows the cost of an evaluation: a live run in mode hil, a batch
@@ -208,18 +220,6 @@ class TuningJob:
         self.bag: BagWriter | None = None
         self._virtual_ns = int(self.meta.get('virtual_ns', 0))
         self._t0 = time.monotonic()
-        limit = run_current_limit(settings.abort_current, self.controller.current_limit)
-        if live is not None and limit < self.controller.current_limit:
-            # The rigs' runners set it with every gain set (RigRunner.run_current_limit).
-            self.log(f"the controller's current_limit {self.controller.current_limit:g} A is "
-                     f'lowered to {limit:g} A for the run ({LIMIT_SHARE:g} x abort_current '
-                     f'{settings.abort_current:g} A; its current_slew_rate with it): every '
-                     'step, abort and rest stays within it, and the tuned parameter file holds '
-                     'both')
-            self.controller = cfg.replace(self.controller, **run_limit_parameters(
-                settings.abort_current, self.controller.current_limit,
-                self.controller.current_slew_rate))
-
     # -- set-up -------------------------------------------------------------------------------
 
     def _load_resume(self, s: st.TunerSettings) -> st.TunerSettings:
