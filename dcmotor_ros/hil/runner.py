@@ -30,7 +30,7 @@ from std_msgs.msg import Float64
 
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core.controller import GAIN_NAMES
-from dcmotor_ros.core.errors import ConfigError
+from dcmotor_ros.core.errors import ConfigError, DcMotorError
 from dcmotor_ros.core.metrics import metrics_of
 from dcmotor_ros.core.objective import aborted_penalty, Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario
@@ -120,6 +120,7 @@ class RigRunner:
         self._abort_future: Any = None
         self.has_reset = True
         self._rest_said: bool | None = None  # the rest logged last
+        self._restored = False  # the safe gains given back since the last evaluation
         self.safe_gains: tuple | None = None
         #: The controller's current_limit when the runner first saw it, A (the rig's own).
         self.rig_current_limit: float | None = None
@@ -382,12 +383,20 @@ class RigRunner:
         """
         Give the controller back the safe gains, its own current limit and envelope (at the end).
 
-        Then ``~/reset``: a controller held for a step regulates its setpoint again.
+        First the loop is braked to rest with the setpoint 0 and the gains in force (within the
+        current limit; skipped when the run was stopped or the rig does not answer): the
+        controller's reset must not meet a turning motor, which its zeroed integrators would
+        jolt.  Then the one atomic call, and ``~/reset``: a controller held for a step regulates
+        its setpoint again.  Last, a simulator status published after all this is read, so the
+        trips counted next (:meth:`take_outside_trips`) are every trip until now.  Once per
+        run: a second call before the next evaluation does nothing.
 
-        Best effort, not interruptible, bounded by ``timeout`` s: returns '' or the problem.
+        Best effort, bounded by the rest's timeout and ``timeout`` s per call; the gains go in
+        even when the run was stopped.  Returns '' or the problem.
         """
-        if self.safe_gains is None:
+        if self.safe_gains is None or self._restored:
             return ''
+        self._brake_before_restore()
         values = {n: float(v) for n, v in zip(GAIN_NAMES, self.safe_gains)}
         if self.rig_current_limit is not None:
             values.update(current_limit=self.rig_current_limit,
@@ -404,7 +413,21 @@ class RigRunner:
             self.params.trigger('reset', timeout=timeout, interruptible=False)
         except (NoAnswer, CallFailed) as exc:
             return f'{self.controller}: still held for a step ({exc})'
+        self._restored = True
+        self.status_reader.trips(timeout=timeout)
         return ''
+
+    def _brake_before_restore(self) -> None:
+        """Brake the loop to rest with the setpoint 0, if the rig answers and no stop is set."""
+        rec = self.recorder
+        rec.arm()
+        try:
+            self._at_rest.brake()
+        except DcMotorError as exc:  # stopped, a dead rig, or not at rest in rest_timeout
+            self.log(f'rig {self.rig}: the safe gains go in without braking to rest first '
+                     f'({exc})')
+        finally:
+            rec.disarm()
 
     # -- one evaluation ------------------------------------------------------------------------
 
@@ -440,6 +463,7 @@ class RigRunner:
 
         """
         self.link.check_fault()  # a death since the rig was last waited for: this attempt is lost
+        self._restored = False
         t_wall = time.monotonic()
         gains = tuple(float(v) for v in gains)
         scenario = scenario or self.scenario
