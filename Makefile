@@ -20,13 +20,18 @@ demo: $(STAMP)
 	$(BIN)/dcmotor hil --mode calibrated --sim-params config/rigs/sticky.yaml --out out/demo
 	@echo "results in out/demo/: report.md (nominal vs identified parameters, fit %, model-vs-live gap per round, what the nominal model's gains cost), response.png, model_vs_hil.png, results.json, pid_controller.yaml, bag/"
 
+# Both tiers run on every core (pytest-xdist, one worker per CPU, a test file per worker at a
+# time, each worker in a ROS domain of its own); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= auto
+XDIST = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+
 test: $(STAMP)
-	$(BIN)/python -m pytest test
+	$(BIN)/python -m pytest test $(XDIST)
 
 # The fast tier: everything that starts no ROS node process and is not marked slow (the core,
 # CLI parsing, docs sync, linters).
 check: $(STAMP)
-	$(BIN)/python -m pytest test -m "not ros and not slow"
+	$(BIN)/python -m pytest test -m "not ros and not slow" $(XDIST)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulate.py
