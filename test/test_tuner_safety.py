@@ -339,11 +339,12 @@ def test_the_tuner_counts_aborted_evaluations(rig, ros_env, tmp_path):
                if e.status == 'aborted')
 
 
-def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp_path):
+def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, live, ros_env, tmp_path):
     # Every step aborts (the supervisor's limit far below any step's velocity): no gain set
-    # passed the rig, so the run is a failure of the work, whatever the GA's best penalty.
+    # passed the rig, so the run is a failure of the work, whatever the GA's best penalty;
+    # apply_best has nothing to apply, and the rig gets its own gains back.
     text, doc = run_tuner(tmp_path, ros_env, ['/s0'], 1, population_size=4, max_generations=1,
-                          seed=1, abort_velocity=1.0)
+                          seed=1, abort_velocity=1.0, apply_best=True)
     out = tmp_path / 'out'
     n = doc['evaluations']
     assert n >= 4 and f'no valid live evaluation: {n} aborted, 0 tripped' in text, text
@@ -352,6 +353,11 @@ def test_a_run_of_nothing_but_aborts_fails_and_offers_no_gains(rig, ros_env, tmp
     assert not (out / 'pid_controller.yaml').exists()
     assert not (out / 'pid_controller.load.yaml').exists()
     assert '**The run failed**' in (out / 'report.md').read_text()
+    assert doc['applied'] is None
+    r = runner(live, '/s0')
+    r.wait_ready()
+    now = r._get(r.params, ['kp', 'ki', 'kd', 'wd', 'trip_velocity'])
+    assert now == {**dict(zip(('kp', 'ki', 'kd', 'wd'), PAPER)), 'trip_velocity': 0.0}, now
 
 
 def test_an_abort_current_below_the_controllers_limit_lowers_it(rig, live, ros_env, tmp_path):

@@ -202,10 +202,12 @@ class RigPool:
         """
         Set ``gains`` on every rig's controller to keep (one atomic call each); return problems.
 
-        Each controller keeps the run's current limit and gets its own envelope back.
+        Each controller keeps the run's current limit and gets its own envelope back; its loop
+        is braked to rest first (:meth:`~dcmotor_ros.hil.runner.RigRunner.brake_to_rest`).
         """
         problems = []
         for r in self.runners:
+            r.brake_to_rest()
             ok, reason = r.set_gains(gains, step=False)
             if not ok:
                 problems.append(f'{r.controller}: {reason}')

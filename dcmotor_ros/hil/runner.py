@@ -396,7 +396,7 @@ class RigRunner:
         """
         if self.safe_gains is None or self._restored:
             return ''
-        self._brake_before_restore()
+        self.brake_to_rest()
         values = {n: float(v) for n, v in zip(GAIN_NAMES, self.safe_gains)}
         if self.rig_current_limit is not None:
             values.update(current_limit=self.rig_current_limit,
@@ -417,15 +417,19 @@ class RigRunner:
         self.status_reader.trips(timeout=timeout)
         return ''
 
-    def _brake_before_restore(self) -> None:
-        """Brake the loop to rest with the setpoint 0, if the rig answers and no stop is set."""
+    def brake_to_rest(self) -> None:
+        """
+        Brake the loop to rest with the setpoint 0 and the gains in force (at a run's end).
+
+        Best effort: skipped, with a line in the log, when the run was stopped, the rig does not
+        answer or the loop is not at rest within ``rest_timeout``.
+        """
         rec = self.recorder
         rec.arm()
         try:
             self._at_rest.brake()
         except DcMotorError as exc:  # stopped, a dead rig, or not at rest in rest_timeout
-            self.log(f'rig {self.rig}: the safe gains go in without braking to rest first '
-                     f'({exc})')
+            self.log(f'rig {self.rig}: not braked to rest before the gains to keep ({exc})')
         finally:
             rec.disarm()
 

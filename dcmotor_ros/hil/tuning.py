@@ -485,12 +485,12 @@ class TuningJob:
             cost, source, rec = self.best_live[0], 'hil', self.best_live[2]
         else:
             gains, cost, source, rec = result.x, result.cost, 'model', None
+        failure = self._failure(source)
         if self.live is not None:
-            if not s.apply_best:  # the rigs' own gains back before their trips are counted
+            if not s.apply_best or failure:  # own gains back before the trips are counted
                 for problem in self.live.restore():
                     self.log(f'warning: {problem}')
             self._take_outside_trips()  # those after the last run
-        failure = self._failure(source)
         model_resp = self.problem.simulate(gains[None, :])
         model_cost = float(self.objective.score_response(model_resp)[0])
         model_metrics = metrics_of(model_resp)
