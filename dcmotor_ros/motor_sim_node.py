@@ -30,7 +30,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, Temperature
 from std_msgs.msg import Float64
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 import numpy as np
 
@@ -96,6 +96,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         self._drive_enabled = True
         self._waiting_since = None
         self._wait_reported = False
+        self._pause_until: float | None = None  # lockstep: steady time a ~/pause holds until
+        self._held = False  # lockstep: tick k advanced to, not published (paused)
         self._overruns = 0
         self._dropped_ticks = 0  # ticks of the stalls beyond max_catch_up, not simulated
         self._commands = 0  # commands read since the previous tick
@@ -137,6 +139,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         if sim.reset_service:
             self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/clear_fault', self._on_clear_fault)
+        self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._msg_velocity, self._msg_current = Float64(), Float64()
         self._msg_joint = JointState(name=['motor'], position=[0.0], velocity=[0.0],
@@ -205,7 +208,10 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                 self._wait_reported = False
                 self.get_logger().info('lockstep: voltage command received, running')
             self._advance()
-            self._publish_tick()
+            if self._paused():
+                self._held = True
+            else:
+                self._publish_tick()
             self._collector.after_tick()
 
     def _on_load(self, msg: Float64) -> None:
@@ -219,11 +225,52 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         self._u[0] = 0.0  # the command held was computed from the motion before the reset
         # In lockstep the last tick published before the reset is still awaiting its answer:
         # that command belongs to the old motion, so the reset motor advances with 0 V instead.
-        self._stale = self._lockstep
+        # A paused loop has no tick awaiting an answer: the held one goes out after the reset.
+        self._stale = self._lockstep and not self._held
         response.success = True
         response.message = f'state at rest from tick {self._k + 1}'
         self._check_trip()
         return response
+
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        """Lockstep: hold the simulated time after the tick being answered (true) or run on."""
+        if not self._lockstep:
+            response.success = False
+            response.message = 'real time: the simulated time follows the clock, no pause'
+            return response
+        if request.data:
+            lease = self._params[SimNodeParams].pause_lease
+            if self._pause_until is None:
+                self.get_logger().info(f'lockstep: ~/pause after tick {self._k}')
+            self._pause_until = time.monotonic() + lease if lease > 0 else math.inf
+            response.message = (f'paused at tick {self._k}' if self._held else
+                                f'pausing after the command of tick {self._k}') + \
+                (f' for at most {lease:g} s unless renewed' if lease > 0 else '')
+        else:
+            if self._pause_until is not None:
+                self.get_logger().info(f'lockstep: running from tick {self._k}')
+            self._pause_until = None
+            response.message = f'running from tick {self._k}'
+            self._release()
+        response.success = True
+        return response
+
+    def _paused(self) -> bool:
+        """Whether a pause holds the simulated time now; a lease that ran out ends it."""
+        if self._pause_until is None:
+            return False
+        if time.monotonic() < self._pause_until:
+            return True
+        self._pause_until = None
+        self.get_logger().warning(f'lockstep: the pause lease of '
+                                  f'{self._params[SimNodeParams].pause_lease:g} s ran out '
+                                  f'without a renewal: running from tick {self._k}')
+        return False
+
+    def _release(self) -> None:
+        """Publish the held tick, if any (the loop runs on from it)."""
+        if self._held:
+            self._publish_tick()
 
     def _on_clear_fault(self, request: Trigger.Request, response: Trigger.Response):
         was = bool(self._plant.tripped(self._x)[0])
@@ -272,6 +319,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         self._pub_velocity.publish(self._msg_velocity)
         if self._lockstep:
             self._waiting_since = time.monotonic()
+            self._held = False
         sec, nanosec = divmod(self._stamp0 + self._k * self._period_ns, 10**9)
         x = self._x[0]
         joint = self._msg_joint
@@ -353,6 +401,8 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
 
     def _check_wait(self) -> None:
         self._gate.check()
+        if self._held and not self._paused():
+            self._release()
         timeout = self._params[SimNodeParams].watchdog_timeout
         if self._waiting_since is None or timeout <= 0 or self._wait_reported:
             return
@@ -381,12 +431,15 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                                                 'publishers: ' + ', '.join(foreign))
         elif self._at_full_scale:
             level, message = diagnostics.WARN, 'measured current at the sensor full scale'
+        elif self._held:
+            level, message = diagnostics.OK, f'lockstep: paused at tick {self._k}'
         else:
             level, message = diagnostics.OK, f'{sim.mode}: running'
         values = {'mode': sim.mode, 'tick': self._k, 'sim_time': self._k * self._period_ns / 1e9,
                   'tick_stamp': self._stamp0 + self._k * self._period_ns,
                   'steady_time': time.monotonic(),
-                  'drive_enabled': self._drive_enabled, 'voltage_command': float(self._u[0]),
+                  'drive_enabled': self._drive_enabled, 'paused': self._held,
+                  'voltage_command': float(self._u[0]),
                   'load_torque': float(self._load[0]),
                   'velocity': float(self._x[0, _VEL]),
                   'invalid_voltage_commands': self._invalid['motor/voltage_command'],

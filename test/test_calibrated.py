@@ -160,6 +160,11 @@ def test_calibrated_mode_finds_the_rigs_optimum_without_its_parameters(hidden_ri
         proc.close()
     doc = json.loads((out / 'results.json').read_text())
     assert doc['mode'] == 'calibrated' and doc['cost_source'] == 'hil'
+    # The model work (fits, GA runs) held the lockstep rig paused, and released it each time.
+    sim_log = hidden_rig[0].output()
+    pauses = hidden_rig[0].count(r'lockstep: ~/pause after tick')
+    assert pauses >= 2 and hidden_rig[0].count(r'lockstep: running from tick') == pauses, sim_log
+    assert 'ran out without a renewal' not in sim_log, sim_log
     # The rig was learnt, not read: the identified inertia is the rig's, not the nominal 1.94.
     assert doc['identified']['inertia'] == pytest.approx(RIG['inertia'], rel=0.01)
     assert doc['nominal_parameters']['inertia'] == cfg.PlantParams().inertia

@@ -12,6 +12,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -25,6 +26,7 @@ from dcmotor_ros.core.controller import controller_step, N_CTRL_STATES, pack
 from dcmotor_ros.core.objective import Objective, PENALTY
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
+from dcmotor_ros.hil import pool as pool_module
 from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigMissing
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
@@ -150,6 +152,48 @@ def test_live_step_equals_the_batch_model(rig0, live):
     # The hold of the current loop is released after every evaluation.
     held = ('current_kp', 'current_ki', 'back_emf_gain')
     assert runner._get(runner.params, held) == {n: getattr(ControllerParams(), n) for n in held}
+
+
+def status_after(runner, since, timeout=10.0):
+    """Return the first simulator status published at or after ``since`` (monotonic s)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        status = runner.status()
+        values = status.get('values', {})
+        if float(values.get('steady_time', '-1')) >= since:
+            return status
+        assert time.monotonic() < deadline, f'no simulator status after {since} in {timeout} s'
+        time.sleep(0.05)
+
+
+def test_the_pool_holds_a_lockstep_rig_during_model_work(live, ros_env, monkeypatch):
+    # A lease of 0.5 s: only the pool's renewals (every 0.1 s here) keep the rig paused for
+    # the 1.5 s of "model work"; released, it runs on and evaluates as the model says.
+    (_, sim), (_, ctrl) = rig_commands('/t3', lockstep=True)
+    procs = [NodeProcess(sim + ['-p', 'pause_lease:=0.5'], ros_env), NodeProcess(ctrl, ros_env)]
+    monkeypatch.setattr(pool_module, 'PAUSE_RENEW', 0.1)
+    try:
+        runner = live.runner('/t3')
+        runner.wait_ready()
+        pool = pool_module.RigPool([runner], max_retries=2, stop=threading.Event(),
+                                   log=lambda text: None)
+        with pool.paused():
+            start = time.monotonic()
+            first = status_after(runner, start + 0.2)
+            last = status_after(runner, start + 1.5)
+        running = status_after(runner, time.monotonic() + 0.2)
+        # Diagnostics values are text: 'True' / 'False', the tick a decimal integer.
+        assert first['values']['paused'] == last['values']['paused'] == 'True', (first, last)
+        assert last['message'] == f'lockstep: paused at tick {first["values"]["tick"]}'
+        assert last['values']['tick'] == first['values']['tick'], (first, last)
+        assert running['values']['paused'] == 'False', running
+        assert int(running['values']['tick']) > int(last['values']['tick']), running
+        ev, rec = evaluate(runner, PAPER)
+        assert ev.valid, ev.reason
+        np.testing.assert_allclose(rec.velocity, model(PAPER, 0.3).velocity[0], rtol=0,
+                                   atol=1e-9)
+    finally:
+        stop_all(procs)
 
 
 #: A noisy rig with two ticks of command delay, and a stiff gain set of an opened box: at

@@ -424,6 +424,11 @@ class SimNodeParams(SchedulingParams):
                            'command held over them; after a longer stall the simulated time '
                            'waits (the debt dropped, an overrun counted), so the controller '
                            'answers every tick of the plant but those', 'ticks', ge=1, le=1000)
+    pause_lease: float = _p(30.0, 'Lockstep: the longest a ~/pause holds the simulated time '
+                            'without being renewed (another ~/pause); then the loop runs on, '
+                            'so a client that died while it held a pause leaves no frozen '
+                            'rig; 0: a pause holds until ~/pause false', 's', ge=0.0,
+                            le=86400.0)
     reset_service: bool = _p(True, 'Offer ~/reset (state back to rest); false: no ~/reset, as '
                              'a real rig cannot be put back at rest by a service')
     hardware_id: str = _p('', "hardware_id of the /diagnostics status (the rig); '': the "

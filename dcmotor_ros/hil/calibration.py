@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, ContextManager, Protocol, Sequence
 
 import numpy as np
 
@@ -83,6 +83,9 @@ class CalibrationHost(Protocol):
 
     def use_objective(self, objective: Any) -> None:
         """Score with ``objective`` from now on."""
+
+    def paused(self) -> ContextManager[None]:
+        """Hold the lockstep rigs' simulated time within the context (work on the model)."""
 
 
 def experiments(steps: Sequence[float], setpoint: float, horizon: float) -> list[Scenario]:
@@ -324,14 +327,16 @@ class Calibration:
             raise IdentificationError(f'calibrated: none of the {len(self.scenarios)} '
                                       'identification experiments gave a complete recording '
                                       '(see their reasons above)')
-        self.nominal_result, _, _ = self._ga(self.nominal, progress=False)
+        with job.paused():
+            self.nominal_result, _, _ = self._ga(self.nominal, progress=False)
         for round_ in range(s.calibration_rounds + 1):
             job.check_stop()
-            self.identification = self._identify(round_)
-            model = self._model(self.identification)
-            job.use_objective(dataclasses.replace(job.objective,
-                                                  noise_std=self.noise.get('velocity', 0.0)))
-            self.result, self.problem, widened = self._ga(model, progress=True)
+            with job.paused():  # the fits and the GA: the rigs wait, the cores are the model's
+                self.identification = self._identify(round_)
+                model = self._model(self.identification)
+                job.use_objective(dataclasses.replace(
+                    job.objective, noise_std=self.noise.get('velocity', 0.0)))
+                self.result, self.problem, widened = self._ga(model, progress=True)
             self.widened.append(widened)
             pool = ga.top_k(self.result, len(self.result.population) + 1)
             X = self._fresh(pool, s.hybrid_top_k)

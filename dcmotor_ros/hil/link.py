@@ -96,11 +96,11 @@ class RigLink:
         self._fault_lock = threading.Lock()
         self.params = NodeClient(node, self.controller, timeout=CALL_TIMEOUT, stop=stop,
                                  abort=self.fault_event, services=CONTROLLER_SERVICES)
-        # The simulator's ~/reset and ~/clear_fault; its parameter services only with
+        # The simulator's ~/reset, ~/clear_fault and ~/pause; its parameter services only with
         # read_plant (a lazy client creates none until a parameter call, which never comes).
         self.sim = NodeClient(node, self.simulator, timeout=CALL_TIMEOUT, stop=stop,
                               abort=self.fault_event, services=('reset', 'clear_fault'),
-                              lazy_parameters=not read_plant)
+                              switches=('pause',), lazy_parameters=not read_plant)
         self.setpoint_pub = node.create_publisher(Float64, rig_topic(rig, 'setpoint'),
                                                   STEP_SETPOINT_QOS)
         self.recorder = Recorder(recorder_node, rig)

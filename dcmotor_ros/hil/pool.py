@@ -15,8 +15,9 @@ scored on a broken recording.  A rig that failed waits until its nodes are back 
 from __future__ import annotations
 
 import collections
+import contextlib
 import threading
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from .errors import Cancelled
 from .runner import Interrupted, RigFault, RigMissing, RigRunner
 
 __all__ = ['RigPool']
+
+#: Seconds between two renewals of a pause (a simulator's ``pause_lease`` must be longer).
+PAUSE_RENEW = 5.0
 
 
 class RigPool:
@@ -217,6 +221,32 @@ class RigPool:
         """Score every evaluation from now on with ``objective`` (every rig's runner)."""
         for r in self.runners:
             r.objective = objective
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """
+        Hold the lockstep rigs' simulated time while the job works on the model only.
+
+        The pause is renewed every :data:`PAUSE_RENEW` s (a simulator ends a pause nobody
+        renews after its ``pause_lease``) and released on the way out, exception or not.
+        """
+        held = [r for r in self.runners if r.pause(True)]
+        done = threading.Event()
+
+        def renew() -> None:
+            while not done.wait(PAUSE_RENEW):
+                for r in held:
+                    r.pause(True)
+
+        thread = threading.Thread(target=renew, name='pause-renewal', daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join()
+            for r in held:
+                r.pause(False)
 
     def restore(self) -> list[str]:
         """Give every rig's controller its safe gains, own limit and envelope back; problems."""

@@ -121,6 +121,7 @@ class RigRunner:
         self.has_reset = True
         self._rest_said: bool | None = None  # the rest logged last
         self._restored = False  # the safe gains given back since the last evaluation
+        self._no_pause_said = False  # a simulator without ~/pause said once in the log
         self.safe_gains: tuple | None = None
         #: The controller's current_limit when the runner first saw it, A (the rig's own).
         self.rig_current_limit: float | None = None
@@ -416,6 +417,27 @@ class RigRunner:
         self._restored = True
         self.status_reader.trips(timeout=timeout)
         return ''
+
+    def pause(self, on: bool) -> bool:
+        """
+        Hold (``on``) or release the simulated time of a lockstep rig (its ``~/pause``).
+
+        Return whether the simulator took it.  Best effort: a real-time rig, a simulator
+        without ``~/pause`` (said once in the log) or one that does not answer keeps running.
+        """
+        if not self.lockstep or self.link.dead:
+            return False
+        if not self.sim.service_ready('pause'):
+            if not self._no_pause_said:
+                self._no_pause_said = True
+                self.log(f'rig {self.rig}: {self.simulator} has no ~/pause; it keeps running '
+                         'while the tuner works on the model')
+            return False
+        try:
+            return bool(self.sim.switch('pause', on, interruptible=False).success)
+        except DcMotorError as exc:
+            self.log(f'rig {self.rig}: ~/pause {str(on).lower()}: {exc}')
+            return False
 
     def brake_to_rest(self) -> None:
         """

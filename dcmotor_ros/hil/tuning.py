@@ -17,11 +17,12 @@ the live scorer is passed in.  Modes and outputs: docs/ga_tuner.md.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import threading
 import time
-from typing import Any, Callable, NamedTuple, Protocol, Sequence
+from typing import Any, Callable, ContextManager, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
@@ -71,6 +72,9 @@ class LiveScorer(Protocol):
 
     def use_objective(self, objective: Objective) -> None:
         """Score every evaluation from now on with ``objective``."""
+
+    def paused(self) -> ContextManager[None]:
+        """Hold the lockstep rigs' simulated time within the context (work on the model)."""
 
 
 def resume_advice(mode: str, checkpoint: str, started: float, resumed_from: str,
@@ -271,6 +275,10 @@ class TuningJob:
         if self.live is not None:
             self.live.use_objective(objective)
 
+    def paused(self) -> ContextManager[None]:
+        """Hold the lockstep rigs while the job works on the model only (they cost no CPU)."""
+        return self.live.paused() if self.live is not None else contextlib.nullcontext()
+
     def check_stop(self) -> None:
         """Raise Interrupted when the job's stop event is set."""
         if self.stop.is_set():
@@ -356,7 +364,11 @@ class TuningJob:
         try:
             if s.mode == 'calibrated':
                 return self._calibrated()
-            self._evolve(run, 'live' if s.mode == 'hil' else 'model')
+            if s.mode == 'hil':
+                self._evolve(run, 'live')
+            else:
+                with self.paused():
+                    self._evolve(run, 'model')
             result = run.result()
             if not result.history:
                 raise Cancelled('cancelled before the first generation was scored: no result')

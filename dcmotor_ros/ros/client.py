@@ -1,7 +1,7 @@
 # Copyright 2026 The dcmotor_ros authors.
 # Licensed under the Apache License, Version 2.0.
 """
-A synchronous client of another node's parameter services and its Trigger services.
+A synchronous client of another node's parameter services and its Trigger and SetBool services.
 
 What ``ros2 param set`` and ``ros2 service call`` do, from Python: the tests and the tuner
 drive the live nodes through it, never through the nodes' internals.  Every call waits on its
@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from dcmotor_ros.core.errors import DcMotorError, Interrupted
 
@@ -71,6 +71,9 @@ class NodeClient:
     services : sequence of str
         The remote node's ``std_srvs/Trigger`` services to call (``~/reset``,
         ``~/clear_fault``), their clients created now.
+    switches : sequence of str
+        The remote node's ``std_srvs/SetBool`` services to call (``~/pause``), their clients
+        created now; not waited for by :meth:`wait_ready` (a node may lack them).
     lazy_parameters : bool
         Create the parameter-service clients at the first parameter call, not now (a client
         of a node whose parameters are normally never read creates none).
@@ -88,7 +91,7 @@ class NodeClient:
     def __init__(self, node: Node, target: str, executor: Executor | None = None,
                  timeout: float = 10.0, stop: threading.Event | None = None, *,
                  abort: threading.Event | None = None, services: Sequence[str] = ('reset',),
-                 lazy_parameters: bool = False) -> None:
+                 switches: Sequence[str] = (), lazy_parameters: bool = False) -> None:
         self.target = target
         self.timeout = timeout
         self._node = node
@@ -99,6 +102,8 @@ class NodeClient:
         self._param_client = None if lazy_parameters else AsyncParameterClient(node, target)
         self._triggers = {name: node.create_client(Trigger, f'{target}/{name}')
                           for name in services}
+        self._switches = {name: node.create_client(SetBool, f'{target}/{name}')
+                          for name in switches}
 
     @property
     def _params(self) -> AsyncParameterClient:
@@ -120,8 +125,8 @@ class NodeClient:
         return self._params.services_are_ready()
 
     def service_ready(self, name: str, wait: float = 0.0) -> bool:
-        """Return whether the remote Trigger service ``~/name`` is there (within ``wait`` s)."""
-        client = self._triggers[name]
+        """Return whether the remote service ``~/name`` is there (within ``wait`` s)."""
+        client = self._triggers[name] if name in self._triggers else self._switches[name]
         return client.service_is_ready() or (wait > 0 and client.wait_for_service(wait))
 
     def reset_ready(self) -> bool:
@@ -221,6 +226,13 @@ class NodeClient:
         """Call the remote Trigger service ``~/name`` (one of ``services``)."""
         return self.result(self._triggers[name].call_async(Trigger.Request()),
                            f'{self.target}/{name}', timeout, interruptible)
+
+    def switch(self, name: str, on: bool, timeout: float | None = None,
+               interruptible: bool = True) -> SetBool.Response:
+        """Call the remote SetBool service ``~/name`` (one of ``switches``) with ``on``."""
+        return self.result(self._switches[name].call_async(SetBool.Request(data=bool(on))),
+                           f'{self.target}/{name} {str(bool(on)).lower()}', timeout,
+                           interruptible)
 
     def reset(self, timeout: float | None = None) -> Trigger.Response:
         """Call the remote ``~/reset`` (std_srvs/Trigger)."""

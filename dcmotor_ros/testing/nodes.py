@@ -239,10 +239,18 @@ class Probe:
         finally:
             self.node.destroy_subscription(self.subscriptions.pop(topic))
 
-    def client(self, target: str) -> NodeClient:
-        """Return a parameter/reset client of the node ``target``, its services waited for."""
-        client = NodeClient(self.node, target, self.executor, timeout=TIMEOUT)
+    def client(self, target: str, switches: tuple[str, ...] = ()) -> NodeClient:
+        """
+        Return a parameter/reset client of the node ``target``, its services waited for.
+
+        ``switches``: SetBool services of the node to call too (``pause``), waited for too.
+        """
+        client = NodeClient(self.node, target, self.executor, timeout=TIMEOUT,
+                            switches=switches)
         client.wait_ready()
+        for name in switches:
+            if not client.service_ready(name, TIMEOUT):
+                raise AssertionError(f'{target}/{name}: no service after {TIMEOUT} s')
         return client
 
 
