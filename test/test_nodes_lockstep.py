@@ -56,6 +56,22 @@ def loop(ros_env):
             p.close()
 
 
+def assert_the_models_step(loop):
+    """Wait for TICKS ticks of the loop's step and compare every stream with the model's."""
+    streams = (loop.velocity, loop.current, loop.joints, loop.clock, loop.commands)
+    loop.wait(lambda: min(map(len, streams)) >= TICKS, f'{TICKS} lockstep ticks', 120.0,
+              alive=loop.sim)
+    ref = simulate(PlantParams(), ControllerParams(), None,
+                   Scenario(setpoint=SETPOINT, horizon=(TICKS - 1) / 1000.0))
+    joints = np.array(loop.joints[:TICKS])
+    np.testing.assert_array_equal(joints[:, 0], np.arange(TICKS) * 10**6)
+    np.testing.assert_array_equal(np.array(loop.clock[:TICKS]), np.arange(TICKS) * 10**6)
+    np.testing.assert_allclose(loop.velocity[:TICKS], ref.velocity[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(loop.current[:TICKS], ref.current[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(joints[:, 1], ref.velocity_true[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(loop.commands[:TICKS], ref.voltage[0], rtol=0, atol=1e-9)
+
+
 def test_lockstep_equals_batch_simulation(loop):
     # Tick 0 is latched: receiving it proves the simulator's writers matched the recorder.
     loop.wait(lambda: loop.velocity and loop.current and loop.joints and loop.clock,
@@ -73,19 +89,7 @@ def test_lockstep_equals_batch_simulation(loop):
     assert loop.commands == [], 'the controller must hold tick 0 until a setpoint arrives'
 
     setpoint.publish(Float64(data=SETPOINT))
-    streams = (loop.velocity, loop.current, loop.joints, loop.clock, loop.commands)
-    loop.wait(lambda: min(map(len, streams)) >= TICKS, f'{TICKS} lockstep ticks', 120.0,
-              alive=loop.sim)
-
-    ref = simulate(PlantParams(), ControllerParams(), None,
-                   Scenario(setpoint=SETPOINT, horizon=(TICKS - 1) / 1000.0))
-    joints = np.array(loop.joints[:TICKS])
-    np.testing.assert_array_equal(joints[:, 0], np.arange(TICKS) * 10**6)
-    np.testing.assert_array_equal(np.array(loop.clock[:TICKS]), np.arange(TICKS) * 10**6)
-    np.testing.assert_allclose(loop.velocity[:TICKS], ref.velocity[0], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(loop.current[:TICKS], ref.current[0], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(joints[:, 1], ref.velocity_true[0], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(loop.commands[:TICKS], ref.voltage[0], rtol=0, atol=1e-9)
+    assert_the_models_step(loop)
     # The step did something: the loop is near the setpoint at the end of the horizon.
     assert abs(loop.velocity[TICKS - 1] - SETPOINT) < 0.02 * SETPOINT
 
@@ -197,16 +201,8 @@ def test_a_paused_loop_holds_its_time_and_runs_on_where_it_stopped(loop):
     assert held < TICKS - 100  # paused within the step, not after it
     answer = sim.switch('pause', False)
     assert answer.success and answer.message.startswith('running from tick'), answer.message
-    streams = (loop.velocity, loop.current, loop.joints, loop.clock, loop.commands)
-    loop.wait(lambda: min(map(len, streams)) >= TICKS, f'{TICKS} lockstep ticks', 120.0,
-              alive=loop.sim)
     # The paused run is the unpaused one, tick for tick: the model's.
-    ref = simulate(PlantParams(), ControllerParams(), None,
-                   Scenario(setpoint=SETPOINT, horizon=(TICKS - 1) / 1000.0))
-    joints = np.array(loop.joints[:TICKS])
-    np.testing.assert_array_equal(joints[:, 0], np.arange(TICKS) * 10**6)
-    np.testing.assert_allclose(loop.velocity[:TICKS], ref.velocity[0], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(loop.commands[:TICKS], ref.voltage[0], rtol=0, atol=1e-9)
+    assert_the_models_step(loop)
 
 
 def test_a_pause_lease_runs_out_and_a_reset_applies_to_the_held_tick(ros_env):
