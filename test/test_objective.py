@@ -279,13 +279,18 @@ def test_bound_flags_in_plain_words():
 
 def test_widen_bounds_moves_only_the_bounds_the_best_sits_on():
     b, why = widen_bounds([10.0, 50.0, 10.0, 1.0], PAPER_BOUNDS)
-    assert b == {'kp': (0.0, 40.0), 'ki': (0.0, 100.0), 'kd': (0.0, 40.0), 'wd': (0.25, 50.0)}
-    assert why == ['kp sat on its upper bound 10: widened to 40',
-                   'kd sat on its upper bound 10: widened to 40',
-                   'wd sat on its lower bound 1: widened to 0.25']
-    # Inside the box, or on a lower bound of 0: nothing to widen; wd stays when kd is 0.
+    assert b == {'kp': (0.0, 160.0), 'ki': (0.0, 100.0), 'kd': (0.0, 160.0),
+                 'wd': (0.0625, 50.0)}
+    assert why == ['kp sat on its upper bound 10: widened to 160',
+                   'kd sat on its upper bound 10: widened to 160',
+                   'wd sat on its lower bound 1: widened to 0.0625']
+    assert widen_bounds([1.0, 1.0, 1.0, 50.0], PAPER_BOUNDS)[1] == \
+        ['wd sat on its upper bound 50: widened to 800']
+    # Inside the box, or on a lower bound of 0: nothing to widen; wd stays either way when kd
+    # is 0.
     assert widen_bounds([5.0, 50.0, 5.0, 20.0], PAPER_BOUNDS) == (dict(PAPER_BOUNDS), [])
     assert widen_bounds([0.0, 0.0, 0.0, 1.0], PAPER_BOUNDS)[1] == []
+    assert widen_bounds([1.0, 1.0, 0.0, 50.0], PAPER_BOUNDS)[1] == []
 
 
 def test_widen_bounds_stops_at_the_controllers_limits():

@@ -181,8 +181,10 @@ def bound_flags(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
     return out
 
 
-#: Factor by which :func:`widen_bounds` moves a bound the best point sits on.
-WIDEN_FACTOR = 4.0
+#: Factor by which :func:`widen_bounds` moves a bound the best point sits on: large, so that
+#: the few model runs reach an optimum far outside the paper's box (on the shipped rigs kp
+#: goes from 10 to a few hundred and wd over decades) without many runs of the model GA.
+WIDEN_FACTOR = 16.0
 
 
 def gain_limits() -> dict[str, tuple[float, float]]:
@@ -206,7 +208,7 @@ def widen_bounds(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
     An upper bound that ``x`` sits on (within ``rel_tol`` of the range, as :func:`bound_flags`
     decides) is multiplied by ``factor``, and so is the lower bound of ``wd`` divided, both
     within ``limits`` (default: :func:`gain_limits`); a lower bound of 0 stays (no gain is
-    negative), and ``wd`` stays when ``kd`` is 0 (the filter of an absent derivative).
+    negative), and ``wd`` stays either way when ``kd`` is 0 (the filter of an absent derivative).
 
     Returns
     -------
@@ -217,7 +219,7 @@ def widen_bounds(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
     --------
     >>> b, why = widen_bounds([10.0, 50.0, 0.0, 1.0], PAPER_BOUNDS)
     >>> b['kp'], b['ki'], why
-    ((0.0, 40.0), (0.0, 100.0), ['kp sat on its upper bound 10: widened to 40'])
+    ((0.0, 160.0), (0.0, 100.0), ['kp sat on its upper bound 10: widened to 160'])
 
     """
     limits = limits or gain_limits()
@@ -230,11 +232,13 @@ def widen_bounds(x: Sequence[float], bounds: Mapping[str, tuple[float, float]],
         low_limit, high_limit = limits[name]
         if name == 'kd':
             kd_off = value <= tol
+        if name == 'wd' and kd_off:
+            continue
         if value >= hi - tol and hi < high_limit:
             new = min(hi * factor, high_limit)
             out[name] = (lo, new)
             reasons.append(f'{name} sat on its upper bound {hi:g}: widened to {new:g}')
-        elif name == 'wd' and not kd_off and value <= lo + tol and lo > low_limit:
+        elif name == 'wd' and value <= lo + tol and lo > low_limit:
             new = max(lo / factor, low_limit)
             out[name] = (new, hi)
             reasons.append(f'{name} sat on its lower bound {lo:g}: widened to {new:g}')

@@ -212,15 +212,21 @@ class Calibration:
         job = self.job
         bounds = job.settings.bounds_dict
         reasons: list[str] = []
-        for _ in range(MAX_WIDENINGS + 1):
+        for run in range(MAX_WIDENINGS + 1):
             problem = TuningProblem(job.objective, plant, job.scenario, job.controller, bounds,
                                     job.settings.min_phase_margin)
             result = self._minimize(problem, progress)
             if not job.settings.widen_bounds:
                 break
-            bounds, why = widen_bounds(result.x, bounds)
+            wider, why = widen_bounds(result.x, bounds)
             if not why:
                 break
+            if run == MAX_WIDENINGS:
+                job.log(f'calibrated: the model\'s best still sits on a bound after '
+                        f'{MAX_WIDENINGS} widenings ({", ".join(w.split(":")[0] for w in why)}); '
+                        'these bounds are kept (--bounds sets wider ones)')
+                break
+            bounds = wider
             reasons += why
             job.log('calibrated: ' + '; '.join(why) + '; the model is tuned again')
         return result, problem, reasons
