@@ -15,7 +15,10 @@ model's best sits on), and ``open``, the bounds given as ``--bounds`` would give
 
 - the rig's **true optimum** in the bounds the calibrated job ended with: the best of a long GA
   (population 50, 150 generations) and of scipy's differential evolution (polished) on the
-  rig's own config (its params file, noise off: the model the rig runs, noiseless);
+  rig's own config (its params file, noise off: the model the rig runs, noiseless); on a rig
+  with sensor noise also the **true optimum with noise**, the same search on the rig's config
+  as it runs, its seeded noise on (the noise every live step meets, restarted by the reset
+  before it: the problem the live scores see);
 - (a) ``calibrated``: the tuner on the live rig, never reading its parameters;
 - (b) ``hil``: the GA on the live rig with (at most) as many live evaluations as (a) used;
 - (c) ``hybrid_nominal``: the GA on the nominal paper model (not the rig's), its top 3
@@ -23,7 +26,8 @@ model's best sits on), and ``open``, the bounds given as ``--bounds`` would give
 
 each with its live evaluations (retries included), wall time (the tuning job's, the rig
 already up), the true cost of the picked gains (scored on the rig's own noiseless model), its
-gap to the true optimum, and the live runs that went wrong on the rig:
+gap to the true optimum (and on a noisy rig the same with noise: ``true_cost_with_noise``,
+``gap_with_noise``; None on a noiseless rig), and the live runs that went wrong on the rig:
 
 - ``tripped``: live runs that tripped the rig's overcurrent protection (the trip latched on a
   tick of the run's step), and ``aborted``: live runs
@@ -43,10 +47,11 @@ pid_controller at its defaults: the paper's gains are the safe gains) in the dom
 ``--domain-id`` (default: a free one) and the three jobs run in this process through the
 tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 
-``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "bounds": {...}, "identified":
-{...}, "truth": {...}, "methods": {"calibrated" | "hil" | "hybrid_nominal": {"live_evaluations",
-"retries", "failed", "wall_s", "true_cost", "gap", "tripped", "aborted", "outside_trips",
-"rig_trips", "converged"}}}}}}``.  Times are printed, never asserted.
+``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "true_optimum_with_noise": C or
+None, "bounds": {...}, "identified": {...}, "truth": {...}, "methods": {"calibrated" | "hil" |
+"hybrid_nominal": {"live_evaluations", "retries", "failed", "wall_s", "true_cost", "gap",
+"true_cost_with_noise", "gap_with_noise", "tripped", "aborted", "outside_trips", "rig_trips",
+"converged"}}}}}}``.  Times are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -97,9 +102,19 @@ def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
 
 
 def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
-                 bounds: dict) -> TuningProblem:
-    return TuningProblem(Objective.parse('itae'), noiseless(plant), Scenario(horizon=HORIZON),
-                         ctrl, {g: tuple(v) for g, v in bounds.items()})
+                 bounds: dict, with_noise: bool = False) -> TuningProblem:
+    """
+    The rig's own problem in ``bounds``: noiseless, or ``with_noise`` as the rig runs.
+
+    With noise the objective's oscillation check knows the rig's velocity noise, as the
+    calibrated job's knows the identified one (a swing within the noise band is no oscillation).
+    """
+    objective = Objective.parse('itae')
+    if with_noise:
+        objective = dataclasses.replace(objective, noise_std=plant.velocity_noise_std)
+    return TuningProblem(objective, plant if with_noise else noiseless(plant),
+                         Scenario(horizon=HORIZON), ctrl,
+                         {g: tuple(v) for g, v in bounds.items()})
 
 
 def true_optimum(problem: TuningProblem) -> tuple[float, np.ndarray]:
@@ -181,21 +196,28 @@ def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
                                               cfg.PlantParams(), ctrl, mode='hybrid', **fixed))
             problem = true_problem(plant, ctrl, bounds)
             optimum, x = true_optimum(problem)
+            noisy = true_problem(plant, ctrl, bounds, True) if noiseless(plant) != plant \
+                else None
+            optimum_noisy = true_optimum(noisy)[0] if noisy is not None else None
             figures = {}
             for method, doc in docs.items():
                 gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
                 cost = float(problem.evaluate(gains[None])[0])
+                cost_noisy = float(noisy.evaluate(gains[None])[0]) if noisy is not None \
+                    else None
                 counts = doc['evaluation_counts']
                 figures[method] = {
                     'live_evaluations': live_count(doc), 'retries': int(counts['retries']),
                     'failed': int(counts['failed']), 'wall_s': doc['job_wall_time_s'],
                     'true_cost': cost, 'gap': cost / optimum - 1.0,
+                    'true_cost_with_noise': cost_noisy,
+                    'gap_with_noise': None if noisy is None else cost_noisy / optimum_noisy - 1,
                     'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
                     'outside_trips': int(counts.get('outside_trips', 0)),
                     'rig_trips': rig_trips[method], 'gains': doc['gains'],
                     'converged': doc.get('converged')}
             ident = docs['calibrated'].get('identified') or {}
-            out[box] = {'true_optimum': optimum,
+            out[box] = {'true_optimum': optimum, 'true_optimum_with_noise': optimum_noisy,
                         'true_optimum_gains': dict(zip(GAIN_NAMES, x.tolist())),
                         'bounds': bounds, 'bounds_widened': docs['calibrated']['bounds_widened'],
                         'methods': figures, 'identified': ident,
@@ -243,18 +265,22 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(figures, indent=1))
         return 0
     print('| rig | box | true optimum | method | live runs | retries | failed | wall s | '
-          'true cost | gap % | tripped | aborted | trips outside runs | rig trips |')
-    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
+          'true cost | gap % | gap with noise % | tripped | aborted | trips outside runs | '
+          'rig trips |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         if 'error' in res:
-            print(f'| {name} | | | failed: {res["error"]} | | | | | | | | | | |')
+            print(f'| {name} | | | failed: {res["error"]} | | | | | | | | | | | |')
             continue
         for box, b in res.items():
             for method, m in b['methods'].items():
                 rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
+                with_noise = '-' if m['gap_with_noise'] is None else \
+                    f'{100 * m["gap_with_noise"]:.3g}'
                 print(f'| {name} | {box} | {b["true_optimum"]:.6g} | {method} | '
                       f'{m["live_evaluations"]} | {m["retries"]} | {m["failed"]} | '
                       f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
+                      f'{with_noise} | '
                       f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
     print()
     print('| rig | box | bounds used | parameter | identified | truth | error % |')
