@@ -104,7 +104,7 @@ def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
 def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
                  bounds: dict, with_noise: bool = False) -> TuningProblem:
     """
-    The rig's own problem in ``bounds``: noiseless, or ``with_noise`` as the rig runs.
+    Return the rig's own problem in ``bounds``: noiseless, or ``with_noise`` as the rig runs.
 
     With noise the objective's oscillation check knows the rig's velocity noise, as the
     calibrated job's knows the identified one (a swing within the noise band is no oscillation).

@@ -68,6 +68,8 @@
     watchdog_timeout: 0.1
     # Real time: the most ticks one late timer call runs, with the command held over them; after a longer stall the simulated time waits (the debt dropped, an overrun counted), so the controller answers every tick of the plant but those [ticks]
     max_catch_up: 2
+    # Lockstep: the longest a ~/pause holds the simulated time without being renewed (another ~/pause); then the loop runs on, so a client that died while it held a pause leaves no frozen rig; 0: a pause holds until ~/pause false [s]
+    pause_lease: 30.0
     # Offer ~/reset (state back to rest); false: no ~/reset, as a real rig cannot be put back at rest by a service
     reset_service: true
     # hardware_id of the /diagnostics status (the rig); '': the node namespace

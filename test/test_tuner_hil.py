@@ -175,6 +175,8 @@ def test_the_pool_holds_a_lockstep_rig_during_model_work(live, ros_env, monkeypa
     try:
         runner = live.runner('/t3')
         runner.wait_ready()
+        ev, _ = evaluate(runner, PAPER)  # the loop runs (a fresh one waits for its tick 0)
+        assert ev.valid, ev.reason
         pool = pool_module.RigPool([runner], max_retries=2, stop=threading.Event(),
                                    log=lambda text: None)
         with pool.paused():

@@ -218,7 +218,8 @@ def test_the_runner_never_calls_the_simulators_parameter_services(rig, live):
         live.node.create_client = create
     assert ev.valid, ev.reason
     sim = [n for n in created if n.startswith('/s0/motor_sim/')]
-    assert sorted(set(sim)) == ['/s0/motor_sim/clear_fault', '/s0/motor_sim/reset'], sim
+    assert sorted(set(sim)) == ['/s0/motor_sim/clear_fault', '/s0/motor_sim/pause',
+                                '/s0/motor_sim/reset'], sim
     assert not r.sim.has_parameter_clients and r.plant == cfg.PlantParams()
     # read_plant (hybrid mode) is what creates them: the check above can fail.
     created.clear()
