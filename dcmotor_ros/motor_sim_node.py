@@ -227,8 +227,11 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
         # that command belongs to the old motion, so the reset motor advances with 0 V instead.
         # A paused loop has no tick awaiting an answer: the held one goes out after the reset.
         self._stale = self._lockstep and not self._held
+        # The seeded noise starts again with the motion: a step from a reset meets the noise
+        # simulate() gives the same rig (sample for sample when the reset's tick is the step's).
+        self._noise = SensorNoise(self._plant.params[0])
         response.success = True
-        response.message = f'state at rest from tick {self._k + 1}'
+        response.message = f'state at rest from tick {self._k if self._held else self._k + 1}'
         self._check_trip()
         return response
 

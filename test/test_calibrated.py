@@ -210,3 +210,34 @@ def test_hybrid_mode_reads_the_simulator_and_fails_on_the_hidden_rig(hidden_rig,
             'list_parameters: no answer' in proc.output()
     finally:
         proc.close()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_calibrated_run_on_a_noisy_lockstep_rig_is_reproduced_to_the_bit(ros_env, tmp_path):
+    # Each step's first tick is the reset's, and the reset restarts the seeded noise: the same
+    # command twice gives the same recordings, so the same identification, gains and costs.
+    (_, sim), (_, ctrl) = rig_commands('/c1', lockstep=True)
+    noisy = {**RIG, 'velocity_noise_std': 0.05, 'current_noise_std': 0.5, 'noise_seed': 11}
+    procs = [NodeProcess(sim + [a for k, v in noisy.items() for a in ('-p', f'{k}:={v}')],
+                         ros_env), NodeProcess(ctrl, ros_env)]
+    docs = []
+    try:
+        for run in range(2):
+            out = tmp_path / f'out{run}'
+            proc = tuner(tmp_path, ros_env, f'run{run}', mode='calibrated', rigs=['/c1'],
+                         horizon=HORIZON, output_dir=str(out), wait_timeout=60.0,
+                         calibration_rounds=1, **GA)
+            try:
+                assert proc.wait_exit(timeout=300) == 0, proc.output()
+            finally:
+                proc.close()
+            docs.append(json.loads((out / 'results.json').read_text()))
+    finally:
+        stop_all(procs)
+    first, second = docs
+    assert first['identified']['inertia'] == pytest.approx(RIG['inertia'], rel=0.05)
+    for key in ('identified', 'identified_noise_std', 'gains', 'cost', 'model_cost'):
+        assert first[key] == second[key], (key, first[key], second[key])
+    costs = [[r['cost'] for r in doc['live_evaluations']['runs']] for doc in docs]
+    assert costs[0] == costs[1] and len(costs[0]) >= 7

@@ -208,6 +208,10 @@ def test_stiff_gains_on_a_noisy_rig_step_from_an_exact_rest(live, ros_env):
     (_, sim), (_, ctrl) = rig_commands('/t2', lockstep=True)
     sim += [a for k, v in NOISY.items() for a in ('-p', f'{k}:={v}')]
     procs = [NodeProcess(sim, ros_env), NodeProcess(ctrl, ros_env)]
+    # The rest holds the time for the reset, which restarts the seeded noise: the step's first
+    # tick is the reset's, so every step meets the model's noise, sample for sample.
+    ref = simulate(PlantParams(**NOISY), ControllerParams(), np.array([STIFF]),
+                   Scenario(horizon=0.3))
     try:
         runner = live.runner('/t2')
         runner.wait_ready()
@@ -225,6 +229,14 @@ def test_stiff_gains_on_a_noisy_rig_step_from_an_exact_rest(live, ros_env):
                                  [rec.velocity[0]], [rec.current[0]])
             assert rec.voltage[0] == float(u0[0])
             assert rec.velocity[0] != 0.0  # the noise is on: the rest is held, not measured
+            assert len(rec) == ref.t.size
+            for live_values, model_values in ((rec.velocity, ref.velocity[0]),
+                                              (rec.current, ref.current[0]),
+                                              (rec.voltage, ref.voltage[0]),
+                                              (rec.velocity_true, ref.velocity_true[0])):
+                np.testing.assert_allclose(live_values, model_values, rtol=0, atol=1e-9)
+            assert ev.cost == pytest.approx(
+                Objective.parse('itae').score_response(ref)[0], rel=1e-12)
     finally:
         stop_all(procs)
 

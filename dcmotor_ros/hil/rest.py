@@ -4,7 +4,10 @@
 The rest a step starts from, and the check that it was there.
 
 With the simulator's ``~/reset`` the loop is put exactly at rest (:meth:`Rest.exact`): braked
-with the current loop on, the controller held for the step at 0 V, the simulator reset.
+with the current loop on, the controller held for the step at 0 V, the simulator reset.  A
+lockstep simulator with ``~/pause`` is reset with its time held (:meth:`Rest.release`), so the
+step's first tick is the reset's: every step from rest meets the simulator's seeded noise from
+its start, as ``simulate()`` does, and the same command gives the same recording twice.
 Without it (``reset_service: false``, a real rig) it is brought to rest by control
 (:meth:`Rest.by_control`): the safe gains, setpoint 0, until velocity and current stay within
 the rest tolerances for the settle time, then the controller's integrators reset.  Either way
@@ -14,6 +17,7 @@ the two ticks before the step must be within the tolerances (:meth:`Rest.check`)
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -36,7 +40,7 @@ class Rest:
     def _ticks(self, seconds: float) -> int:
         return int(math.ceil(seconds / (self.link.period_ns * 1e-9)))
 
-    def exact(self) -> None:
+    def exact(self, hold_time: bool = False) -> bool:
         """
         Put plant and controller exactly at rest, with the setpoint 0, held for the step.
 
@@ -46,13 +50,59 @@ class Rest:
         state at zero, so the simulator's reset is not undone by a command computed from the
         motion before it, and the gains under test do not answer the rest's sensor noise.  The
         step's setpoint releases the hold on the tick that receives it, from the zero state.
+
+        With ``hold_time`` (a lockstep simulator with ``~/pause``) the simulated time is held
+        instead of the simulator reset: the caller publishes the step's setpoint, then
+        :meth:`release` resets the simulator and lets the held tick go, the step's first.
+        Returns whether the time is held (False: the simulator was reset, or it has no pause).
         """
         link = self.link
         self.brake()
         link.trigger(link.params, 'hold_for_step')
         link.wait_zero_commands()
+        if hold_time and self._hold_time():
+            return True
         link.trigger(link.sim, 'reset')
         link.wait_commands(link.recorder.count('motor/voltage_command') + 2)
+        return False
+
+    def _hold_time(self) -> bool:
+        """
+        Hold the lockstep simulator's time at its next tick (``~/pause``); False if refused.
+
+        The pause takes hold once the controller has answered the tick in flight: asked again
+        (a renewal) until the simulator says it is paused at a tick, at most ``bound()`` s.
+        """
+        link = self.link
+        what = f'{link.simulator}/pause true'
+        answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
+        if not answer.success:
+            return False
+        deadline = time.monotonic() + link.bound()
+        while not answer.message.startswith('paused at tick'):
+            if time.monotonic() > deadline:
+                self.let_go()
+                raise link.failure(f'{what}: the simulated time not held after '
+                                   f'{link.bound():g} s (last answer: {answer.message!r})')
+            link.check_fault()
+            time.sleep(0.0005)
+            answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
+        return True
+
+    def release(self) -> None:
+        """Reset the held simulator and let its held tick go: the step's first tick."""
+        link = self.link
+        try:
+            link.trigger(link.sim, 'reset')
+        finally:
+            self.let_go()
+
+    def let_go(self) -> None:
+        """Let the held simulated time run on (``~/pause`` false); RigFault if refused."""
+        link = self.link
+        answer = link.call(link.sim.switch, 'pause', False, interruptible=False)
+        if not answer.success:
+            raise RigFault(f'{link.simulator}/pause false: {answer.message}')
 
     def brake(self) -> None:
         """
@@ -115,7 +165,7 @@ class Rest:
         finally:
             rec.disarm()
 
-    def check(self, ticks: Any, k0: int, mark: int, exact: bool) -> None:
+    def check(self, ticks: Any, k0: int, mark: int, exact: bool, held: bool = False) -> None:
         """
         Check the two ticks before ``k0``: recorded, setpoint 0, within the tolerances.
 
@@ -123,7 +173,10 @@ class Rest:
         :meth:`exact`.  After rest by control the current is not checked there: it was held
         within its tolerance while settling, but the integrators' reset and the gains under
         test answer the residual velocity error at once (a stiff set draws tens of amperes
-        against 1 rad/s), and that is the state the step starts from.
+        against 1 rad/s), and that is the state the step starts from.  ``held``: the time was
+        held for the reset (:meth:`release`), so the step's first tick ``k0`` is the reset's
+        (the first answered from ``mark`` on); its samples are checked, and the setpoint of the
+        two ticks before it.
 
         Raises
         ------
@@ -139,14 +192,15 @@ class Rest:
         n_cmd = len(ticks.raw['motor/voltage_command'])
         k_rest = ticks.tick_of_command(mark) if mark < n_cmd else len(ticks)
         before = slice(max(k0 - 2, 0), k0)
+        at = slice(k0, k0 + 1) if held else before  # the samples at rest
         sp = ticks.values('controller/setpoint', before)
-        if np.isnan(u[before]).any() or np.isnan(w[before]).any() or \
-                np.isnan(i[before]).any() or np.isnan(sp).any():
+        if np.isnan(u[before]).any() or np.isnan(w[at]).any() or \
+                np.isnan(i[at]).any() or np.isnan(sp).any():
             raise Incomplete(f'samples missing before the setpoint step (tick {k0})')
         sf = self.safety
-        if k0 - k_rest < 2 or np.any(sp != 0.0) or \
-                np.any(np.abs(w[before]) > sf.rest_velocity_tolerance) or \
-                exact and np.any(np.abs(i[before]) > sf.rest_current_tolerance):
+        if k0 - k_rest < (0 if held else 2) or np.any(sp != 0.0) or \
+                np.any(np.abs(w[at]) > sf.rest_velocity_tolerance) or \
+                exact and np.any(np.abs(i[at]) > sf.rest_current_tolerance):
             raise RigFault(f'the loop was not at rest before the setpoint step (tick {k0}: '
                            f'setpoint {sp.tolist()}, u {u[before].tolist()}, '
                            f'w {w[before].tolist()}, i {i[before].tolist()})')

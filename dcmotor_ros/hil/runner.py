@@ -18,6 +18,7 @@ are read in ``hybrid`` mode only.  The protocol in full: docs/ga_tuner.md.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -122,6 +123,8 @@ class RigRunner:
         self._rest_said: bool | None = None  # the rest logged last
         self._restored = False  # the safe gains given back since the last evaluation
         self._no_pause_said = False  # a simulator without ~/pause said once in the log
+        self._pausable: bool | None = None  # lockstep with ~/pause (found on the first step)
+        self._held_step = False  # this step's rest held the simulated time for the reset
         self.safe_gains: tuple | None = None
         #: The controller's current_limit when the runner first saw it, A (the rig's own).
         self.rig_current_limit: float | None = None
@@ -240,6 +243,7 @@ class RigRunner:
             raise NotAController(f'{self.controller} offers no ~/hold_for_step: not a '
                                  'pid_controller that can be held at rest for a step')
         self.has_reset = has_reset
+        self._pausable = None  # asked again on the next step (the rig may have restarted)
         if (self.controller_params.current_kp, self.controller_params.current_ki) == (0.0, 0.0):
             raise RigFault(f'{self.controller} with its current loop off (current_kp = '
                            'current_ki = 0; restart it or set them)')
@@ -571,19 +575,26 @@ class RigRunner:
         rec = self.recorder
         breach = None
         rec.arm()
+        held = self._held_step = False
         try:
             if self.has_reset:
-                self._at_rest.exact()  # braked, held for the step at 0 V, the simulator reset
+                # Braked, held for the step at 0 V, the simulator reset (in lockstep with the
+                # time held, so the reset's tick is the step's first: the same noise each time).
+                held = self._held_step = self._at_rest.exact(hold_time=self._can_hold())
             else:
                 link.publish_setpoint(0.0)
             mark = rec.count('motor/voltage_command')
             window = StepWindow(link, samples, mark, r, self._limits, self._envelope(),
                                 self._check_rest)
-            link.wait_commands(mark + 2)
+            if not held:
+                link.wait_commands(mark + 2)
             self._step_from = rec.last_stamp()
             sup = self.supervisor
             sup.arm(*self._limits)
-            link.publish_setpoint(r)
+            link.publish_setpoint(r)  # acknowledged: at the controller before the held tick
+            if held:
+                held = False
+                self._at_rest.release()
             fired = sup.fired
             first, ticks_then = window.wait_first_applied(fired)
             if fired.is_set():
@@ -622,6 +633,9 @@ class RigRunner:
         except RecordingError as exc:
             raise RigFault(str(exc)) from None
         finally:
+            if held:  # an error between the hold and the step: the time runs on
+                with contextlib.suppress(DcMotorError):
+                    self._at_rest.let_go()
             self.supervisor.disarm()
             rec.disarm()
         n = len(cut['stamps'])
@@ -644,7 +658,13 @@ class RigRunner:
     # -- the safety supervisor ---------------------------------------------------------------
 
     def _check_rest(self, ticks: Any, k0: int, mark: int) -> None:
-        self._at_rest.check(ticks, k0, mark, exact=self.has_reset)
+        self._at_rest.check(ticks, k0, mark, exact=self.has_reset, held=self._held_step)
+
+    def _can_hold(self) -> bool:
+        """Return whether the step's rest can hold the simulated time (lockstep, ~/pause)."""
+        if self._pausable is None:
+            self._pausable = self.lockstep and self.sim.service_ready('pause', wait=2.0)
+        return self._pausable
 
     def _safe_parameters(self) -> dict[str, float]:
         return self._gain_call(self.safe_gains or self.controller_params.gains)
