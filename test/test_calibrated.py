@@ -31,7 +31,7 @@ from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATIO
                                          adc_resolution, experiments, sensor_noise)
 from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
-from dcmotor_ros.testing.nodes import NodeProcess
+from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess
 
 PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
 #: The rig: 1.5 x the paper's inertia, viscous and Coulomb friction (the paper's drive has none).
@@ -107,10 +107,16 @@ def test_sensor_noise_before_an_adc_is_estimated(sigma):
     assert sensor_noise(plant, tests, adc)['current'] == pytest.approx(2.0, rel=0.1)
 
 
-def start_rig(ns, env, hide_parameters):
-    """Start a lockstep rig with RIG's plant, the simulator's parameter services hidden."""
+def start_rig(ns, env, hide_parameters, held=False):
+    """
+    Start a lockstep rig with RIG's plant, the simulator's parameter services hidden.
+
+    ``held``: the module's rig, held between the tests that use it (no pause lease).
+    """
     (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
     sim = sim + [a for k, v in RIG.items() for a in ('-p', f'{k}:={v}')]
+    if held:
+        sim += ['-p', 'pause_lease:=0']
     if hide_parameters:
         sim += [a for name in PARAM_SERVICES
                 for a in ('-r', f'{ns}/motor_sim/{name}:={ns}/hidden/{name}')]
@@ -134,11 +140,18 @@ def tuner(tmp_path, env, name, **params):
 
 @pytest.fixture(scope='module')
 def hidden_rig(ros_env):
-    procs = start_rig('/c0', ros_env, hide_parameters=True)
+    procs = start_rig('/c0', ros_env, hide_parameters=True, held=True)
     try:
-        yield procs
+        with IdleRig(procs, '/c0/motor_sim') as rig:
+            yield rig
     finally:
         stop_all(procs)
+
+
+@pytest.fixture(autouse=True)
+def _hidden_rig_held_while_unused(request):
+    """Hold /c0's time between the tests that use it (an idle lockstep loop takes a core)."""
+    yield from held_while_unused(request, 'hidden_rig')
 
 
 def true_problem():

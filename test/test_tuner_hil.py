@@ -31,7 +31,7 @@ from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigM
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.ros.qos import PROGRESS_QOS
-from dcmotor_ros.testing.nodes import NodeProcess, Probe
+from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess, Probe
 from dcmotor_ros.testing.session import TunerSession
 
 pytestmark = pytest.mark.ros
@@ -41,9 +41,16 @@ SMALL = {'mode': 'hil', 'population_size': 4, 'max_generations': 2, 'horizon': 0
          'seed': 3, 'wait_timeout': 60.0}
 
 
-def start_rig(ns, env):
-    """Start the two processes of a lockstep rig; return them (simulator first)."""
-    return [NodeProcess(cmd, env) for _, cmd in rig_commands(ns, lockstep=True)]
+def start_rig(ns, env, held=False):
+    """
+    Start the two processes of a lockstep rig; return them (simulator first).
+
+    ``held``: a module's rig, whose time :class:`IdleRig` holds between the tests that use it
+    (as long as it likes: no pause lease).
+    """
+    (_, sim), (_, ctrl) = rig_commands(ns, lockstep=True)
+    return [NodeProcess(sim + (['-p', 'pause_lease:=0'] if held else []), env),
+            NodeProcess(ctrl, env)]
 
 
 def stop_all(procs):
@@ -59,11 +66,18 @@ def stop_all(procs):
 
 @pytest.fixture(scope='module')
 def rig0(ros_env):
-    procs = start_rig('/t0', ros_env)
+    procs = start_rig('/t0', ros_env, held=True)
     try:
-        yield procs
+        with IdleRig(procs, '/t0/motor_sim') as rig:
+            yield rig
     finally:
         stop_all(procs)
+
+
+@pytest.fixture(autouse=True)
+def _rig0_held_while_unused(request):
+    """Hold /t0's time between the tests that use it (an idle lockstep loop takes a core)."""
+    yield from held_while_unused(request, 'rig0')
 
 
 class Live(TunerSession):
@@ -318,6 +332,7 @@ def tuner(tmp_path, env, name, **params):
 @pytest.fixture(scope='module')
 def reference_run(rig0, ros_env, tmp_path_factory):
     """One uninterrupted HIL run on /t0; its progress messages and results."""
+    rig0.use()  # set up before the test's own fixtures let the rig's time run
     tmp = tmp_path_factory.mktemp('reference')
     out = tmp / 'out'
     with Probe('progress_probe') as probe:

@@ -28,7 +28,7 @@ from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.hil.safety import Safety, abort_limits
 from dcmotor_ros.hil.simstatus import SimulatorStatus
-from dcmotor_ros.testing.nodes import NodeProcess, START_TIMEOUT
+from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess, START_TIMEOUT
 
 pytestmark = pytest.mark.ros
 
@@ -47,11 +47,18 @@ def needs(name):
 
 @pytest.fixture(scope='module')
 def rig(ros_env):
-    procs = start_rig('/s0', ros_env)
+    procs = start_rig('/s0', ros_env, held=True)
     try:
-        yield procs
+        with IdleRig(procs, '/s0/motor_sim') as rig:
+            yield rig
     finally:
         stop_all(procs)
+
+
+@pytest.fixture(autouse=True)
+def _rig_held_while_unused(request):
+    """Hold /s0's time between the tests that use it (an idle lockstep loop takes a core)."""
+    yield from held_while_unused(request, 'rig')
 
 
 @pytest.fixture(scope='module')

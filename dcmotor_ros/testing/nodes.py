@@ -261,3 +261,85 @@ def dcmotor(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     main = 'import sys; from dcmotor_ros.cli import main; sys.exit(main())'
     return subprocess.run([sys.executable, '-c', main, *args], env=env, cwd=REPO,
                           capture_output=True, text=True, timeout=timeout)
+
+
+class IdleRig:
+    """
+    A test module's lockstep rig, its simulated time held while no test uses it.
+
+    A lockstep loop that has been started runs as fast as the transport lets it, at rest too
+    (its two nodes take about a core between them): so between the tests that use the rig its
+    time is held (the simulator's ``~/pause``, :meth:`idle`) and let go before the next one
+    (:meth:`use`); a paused loop runs on exactly where it stopped.
+
+    Parameters
+    ----------
+    procs : list of NodeProcess
+        The rig's processes (simulator first); :attr:`procs`, indexable like the list.
+    simulator : str
+        The simulator's full name, e.g. ``'/t0/motor_sim'``.
+
+    """
+
+    def __init__(self, procs: list, simulator: str) -> None:
+        self.procs = procs
+        self.simulator = simulator
+        self._probe: Probe | None = None
+        self._client: NodeClient | None = None
+
+    def __getitem__(self, i: int) -> NodeProcess:
+        return self.procs[i]
+
+    def _switch(self, on: bool) -> None:
+        if any(p.proc.poll() is not None for p in self.procs):
+            return  # a test stopped the rig: nothing to hold
+        if self._client is None:
+            self._probe = probe = Probe(f'idle_{self.simulator.strip("/").replace("/", "_")}')
+            self._client = NodeClient(probe.node, self.simulator, probe.executor,
+                                      timeout=TIMEOUT, services=(), switches=('pause',),
+                                      lazy_parameters=True)
+            if not self._client.service_ready('pause', TIMEOUT):
+                raise AssertionError(f'{self.simulator}/pause: no service after {TIMEOUT} s')
+        answer = self._client.switch('pause', on)
+        if not answer.success:
+            raise AssertionError(f'{self.simulator}/pause {on}: {answer.message}')
+
+    def use(self) -> None:
+        """Let the rig's time run (before a test that uses it)."""
+        if self._client is not None:
+            self._switch(False)
+
+    def idle(self) -> None:
+        """Hold the rig's time (after a test that used it)."""
+        self._switch(True)
+
+    def close(self) -> None:
+        """Let the time run and destroy the probe (before the rig's processes stop)."""
+        try:
+            self.use()
+        finally:
+            if self._probe is not None:
+                self._probe.close()
+
+    def __enter__(self) -> 'IdleRig':
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def held_while_unused(request: Any, fixture: str) -> Iterator[None]:
+    """
+    Be the body of an autouse fixture that holds the module's :class:`IdleRig` ``fixture``.
+
+    A test that uses the rig gets it running and holds it when it ends; the others leave it
+    held.  A module-scoped fixture that uses the rig calls :meth:`IdleRig.use` itself (it is
+    set up before this).
+    """
+    if fixture not in request.fixturenames:
+        yield
+        return
+    rig = request.getfixturevalue(fixture)
+    rig.use()
+    yield
+    rig.idle()
