@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 from dcmotor_ros.hil import bag
 from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.hil.supervisor import rig_commands
-from dcmotor_ros.ros.client import NodeClient
+from dcmotor_ros.ros.client import NoAnswer, NodeClient
 from dcmotor_ros.ros.qos import recorder_qos
 from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT, TIMEOUT
 
@@ -51,6 +51,18 @@ class Tuner:
         self.probe.wait(lambda: all(c.service_is_ready() for c in self.clients.values()) and
                         self.params.parameter_services_ready(), 'the ga_tuner services',
                         START_TIMEOUT, alive=self.proc)
+        # A service seen is not yet a service that answers: Fast DDS's server waits a short
+        # while for the client's response reader and drops the answer if discovery is slower
+        # (a loaded machine). One answered call proves the round trip before the tests call.
+        self.probe.wait(self._answers, 'an answer of /ga_tuner/list_parameters',
+                        START_TIMEOUT, alive=self.proc)
+
+    def _answers(self):
+        try:
+            self.params.list_parameters(timeout=2.0)
+        except NoAnswer:
+            return False
+        return True
 
     def call(self, name):
         future = self.clients[name].call_async(Trigger.Request())
