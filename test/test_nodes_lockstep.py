@@ -94,13 +94,18 @@ def test_lockstep_equals_batch_simulation(loop):
     assert abs(loop.velocity[TICKS - 1] - SETPOINT) < 0.02 * SETPOINT
 
 
-def test_nodes_exit_cleanly_on_sigint(loop):
-    # Both nodes up and matched with the probe before the signal.
+def wait_up(loop):
+    """Wait for the latched tick 0 and for the controller publishing commands to the probe."""
     loop.wait(lambda: loop.velocity and loop.clock, 'the latched samples of tick 0',
               START_TIMEOUT, alive=loop.sim)
     commands = loop.subscriptions['motor/voltage_command']
     loop.wait(lambda: commands.get_publisher_count() > 0, 'the controller publishing commands',
               START_TIMEOUT, alive=loop.ctrl)
+
+
+def test_nodes_exit_cleanly_on_sigint(loop):
+    # Both nodes up and matched with the probe before the signal.
+    wait_up(loop)
     for proc in (loop.ctrl, loop.sim):
         rc = proc.stop(signal.SIGINT)
         out = proc.output()
@@ -180,11 +185,7 @@ def spin_for(probe, seconds):
 
 
 def test_a_paused_loop_holds_its_time_and_runs_on_where_it_stopped(loop):
-    loop.wait(lambda: loop.velocity and loop.clock, 'the latched samples of tick 0',
-              START_TIMEOUT, alive=loop.sim)
-    commands = loop.subscriptions['motor/voltage_command']
-    loop.wait(lambda: commands.get_publisher_count() > 0, 'the controller publishing commands',
-              START_TIMEOUT, alive=loop.ctrl)
+    wait_up(loop)
     sim = loop.client('/motor_sim', switches=('pause',))
     setpoint = loop.node.create_publisher(Float64, 'setpoint', COMMAND_QOS)
     loop.wait(lambda: setpoint.get_subscription_count() > 0, 'the controller subscribing')
