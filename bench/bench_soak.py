@@ -3,7 +3,8 @@
 """
 Benchmark of a long real-time run: memory and missed ticks over minutes (prints, never asserts).
 
-    python bench/bench_soak.py [--minutes M] [--every S] [--step S] [--json]
+    python bench/bench_soak.py [--minutes M] [--every S] [--step S]
+        [--rt-priority P] [--cpu LIST] [--lock-memory] [--json]
 
 A ``motor_sim`` + ``pid_controller`` rig in real time at its defaults, as separate processes,
 for M minutes (default 30), the setpoint a square wave between the default setpoint and 0
@@ -12,6 +13,8 @@ for M minutes (default 30), the setpoint a square wave between the default setpo
 anonymous part RssAnon, from /proc/PID/status) and the latest statuses the nodes publish on
 ``/diagnostics`` (the simulator's ``tick``, ``overruns``, ``ticks_without_command``,
 ``commands_received``, ``watchdog_trips``; the controller's ``ticks`` and ``faults``).
+The scheduling flags are those of ``dcmotor bringup`` (both nodes' ``realtime_priority``,
+``cpu_affinity``, ``lock_memory``; docs/nodes.md); without them the nodes run at normal priority.
 
 The summary, per node: RSS at 1 min and at the end, the growth after the first minute in MB per
 hour, both as (end - 1 min) / time and as the least-squares slope over the samples from 1 min
@@ -24,8 +27,8 @@ Goal: growth <= 1 MB per hour per node and 0 overruns over 30 minutes on an idle
 ``--json`` prints one object: ``samples``, ``nodes`` (per node ``rss_1min_mb``, ``rss_end_mb``,
 ``rss_growth_mb_per_h``, ``rss_slope_mb_per_h`` and the same of RssAnon, ``anon_*``),
 ``overruns``, ``commands_lost``, ``watchdog_trips``, ``ticks``, ``commands_received``,
-``controller_ticks``, ``controller_faults``, ``seconds``, ``load_average`` (at the start and at
-the end).
+``controller_ticks``, ``controller_faults``, ``seconds``, ``scheduling`` (the parameters the flags
+set), ``load_average`` (at the start and at the end).
 """
 
 from __future__ import annotations
@@ -43,7 +46,10 @@ sys.path.insert(0, os.path.dirname(HERE))
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from dcmotor_ros.commands._args import (add_scheduling_arguments,  # noqa: E402
+                                        scheduling_overrides)
 from dcmotor_ros.core.simulate import DEFAULT_SETPOINT  # noqa: E402
+from dcmotor_ros.hil.supervisor import parameter_args  # noqa: E402
 from dcmotor_ros.ros import diagnostics  # noqa: E402
 from dcmotor_ros.ros.qos import COMMAND_QOS, recorder_qos, WRITER_DEPTH  # noqa: E402
 from dcmotor_ros.testing.nodes import NodeProcess, Probe, START_TIMEOUT  # noqa: E402
@@ -163,10 +169,11 @@ def _fmt(value: float) -> str:
     return 'n/a' if math.isnan(value) else f'{value:+.2f}'
 
 
-def run(minutes: float, every: float, step: float, quiet: bool) -> dict:
-    """Run the rig for ``minutes``; return the samples and the summary."""
+def run(minutes: float, every: float, step: float, quiet: bool,
+        scheduling: dict | None = None) -> dict:
+    """Run the rig for ``minutes`` (both nodes with ``scheduling``); return the samples."""
     env = dict(os.environ)
-    procs = {name: NodeProcess(name, env) for name in NODES}
+    procs = {name: NodeProcess(name, env, parameter_args(scheduling or {})) for name in NODES}
     probe = Probe('bench_soak')
     samples: list = []
     try:
@@ -210,16 +217,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--step', type=float, default=5.0,
                    help='half-period of the setpoint square wave, s (5)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
+    add_scheduling_arguments(p)
     a = p.parse_args(argv)
     if a.minutes <= 0 or a.every <= 0 or a.step <= 0:
         p.error('--minutes, --every and --step must be > 0')
+    scheduling = scheduling_overrides(a, real_time=True)
     _isolate()
     load = os.getloadavg()
     if not a.json:
         print(f'bench_soak: {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} '
-              f'{load[2]:.2f}; {a.minutes:g} min, a sample every {a.every:g} s', flush=True)
-    out = run(a.minutes, a.every, a.step, a.json)
+              f'{load[2]:.2f}; {a.minutes:g} min, a sample every {a.every:g} s; '
+              f'{", ".join(f"{k} {v}" for k, v in scheduling.items()) or "normal priority"}',
+              flush=True)
+    out = run(a.minutes, a.every, a.step, a.json, scheduling)
     out.update({'minutes': a.minutes, 'every_s': a.every, 'step_s': a.step,
+                'scheduling': scheduling,
                 'load_average': [load, os.getloadavg()]})
     if a.json:
         print(json.dumps(out, indent=2))

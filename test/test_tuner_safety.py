@@ -277,8 +277,8 @@ def start_sim(ns, env, controller=None, **params):
 @needs('reset_service')
 def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
     procs = start_sim('/s1', ros_env, reset_service=False)
+    r = runner(live, '/s1')
     try:
-        r = runner(live, '/s1')
         r.wait_ready()
         assert not r.has_reset
         for _ in range(2):
@@ -286,6 +286,9 @@ def test_rest_by_control_on_a_rig_without_reset(ros_env, live):
             assert ev.valid, ev.reason
             assert abs(ev.initial_velocity) <= r.safety.rest_velocity_tolerance
     finally:
+        # The rig ends with the test: nothing to give back to it afterwards (``restored``).
+        live.runners.remove(r)
+        r.close()
         stop_all(procs)
 
 

@@ -51,17 +51,27 @@ class Rest:
         motion before it, and the gains under test do not answer the rest's sensor noise.  The
         step's setpoint releases the hold on the tick that receives it, from the zero state.
 
-        With ``hold_time`` (a lockstep simulator with ``~/pause``) the simulated time is held
-        instead of the simulator reset: the caller publishes the step's setpoint, then
-        :meth:`release` resets the simulator and lets the held tick go, the step's first.
-        Returns whether the time is held (False: the simulator was reset, or it has no pause).
+        With ``hold_time`` (a lockstep simulator with ``~/pause``) no tick runs between the
+        motion and the reset: a few ticks with the setpoint 0, the simulated time held, the
+        controller held for the step; the caller publishes the step's setpoint, then
+        :meth:`release` resets the simulator and lets the held tick go, the step's first.  No
+        braking is needed (no tick runs at 0 V on a turning motor).  Returns whether the time
+        is held (False: the simulator was reset, or it has no pause).
         """
         link = self.link
+        if hold_time:
+            link.publish_setpoint(0.0)
+            link.wait_commands(link.recorder.count('motor/voltage_command') + 3)
+            if self._hold_time():
+                try:
+                    link.trigger(link.params, 'hold_for_step')
+                except BaseException:
+                    self.let_go()
+                    raise
+                return True
         self.brake()
         link.trigger(link.params, 'hold_for_step')
         link.wait_zero_commands()
-        if hold_time and self._hold_time():
-            return True
         link.trigger(link.sim, 'reset')
         link.wait_commands(link.recorder.count('motor/voltage_command') + 2)
         return False
