@@ -38,6 +38,8 @@ PAPER_GAINS = (9.917, 7.689, 3.804, 2.019)
 RIG = {'inertia': 1.94 * 1.5, 'viscous_friction': 0.3, 'coulomb_friction': 10.0}
 HORIZON = 0.5
 GA = {'model_population_size': 20, 'model_generations': 30, 'seed': 0}
+#: Where the run's quality is not what is checked: a small model GA, no widening.
+SMALL_GA = {'model_population_size': 8, 'model_generations': 6, 'widen_bounds': False, 'seed': 0}
 #: Every parameter service of a node (rclpy's ParameterService).
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters',
                   'list_parameters', 'set_parameters', 'set_parameters_atomically')
@@ -240,7 +242,7 @@ def test_a_calibrated_run_on_a_noisy_lockstep_rig_is_reproduced_to_the_bit(ros_e
             out = tmp_path / f'out{run}'
             proc = tuner(tmp_path, ros_env, f'run{run}', mode='calibrated', rigs=['/c1'],
                          horizon=HORIZON, output_dir=str(out), wait_timeout=60.0,
-                         calibration_rounds=1, **GA)
+                         calibration_rounds=1, **SMALL_GA)
             try:
                 assert proc.wait_exit(timeout=300) == 0, proc.output()
             finally:

@@ -22,7 +22,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import scipy.optimize
-import scipy.stats
+import scipy.special
 
 from .config import ControllerParams, PlantParams, field_specs
 from .errors import ConfigError, FitError, IdentificationError
@@ -826,7 +826,7 @@ def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParam
         keep.pop(w)
     dof = max(r.size - len(keep), 1)
     s2 = max(float(r @ r) / dof, RESOLUTION ** 2)
-    q = float(scipy.stats.t.ppf(0.975, dof))
+    q = float(scipy.special.stdtrit(dof, 0.975))  # Student's t, 97.5 % quantile
     cov = s2 * np.linalg.inv(J[:, keep].T @ J[:, keep]) if keep else np.zeros((0, 0))
     pos = {j: k for k, j in enumerate(keep)}
     out = {}
