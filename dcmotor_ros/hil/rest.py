@@ -3,11 +3,12 @@
 """
 The rest a step starts from, and the check that it was there.
 
-With the simulator's ``~/reset`` the loop is put exactly at rest (:meth:`Rest.exact`): braked
-with the current loop on, the controller held for the step at 0 V, the simulator reset.  A
-lockstep simulator with ``~/pause`` is reset with its time held (:meth:`Rest.release`), so the
-step's first tick is the reset's: every step from rest meets the simulator's seeded noise from
-its start, as ``simulate()`` does, and the same command gives the same recording twice.
+With the simulator's ``~/reset`` the loop is put exactly at rest (:meth:`Rest.exact`): the
+controller held for the step at 0 V, the simulator reset.  A lockstep simulator with ``~/pause``
+is reset with its time held (:meth:`Rest.release`), so the step's first tick is the reset's:
+every step from rest meets the simulator's seeded noise from its start, as ``simulate()`` does,
+and the same command gives the same recording twice.  Without the pause the motor is first
+braked with the current loop on (:meth:`Rest.brake`).
 Without it (``reset_service: false``, a real rig) it is brought to rest by control
 (:meth:`Rest.by_control`): the safe gains, setpoint 0, until velocity and current stay within
 the rest tolerances for the settle time, then the controller's integrators reset.  Either way
@@ -16,11 +17,14 @@ the two ticks before the step must be within the tolerances (:meth:`Rest.check`)
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from typing import Any
 
 import numpy as np
+
+from dcmotor_ros.core.errors import DcMotorError
 
 from .errors import RigFault
 from .link import RigLink
@@ -66,7 +70,8 @@ class Rest:
                 try:
                     link.trigger(link.params, 'hold_for_step')
                 except BaseException:
-                    self.let_go()
+                    with contextlib.suppress(DcMotorError):
+                        self.let_go()
                     raise
                 return True
         self.brake()
@@ -89,14 +94,18 @@ class Rest:
         if not answer.success:
             return False
         deadline = time.monotonic() + link.bound()
-        while not answer.message.startswith('paused at tick'):
-            if time.monotonic() > deadline:
+        try:
+            while not answer.message.startswith('paused at tick'):
+                if time.monotonic() > deadline:
+                    raise link.failure(f'{what}: the simulated time not held after '
+                                       f'{link.bound():g} s (last answer: {answer.message!r})')
+                link.check_fault()  # a rig process that died: the next attempt finds it running
+                time.sleep(0.0005)
+                answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
+        except BaseException:
+            with contextlib.suppress(DcMotorError):
                 self.let_go()
-                raise link.failure(f'{what}: the simulated time not held after '
-                                   f'{link.bound():g} s (last answer: {answer.message!r})')
-            link.check_fault()
-            time.sleep(0.0005)
-            answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
+            raise
         return True
 
     def release(self) -> None:

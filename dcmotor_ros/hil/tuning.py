@@ -538,6 +538,21 @@ class TuningJob:
             record['apply_problems'] = problems
             self.log('applied the best gains to ' + ', '.join(self.live.rigs) if not problems
                      else 'apply_best: ' + '; '.join(problems))
+        # The rigs have their gains: while the figures and files are written (seconds of
+        # CPU), a lockstep loop at rest would take a core for nothing.
+        with self.paused():
+            self._write_outputs(record, gains, cost, source, result, model_resp, rec, hybrid,
+                                loop, failure)
+        kp, ki, kd, wd = gains
+        self.log(f'best kp={kp:.6g} ki={ki:.6g} kd={kd:.6g} wd={wd:.6g} cost {cost:.6g} '
+                 f'({source}); results in {s.output_dir}')
+        return record
+
+    def _write_outputs(self, record: dict, gains: np.ndarray, cost: float, source: str,
+                       result: ga.GAResult, model_resp: Any, rec: Any, hybrid: list,
+                       loop: Any, failure: str | None) -> None:
+        """Write the figures, report.md, the parameter files and results.json."""
+        s = self.settings
         from dcmotor_ros.outputs import hil_report
         hybrid_model = self.problem.simulate(np.array(
             [[r['gains'][n] for n in GAIN_NAMES] for r in hybrid])) if hybrid else None
@@ -572,7 +587,3 @@ class TuningJob:
         record['files'][LOAD_SAFE] = write_params_file(
             os.path.join(s.output_dir, LOAD_SAFE), tuned, header[:2], load_safe=True)
         write_json(record['files']['results.json'], record)
-        kp, ki, kd, wd = gains
-        self.log(f'best kp={kp:.6g} ki={ki:.6g} kd={kd:.6g} wd={wd:.6g} cost {cost:.6g} '
-                 f'({source}); results in {s.output_dir}')
-        return record
