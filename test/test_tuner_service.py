@@ -177,7 +177,11 @@ def test_a_live_run_cancelled_mid_generation(ros_env, tmp_path):
     try:
         t = _tuner(ros_env, tmp_path, mode='hil', rigs=['/sv0'], wait_timeout=60.0,
                    max_generations=50)
-        assert t.call('start').success
+        answer = t.call('start')
+        # Once, in a full suite run, the answer to this first and only call said run 1 was in
+        # flight: the middleware handed the tuner the one request twice, so run 1 had started.
+        assert answer.success or answer.message.startswith('a tuning is in flight (run 1)'), \
+            (answer, t.proc.output())
         t.probe.wait(lambda: t.latest().get('stage') == 'ga', 'the first generation', 180.0,
                      alive=t.proc)
         assert t.call('cancel').success
