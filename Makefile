@@ -20,9 +20,11 @@ demo: $(STAMP)
 	$(BIN)/dcmotor hil --mode calibrated --sim-params config/rigs/sticky.yaml --out out/demo
 	@echo "results in out/demo/: report.md (nominal vs identified parameters, fit %, model-vs-live gap per round, what the nominal model's gains cost), response.png, model_vs_hil.png, results.json, pid_controller.yaml, bag/"
 
-# Both tiers run on every core (pytest-xdist, one worker per CPU, a test file per worker at a
-# time, each worker in a ROS domain of its own); TEST_WORKERS=0 runs them in this process.
-TEST_WORKERS ?= auto
+# Both tiers run on every core (pytest-xdist, a test file per worker at a time, each worker in a
+# ROS domain of its own): one worker more than the CPUs, since a worker waits on its node
+# processes part of the time (docs/benchmarks.md, The test suite); TEST_WORKERS=0 runs them in
+# this process.
+TEST_WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
 XDIST = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 test: $(STAMP)

@@ -115,19 +115,22 @@ def test_sighup_stops_a_live_evaluation_with_code_129(tmp_path):
         proc.close()
 
 
-@pytest.mark.parametrize('node', ['motor_sim', 'pid_controller'])
-def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_path, node):
-    # A restarted controller picks the lockstep loop up where the dead one left it: the
-    # simulator's tick gate publishes the pending tick again for it (dcmotor_ros.ros.lockstep).
+def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_path):
+    # One run, each node of the rig killed once: the simulator after generation 0, the
+    # controller after generation 1.  A restarted controller picks the lockstep loop up where
+    # the dead one left it: the simulator's tick gate publishes the pending tick again for it
+    # (dcmotor_ros.ros.lockstep).
     out = tmp_path / 'run'
-    proc = dcmotor('hil', '--population', '4', '--generations', '2', '--horizon', '0.2',
+    proc = dcmotor('hil', '--population', '4', '--generations', '3', '--horizon', '0.2',
                    '--out', str(out))
+    deaths = []
     try:
-        proc.wait_output(r'ga_tuner: generation \d', timeout=120)
-        (pid,) = wait_children(proc, rf'{node}_node', 1)
-        os.kill(pid, signal.SIGKILL)
-        proc.wait_output(rf'{node} of /rig0 \(pid {pid}\) killed by SIGKILL; restarted',
-                         timeout=GONE)
+        for generation, node in enumerate(('motor_sim', 'pid_controller')):
+            proc.wait_output(rf'ga_tuner: generation {generation}:', timeout=120)
+            (pid,) = wait_children(proc, rf'{node}_node', 1)
+            os.kill(pid, signal.SIGKILL)
+            deaths.append(f'{node} of /rig0 (pid {pid}) killed by SIGKILL')
+            proc.wait_output(re.escape(deaths[-1]) + '; restarted', timeout=GONE)
         assert proc.wait_exit(timeout=180) == 0, proc.output()
     finally:
         proc.close()
@@ -137,13 +140,13 @@ def test_a_killed_rig_process_is_named_restarted_and_its_evaluation_retried(tmp_
     evs = bag.read_evaluations(doc['bags'][0])
     assert len(evs) == doc['evaluations'] and all(e.valid for e in evs)
     log = (out / 'logs' / 'ga_tuner.log').read_text()
-    death = f'{node} of /rig0 (pid {pid}) killed by SIGKILL'
-    # The tuner is told of the death, and every attempt it drops blames it: never a timeout
+    # The tuner is told of each death, and every attempt it drops blames one: never a timeout
     # of a call to the dead process, nor a wait for ticks it does not answer.
-    assert f'rig /rig0: {death}' in log, log
+    for death in deaths:
+        assert f'rig /rig0: {death}' in log, log
     retries = [line for line in log.splitlines() if 'retrying' in line]
     assert len(retries) == counts['retries'], log
-    assert all(death in line for line in retries), retries
+    assert all(any(death in line for death in deaths) for line in retries), retries
 
 
 def test_bringup_sigterm_stops_every_node(tmp_path):
