@@ -9,7 +9,7 @@ is reset with its time held (:meth:`Rest.release`), so the step's first tick is 
 every step from rest meets the simulator's seeded noise from its start, as ``simulate()`` does,
 and the same command gives the same recording twice.  Without the pause the motor is first
 braked with the current loop on (:meth:`Rest.brake`).
-Without it (``reset_service: false``, a real rig) it is brought to rest by control
+Without ``~/reset`` (``reset_service: false``, a real rig) it is brought to rest by control
 (:meth:`Rest.by_control`): the safe gains, setpoint 0, until velocity and current stay within
 the rest tolerances for the settle time, then the controller's integrators reset.  Either way
 the two ticks before the step must be within the tolerances (:meth:`Rest.check`).
