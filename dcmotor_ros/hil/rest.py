@@ -66,14 +66,15 @@ class Rest:
         if hold_time:
             link.publish_setpoint(0.0)
             link.wait_commands(link.recorder.count('motor/voltage_command') + 3)
-            if self._hold_time():
-                try:
+            # On any error (a rig process that died, no answer) the time runs on again: the
+            # next attempt must not find the simulator held until its lease runs out.
+            try:
+                if self._hold_time():
                     link.trigger(link.params, 'hold_for_step')
-                except BaseException:
-                    with contextlib.suppress(DcMotorError):
-                        self.let_go()
-                    raise
-                return True
+                    return True
+            except BaseException:
+                self.abandon()
+                raise
         self.brake()
         link.trigger(link.params, 'hold_for_step')
         link.wait_zero_commands()
@@ -89,24 +90,22 @@ class Rest:
         (a renewal) until the simulator says it is paused at a tick, at most ``bound()`` s.
         """
         link = self.link
-        what = f'{link.simulator}/pause true'
-        answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
+        answer = self._pause(True)
         if not answer.success:
             return False
         deadline = time.monotonic() + link.bound()
-        try:
-            while not answer.message.startswith('paused at tick'):
-                if time.monotonic() > deadline:
-                    raise link.failure(f'{what}: the simulated time not held after '
-                                       f'{link.bound():g} s (last answer: {answer.message!r})')
-                link.check_fault()  # a rig process that died: the next attempt finds it running
-                time.sleep(0.0005)
-                answer = link.call(link.sim.switch, 'pause', True, interruptible=False)
-        except BaseException:
-            with contextlib.suppress(DcMotorError):
-                self.let_go()
-            raise
+        while not answer.message.startswith('paused at tick'):
+            if time.monotonic() > deadline:
+                raise link.failure(f'{link.simulator}/pause true: the simulated time not held '
+                                   f'after {link.bound():g} s (last answer: {answer.message!r})')
+            link.check_fault()
+            time.sleep(0.0005)
+            answer = self._pause(True)
         return True
+
+    def _pause(self, on: bool) -> Any:
+        link = self.link
+        return link.call(link.sim.switch, 'pause', on, interruptible=False)
 
     def release(self) -> None:
         """Reset the held simulator and let its held tick go: the step's first tick."""
@@ -118,10 +117,14 @@ class Rest:
 
     def let_go(self) -> None:
         """Let the held simulated time run on (``~/pause`` false); RigFault if refused."""
-        link = self.link
-        answer = link.call(link.sim.switch, 'pause', False, interruptible=False)
+        answer = self._pause(False)
         if not answer.success:
-            raise RigFault(f'{link.simulator}/pause false: {answer.message}')
+            raise RigFault(f'{self.link.simulator}/pause false: {answer.message}')
+
+    def abandon(self) -> None:
+        """Let the time run on after an error between the hold and the step (best effort)."""
+        with contextlib.suppress(DcMotorError):
+            self.let_go()
 
     def brake(self) -> None:
         """

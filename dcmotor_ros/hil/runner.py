@@ -18,7 +18,6 @@ are read in ``hybrid`` mode only.  The protocol in full: docs/ga_tuner.md.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import threading
 import time
@@ -634,8 +633,7 @@ class RigRunner:
             raise RigFault(str(exc)) from None
         finally:
             if held:  # an error between the hold and the step: the time runs on
-                with contextlib.suppress(DcMotorError):
-                    self._at_rest.let_go()
+                self._at_rest.abandon()
             self.supervisor.disarm()
             rec.disarm()
         n = len(cut['stamps'])
