@@ -327,18 +327,31 @@ def test_resets(rig):
 
 
 def _stall(rig, seconds):
-    """Stop the simulator process for ``seconds`` (SIGSTOP, SIGCONT): a stall of its timer."""
+    """Stop the simulator process for ``seconds`` (SIGSTOP, SIGCONT): a stall of its timer.
+
+    Return the monotonic time of the SIGCONT (the clock of the statuses' ``steady_time``).
+    """
     rig.sim.proc.send_signal(signal.SIGSTOP)
     try:
         time.sleep(seconds)
     finally:
         rig.sim.proc.send_signal(signal.SIGCONT)
+    return time.monotonic()
 
 
-def _status_after(rig, since):
-    """Wait for a simulator status of a tick after ``since`` (a status dict); return it."""
-    rig.wait(lambda: int((_status(rig, 'motor_sim: drive') or {'tick': -1})['tick']) >
-             int(since['tick']) + 100, 'a simulator status after the stall')
+def _status_after(rig, since, settle_from=None):
+    """Wait for a simulator status of a tick after ``since`` (a status dict); return it.
+
+    With ``settle_from`` (a monotonic time) the status must also be stamped 0.5 s after it:
+    the catch-up of a stall runs its owed ticks in one timer call, and a status published
+    right after that call lags wall time by the call's own length (over 100 ms on a loaded
+    machine).
+    """
+    def ready():
+        status = _status(rig, 'motor_sim: drive')
+        return (status is not None and int(status['tick']) > int(since['tick']) + 100
+                and (settle_from is None or float(status['steady_time']) > settle_from + 0.5))
+    rig.wait(ready, 'a simulator status after the stall')
     return _status(rig, 'motor_sim: drive')
 
 
@@ -355,9 +368,11 @@ def test_a_stall_longer_than_the_catch_up_freezes_the_plant_and_is_counted(rig):
     # With a catch-up longer than the stall, simulated time keeps wall time through it.
     assert rig.sim_client.set_parameters({'max_catch_up': 1000})[0].successful
     start = _status_after(rig, after)
-    _stall(rig, 0.3)
-    after = _status_after(rig, start)
+    resumed = _stall(rig, 0.3)
+    after = _status_after(rig, start, settle_from=resumed)
     ticks = int(after['tick']) - int(start['tick'])
     wall = float(after['steady_time']) - float(start['steady_time'])
     assert int(after['dropped_ticks']) == int(start['dropped_ticks'])
-    assert ticks == pytest.approx(wall * 1000.0, abs=5)
+    # Dropped, the stall would be 300 ticks; a status may come a scheduling delay after its
+    # last tick (several ms on a loaded machine, at normal priority).
+    assert ticks == pytest.approx(wall * 1000.0, abs=20)
