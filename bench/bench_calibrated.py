@@ -18,7 +18,9 @@ model's best sits on), and ``open``, the bounds given as ``--bounds`` would give
   rig's own config (its params file, noise off: the model the rig runs, noiseless); on a rig
   with sensor noise also the **true optimum with noise**, the same search on the rig's config
   as it runs, its seeded noise on (the noise every live step meets, restarted by the reset
-  before it: the problem the live scores see);
+  before it: the problem the live scores see), and the **expected optimum**, the optimum of
+  the rig's cost in expectation over its noise (the mean over the :data:`EXPECTED_SEEDS`
+  realizations, none of them the rig's own; :func:`expected_optimum`);
 - (a) ``calibrated``: the tuner on the live rig, never reading its parameters;
 - (b) ``hil``: the GA on the live rig with (at most) as many live evaluations as (a) used;
 - (c) ``hybrid_nominal``: the GA on the nominal paper model (not the rig's), its top 3
@@ -27,7 +29,8 @@ model's best sits on), and ``open``, the bounds given as ``--bounds`` would give
 each with its live evaluations (retries included), wall time (the tuning job's, the rig
 already up), the true cost of the picked gains (scored on the rig's own noiseless model), its
 gap to the true optimum (and on a noisy rig the same with noise: ``true_cost_with_noise``,
-``gap_with_noise``; None on a noiseless rig), and the live runs that went wrong on the rig:
+``gap_with_noise``, and in expectation: ``true_cost_expected``, ``gap_expected``; None on a
+noiseless rig), and the live runs that went wrong on the rig:
 
 - ``tripped``: live runs that tripped the rig's overcurrent protection (the trip latched on a
   tick of the run's step), and ``aborted``: live runs
@@ -47,11 +50,18 @@ pid_controller at its defaults: the paper's gains are the safe gains) in the dom
 ``--domain-id`` (default: a free one) and the three jobs run in this process through the
 tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 
+On a noisy rig the gap that counts is ``gap_expected``: the noise of a real rig never repeats,
+so the gains to find are the best in expectation.  The optimum of one realization (``with
+noise``) fits that realization's noise: on ``bench/rigs/noisy.yaml`` in the open box, the
+optimum of the rig's own model with another seed is 0.8-1.1 % above it, and 0.1-0.2 % above
+the expected optimum, where the realization's own optimum is 0.7 % above the expected one.
+
 ``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "true_optimum_with_noise": C or
-None, "bounds": {...}, "identified": {...}, "truth": {...}, "methods": {"calibrated" | "hil" |
-"hybrid_nominal": {"live_evaluations", "retries", "failed", "wall_s", "true_cost", "gap",
-"true_cost_with_noise", "gap_with_noise", "tripped", "aborted", "outside_trips", "rig_trips",
-"converged"}}}}}}``.  Times are printed, never asserted.
+None, "true_optimum_expected": C or None, "bounds": {...}, "identified": {...}, "truth": {...},
+"methods": {"calibrated" | "hil" | "hybrid_nominal": {"live_evaluations", "retries", "failed",
+"wall_s", "true_cost", "gap", "true_cost_with_noise", "gap_with_noise", "true_cost_expected",
+"gap_expected", "tripped", "aborted", "outside_trips", "rig_trips", "converged"}}}}}}``.  Times
+are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -93,6 +103,9 @@ OPEN_BOUNDS = {'kp': [0.0, 500.0], 'ki': [0.0, 2000.0], 'kd': [0.0, 50.0], 'wd':
 BOXES = {'paper': {}, 'open': {**{f'bounds.{g}': v for g, v in OPEN_BOUNDS.items()},
                                'widen_bounds': False}}
 METHODS = ('calibrated', 'hil', 'hybrid_nominal')
+#: Noise seeds of a noisy rig's expected cost: 32 realizations, none of them a rig's own (the
+#: rig files' ``noise_seed`` is small) or the tuner's model's.
+EXPECTED_SEEDS = range(1000, 1032)
 
 
 def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
@@ -115,6 +128,38 @@ def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
     return TuningProblem(objective, plant if with_noise else noiseless(plant),
                          Scenario(horizon=HORIZON), ctrl,
                          {g: tuple(v) for g, v in bounds.items()})
+
+
+def expected_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
+                     bounds: dict) -> TuningProblem:
+    """Return the rig's problem in expectation over its noise: the mean over EXPECTED_SEEDS."""
+    if plant.noise_seed in EXPECTED_SEEDS:
+        raise ValueError(f'noise_seed {plant.noise_seed}: one of the expected cost\'s seeds')
+    objective = dataclasses.replace(Objective.parse('itae'), aggregate='mean',
+                                    noise_std=plant.velocity_noise_std)
+    return TuningProblem(objective, [dataclasses.replace(plant, noise_seed=s)
+                                     for s in EXPECTED_SEEDS],
+                         Scenario(horizon=HORIZON), ctrl, {g: tuple(v) for g, v in bounds.items()})
+
+
+def expected_optimum(problem: TuningProblem, starts: list[np.ndarray]) -> float:
+    """
+    Return the optimum of the expected cost ``problem``: a long GA, polished by Nelder-Mead.
+
+    The polish starts from the GA's best and from each of ``starts`` (the picked gains, the
+    optimum with noise), so the optimum is never above a pick's own polished cost.
+    """
+    from scipy.optimize import minimize
+    best = ga.minimize(problem, ga.make_config('default', population=50, max_generations=150),
+                       np.random.default_rng(0))
+    costs = [float(best.cost)]
+    for x0 in [best.x, *starts]:
+        x0 = np.clip(np.asarray(x0, float), problem.lower, problem.upper)
+        res = minimize(lambda x: float(problem.evaluate(x[None])[0]), x0, method='Nelder-Mead',
+                       bounds=list(zip(problem.lower, problem.upper)),
+                       options={'maxfev': 400, 'xatol': 1e-6, 'fatol': 1e-10})
+        costs += [float(problem.evaluate(x0[None])[0]), float(res.fun)]
+    return min(costs)
 
 
 def true_optimum(problem: TuningProblem) -> tuple[float, np.ndarray]:
@@ -196,15 +241,21 @@ def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
                                               cfg.PlantParams(), ctrl, mode='hybrid', **fixed))
             problem = true_problem(plant, ctrl, bounds)
             optimum, x = true_optimum(problem)
-            noisy = true_problem(plant, ctrl, bounds, True) if noiseless(plant) != plant \
-                else None
-            optimum_noisy = true_optimum(noisy)[0] if noisy is not None else None
+            picks = {m: np.array([doc['gains'][g] for g in GAIN_NAMES])
+                     for m, doc in docs.items()}
+            noisy = expected = optimum_noisy = optimum_expected = None
+            if noiseless(plant) != plant:
+                noisy = true_problem(plant, ctrl, bounds, True)
+                expected = expected_problem(plant, ctrl, bounds)
+                optimum_noisy, x_noisy = true_optimum(noisy)
+                optimum_expected = expected_optimum(expected, [x_noisy, *picks.values()])
             figures = {}
             for method, doc in docs.items():
-                gains = np.array([doc['gains'][g] for g in GAIN_NAMES])
+                gains = picks[method]
                 cost = float(problem.evaluate(gains[None])[0])
-                cost_noisy = float(noisy.evaluate(gains[None])[0]) if noisy is not None \
-                    else None
+                cost_noisy, cost_expected = ((None, None) if noisy is None else
+                                             (float(noisy.evaluate(gains[None])[0]),
+                                              float(expected.evaluate(gains[None])[0])))
                 counts = doc['evaluation_counts']
                 figures[method] = {
                     'live_evaluations': live_count(doc), 'retries': int(counts['retries']),
@@ -212,12 +263,16 @@ def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
                     'true_cost': cost, 'gap': cost / optimum - 1.0,
                     'true_cost_with_noise': cost_noisy,
                     'gap_with_noise': None if noisy is None else cost_noisy / optimum_noisy - 1,
+                    'true_cost_expected': cost_expected,
+                    'gap_expected': None if noisy is None else
+                    cost_expected / optimum_expected - 1,
                     'tripped': int(counts['tripped']), 'aborted': int(counts['aborted']),
                     'outside_trips': int(counts.get('outside_trips', 0)),
                     'rig_trips': rig_trips[method], 'gains': doc['gains'],
                     'converged': doc.get('converged')}
             ident = docs['calibrated'].get('identified') or {}
             out[box] = {'true_optimum': optimum, 'true_optimum_with_noise': optimum_noisy,
+                        'true_optimum_expected': optimum_expected,
                         'true_optimum_gains': dict(zip(GAIN_NAMES, x.tolist())),
                         'bounds': bounds, 'bounds_widened': docs['calibrated']['bounds_widened'],
                         'methods': figures, 'identified': ident,
@@ -265,22 +320,22 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(figures, indent=1))
         return 0
     print('| rig | box | true optimum | method | live runs | retries | failed | wall s | '
-          'true cost | gap % | gap with noise % | tripped | aborted | trips outside runs | '
-          'rig trips |')
-    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
+          'true cost | gap % | gap with noise % | gap expected % | tripped | aborted | '
+          'trips outside runs | rig trips |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         if 'error' in res:
-            print(f'| {name} | | | failed: {res["error"]} | | | | | | | | | | | |')
+            print(f'| {name} | | | failed: {res["error"]} | | | | | | | | | | | | |')
             continue
         for box, b in res.items():
             for method, m in b['methods'].items():
                 rig = 'n/a' if m['rig_trips'] is None else m['rig_trips']
-                with_noise = '-' if m['gap_with_noise'] is None else \
-                    f'{100 * m["gap_with_noise"]:.3g}'
+                with_noise, expected = ('-' if m[k] is None else f'{100 * m[k]:.3g}'
+                                        for k in ('gap_with_noise', 'gap_expected'))
                 print(f'| {name} | {box} | {b["true_optimum"]:.6g} | {method} | '
                       f'{m["live_evaluations"]} | {m["retries"]} | {m["failed"]} | '
                       f'{m["wall_s"]:.1f} | {m["true_cost"]:.6g} | {100 * m["gap"]:.3g} | '
-                      f'{with_noise} | '
+                      f'{with_noise} | {expected} | '
                       f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
     print()
     print('| rig | box | bounds used | parameter | identified | truth | error % |')
