@@ -58,6 +58,7 @@ the expected optimum, where the realization's own optimum is 0.7 % above the exp
 
 ``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "true_optimum_with_noise": C or
 None, "true_optimum_expected": C or None, "bounds": {...}, "identified": {...}, "truth": {...},
+"intervals": {PARAMETER: {"status", "ci95", "holds"}},
 "methods": {"calibrated" | "hil" | "hybrid_nominal": {"live_evaluations", "retries", "failed",
 "wall_s", "true_cost", "gap", "true_cost_with_noise", "gap_with_noise", "true_cost_expected",
 "gap_expected", "tripped", "aborted", "outside_trips", "rig_trips", "converged"}}}}}}``.  Times
@@ -69,6 +70,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import tempfile
@@ -174,6 +176,24 @@ def true_optimum(problem: TuningProblem) -> tuple[float, np.ndarray]:
     return (de_cost, de.x) if de_cost < best.cost else (float(best.cost), best.x)
 
 
+def intervals(doc: dict, truth: dict) -> dict:
+    """
+    Return ``parameter -> {status, ci95, holds}`` of a calibrated job's identification.
+
+    ``holds``: whether the 95 % interval holds the rig's true value (None without an interval:
+    a parameter flagged at a bound or not identifiable, or one the rig file does not give).
+    """
+    out = {}
+    for k, u in (doc.get('identified_uncertainty') or {}).items():
+        lo, hi = (math.nan, math.nan) if u.get('ci95') is None else \
+            (math.nan if v is None else float(v) for v in u['ci95'])
+        holds = None if k not in truth or not (math.isfinite(lo) and math.isfinite(hi)) \
+            else bool(lo <= truth[k] <= hi)
+        out[k] = {'status': u.get('status'), 'holds': holds,
+                  'ci95': [lo, hi] if math.isfinite(lo) and math.isfinite(hi) else None}
+    return out
+
+
 def pool_of(session: TunerSession, ns: str, stop: threading.Event):
     from dcmotor_ros.hil.pool import RigPool
     from dcmotor_ros.hil.runner import RigRunner
@@ -271,12 +291,13 @@ def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
                     'rig_trips': rig_trips[method], 'gains': doc['gains'],
                     'converged': doc.get('converged')}
             ident = docs['calibrated'].get('identified') or {}
+            truth = {k: getattr(plant, k) for k in ident if hasattr(plant, k)}
             out[box] = {'true_optimum': optimum, 'true_optimum_with_noise': optimum_noisy,
                         'true_optimum_expected': optimum_expected,
                         'true_optimum_gains': dict(zip(GAIN_NAMES, x.tolist())),
                         'bounds': bounds, 'bounds_widened': docs['calibrated']['bounds_widened'],
-                        'methods': figures, 'identified': ident,
-                        'truth': {k: getattr(plant, k) for k in ident if hasattr(plant, k)}}
+                        'methods': figures, 'identified': ident, 'truth': truth,
+                        'intervals': intervals(docs['calibrated'], truth)}
     finally:
         trips.close()
         if pool is not None:
@@ -338,15 +359,19 @@ def main(argv: list[str] | None = None) -> int:
                       f'{with_noise} | {expected} | '
                       f'{m["tripped"]} | {m["aborted"]} | {m["outside_trips"]} | {rig} |')
     print()
-    print('| rig | box | bounds used | parameter | identified | truth | error % |')
-    print('|---|---|---|---|---|---|---|')
+    print('| rig | box | bounds used | parameter | identified | truth | error % | status | '
+          '95 % interval holds the truth |')
+    print('|---|---|---|---|---|---|---|---|---|')
     for name, res in figures['rigs'].items():
         for box, b in ({} if 'error' in res else res).items():
             used = ', '.join(f'{g} {lo:g}..{hi:g}' for g, (lo, hi) in b['bounds'].items())
             for k, v in b['identified'].items():
                 truth = b['truth'].get(k)
                 err = ('' if truth in (None, 0) else f'{100 * (v / truth - 1):.3g}')
-                print(f'| {name} | {box} | {used} | {k} | {v:.5g} | {truth} | {err} |')
+                iv = b['intervals'].get(k, {})
+                holds = {None: '-', True: 'yes', False: 'NO'}[iv.get('holds')]
+                print(f'| {name} | {box} | {used} | {k} | {v:.5g} | {truth} | {err} | '
+                      f'{iv.get("status", "-")} | {holds} |')
     return 0
 
 
