@@ -5,6 +5,7 @@ Benchmark of the ga_tuner's calibrated mode on rigs it is not told about.
 
     python bench/bench_calibrated.py [--json] [--rig FILE ...] [--box paper|open ...]
                                      [--methods calibrated,hil,hybrid_nominal] [--domain-id ID]
+    python bench/bench_calibrated.py --score RESULTS.json --rig FILE [--json]
 
 Default rigs ``config/rigs/{paper,sticky,laggy}.yaml`` and the benchmark's own
 ``bench/rigs/{light,heavy,noisy}.yaml``; lockstep, 1 s horizon, ITAE.  Every tuner setting not
@@ -117,31 +118,33 @@ def noiseless(plant: cfg.PlantParams) -> cfg.PlantParams:
 
 
 def true_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
-                 bounds: dict, with_noise: bool = False) -> TuningProblem:
+                 bounds: dict, with_noise: bool = False, objective: str = 'itae',
+                 scenario: Scenario | None = None) -> TuningProblem:
     """
     Return the rig's own problem in ``bounds``: noiseless, or ``with_noise`` as the rig runs.
 
     With noise the objective's oscillation check knows the rig's velocity noise, as the
     calibrated job's knows the identified one (a swing within the noise band is no oscillation).
     """
-    objective = Objective.parse('itae')
+    spec = Objective.parse(objective)
     if with_noise:
-        objective = dataclasses.replace(objective, noise_std=plant.velocity_noise_std)
-    return TuningProblem(objective, plant if with_noise else noiseless(plant),
-                         Scenario(horizon=HORIZON), ctrl,
+        spec = dataclasses.replace(spec, noise_std=plant.velocity_noise_std)
+    return TuningProblem(spec, plant if with_noise else noiseless(plant),
+                         scenario or Scenario(horizon=HORIZON), ctrl,
                          {g: tuple(v) for g, v in bounds.items()})
 
 
 def expected_problem(plant: cfg.PlantParams, ctrl: cfg.ControllerParams,
-                     bounds: dict) -> TuningProblem:
+                     bounds: dict, objective: str = 'itae',
+                     scenario: Scenario | None = None) -> TuningProblem:
     """Return the rig's problem in expectation over its noise: the mean over EXPECTED_SEEDS."""
     if plant.noise_seed in EXPECTED_SEEDS:
         raise ValueError(f'noise_seed {plant.noise_seed}: one of the expected cost\'s seeds')
-    objective = dataclasses.replace(Objective.parse('itae'), aggregate='mean',
-                                    noise_std=plant.velocity_noise_std)
-    return TuningProblem(objective, [dataclasses.replace(plant, noise_seed=s)
-                                     for s in EXPECTED_SEEDS],
-                         Scenario(horizon=HORIZON), ctrl, {g: tuple(v) for g, v in bounds.items()})
+    spec = dataclasses.replace(Objective.parse(objective), aggregate='mean',
+                               noise_std=plant.velocity_noise_std)
+    return TuningProblem(spec, [dataclasses.replace(plant, noise_seed=s) for s in EXPECTED_SEEDS],
+                         scenario or Scenario(horizon=HORIZON), ctrl,
+                         {g: tuple(v) for g, v in bounds.items()})
 
 
 def expected_optimum(problem: TuningProblem, starts: list[np.ndarray]) -> float:
@@ -306,6 +309,44 @@ def bench_rig(session: TunerSession, rig: str, env: dict, logs: str, work: str,
     return out
 
 
+def score(results: str, rig: str) -> dict:
+    """
+    Score the gains of a tuning run's ``results.json`` on the rig's truth: ``--score``.
+
+    The rig's true optimum in the bounds the run ended with (``bounds_used``, else its
+    settings' bounds), for the run's objective, setpoint and horizon; on a noisy rig also the
+    expected optimum.  What ``make demo`` leaves in ``out/demo/results.json``, scored against
+    ``config/rigs/sticky.yaml``, says how far it ended from the rig's optimum.
+    """
+    try:
+        with open(results, encoding='utf-8') as f:
+            doc = json.load(f)
+        gains = np.array([float(doc['gains'][g]) for g in GAIN_NAMES])
+        settings = doc['settings']
+        bounds = doc.get('bounds_used') or settings['bounds']
+        scenario = Scenario(setpoint=float(settings['setpoint']),
+                            horizon=float(settings['horizon']))
+        objective = str(doc['objective'])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise SystemExit(f'bench_calibrated: --score {results}: not a tuning run\'s results '
+                         f'({type(exc).__name__}: {exc})') from None
+    plant, ctrl = load_config([rig])
+    problem = true_problem(plant, ctrl, bounds, objective=objective, scenario=scenario)
+    optimum, x = true_optimum(problem)
+    cost = float(problem.evaluate(gains[None])[0])
+    out = {'results': results, 'rig': rig, 'bounds': bounds, 'gains': doc['gains'],
+           'true_optimum': optimum, 'true_optimum_gains': dict(zip(GAIN_NAMES, x.tolist())),
+           'true_cost': cost, 'gap': cost / optimum - 1.0,
+           'true_optimum_expected': None, 'true_cost_expected': None, 'gap_expected': None}
+    if noiseless(plant) != plant:
+        expected = expected_problem(plant, ctrl, bounds, objective, scenario)
+        optimum_expected = expected_optimum(expected, [x, gains])
+        cost_expected = float(expected.evaluate(gains[None])[0])
+        out.update(true_optimum_expected=optimum_expected, true_cost_expected=cost_expected,
+                   gap_expected=cost_expected / optimum_expected - 1.0)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print its table."""
     p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -318,7 +359,27 @@ def main(argv: list[str] | None = None) -> int:
                    help='the bounds: paper (the defaults) and/or open (default: both)')
     p.add_argument('--methods', default=','.join(METHODS),
                    help=f'comma-separated, calibrated first (default: {",".join(METHODS)})')
+    p.add_argument('--score', metavar='RESULTS',
+                   help='no tuning: score the gains of a results.json (e.g. out/demo/results.json'
+                   ') against the true optimum of the one --rig, in the bounds that run used')
     args = p.parse_args(argv)
+    if args.score:
+        if len(args.rig or ()) != 1:
+            p.error('--score needs exactly one --rig: the rig the run tuned')
+        res = score(args.score, args.rig[0])
+        if args.json:
+            print(json.dumps(res, indent=1))
+            return 0
+        used = ', '.join(f'{g} {lo:g}..{hi:g}' for g, (lo, hi) in res['bounds'].items())
+        print(f'{res["results"]} on {res["rig"]}, bounds {used}:')
+        print(f'  gains {res["gains"]}: true cost {res["true_cost"]:.6g}, true optimum '
+              f'{res["true_optimum"]:.6g} at {res["true_optimum_gains"]}: gap '
+              f'{100 * res["gap"]:.3g} %')
+        if res['gap_expected'] is not None:
+            print(f'  in expectation over the rig\'s noise: {res["true_cost_expected"]:.6g} '
+                  f'against {res["true_optimum_expected"]:.6g}: gap '
+                  f'{100 * res["gap_expected"]:.3g} %')
+        return 0
     env, logs = join_domain(args.domain_id, 'bench_calibrated')
     figures: dict = {'rigs': {}, 'horizon_s': HORIZON, 'cores': os.cpu_count(),
                      'domain_id': int(env['ROS_DOMAIN_ID'])}

@@ -71,9 +71,9 @@ def test_the_model_s_rules_and_ranges_hold(identified, name):
 
 #: Known, open: under the controller's current-limit law (back-emf compensation and slew limit)
 #: the heavy rig's fit misses its command delay (0 for 1) and with it the inertia (0.988 for 1,
-#: its interval 0.9876-0.9891), and the laggy rig's dead zone interval excludes its 0.
+#: its interval 0.9876-0.9891).
 KNOWN = pytest.mark.xfail(strict=True, reason='the identification under the current-limit '
-                          'law: heavy rig delay 0 for 1, laggy dead zone interval excludes 0')
+                          'law: heavy rig delay 0 for 1')
 
 
 def _known(*names):
@@ -91,7 +91,7 @@ def test_the_rig_is_recovered(identified, name):
     assert got['motor_constant'] == pytest.approx(truth.motor_constant, rel=0.05)
 
 
-@pytest.mark.parametrize('name', _known('heavy', 'laggy'))
+@pytest.mark.parametrize('name', _known('heavy'))
 def test_intervals_cover_the_truth_and_are_never_zero_width(identified, name):
     truth, result = RIGS[name], identified(name)
     with_interval = 0
@@ -103,8 +103,11 @@ def test_intervals_cover_the_truth_and_are_never_zero_width(identified, name):
             continue
         with_interval += 1
         lo, hi = e.ci95
+        spec = field_specs(PlantParams)[e.name]
+        # Within the field's range: positive for a field > 0, reaching 0 at most for one >= 0
+        # (the laggy rig's dead zone of 0, identified at 3e-5 V: [0, 2e-4]).
+        assert (lo > 0.0 if spec['gt'] is not None else lo >= spec['ge']), e
         assert lo < e.value < hi, e
-        assert lo > 0.0, e  # every fitted field here is >= 0: the interval stays positive
         want = truth.breakaway if e.name == 'breakaway_friction' else getattr(truth, e.name)
         assert lo <= want <= hi, (e, want)
     assert with_interval >= 3

@@ -774,6 +774,24 @@ def _bound_reason(f: FreeParameter, side: int, unit: str) -> str:
             'schema\'s range): the data push past it')
 
 
+def _interval(value: float, std: float, q: float, f: FreeParameter,
+              floor: float) -> tuple[float, float] | None:
+    """
+    Return the 95 % interval of ``value`` (None: too wide to say anything).
+
+    A log-fitted field: ``value exp(+-q std / value)``, positive.  A linear one (a field whose
+    range starts at 0): ``value +- q std``, cut at its ``floor`` (0, the Coulomb friction for
+    the breakaway) and its upper bound, so a value near 0 has an interval that reaches 0.
+    """
+    if f.log:
+        width = q * std / value
+        return None if width > _WIDEST else (value * math.exp(-width), value * math.exp(width))
+    half = q * std
+    if half > math.exp(_WIDEST) * f.scale:
+        return None
+    return max(value - half, floor), min(value + half, f.upper)
+
+
 def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParams,
                active: np.ndarray) -> dict:
     """Values, flags and 95 % intervals from the Jacobian at the solution."""
@@ -842,15 +860,15 @@ def _estimates(prob: _Problem, x: np.ndarray, r: np.ndarray, nominal: PlantParam
                 if c in pos:
                     grad[pos[c]] = free[c].scale
             std = math.sqrt(max(float(grad @ cov @ grad), 0.0))
-            width = q * std / value if value > 0.0 else math.nan
-            if value > 0.0 and width <= _WIDEST:
-                ci = (value * math.exp(-width), value * math.exp(width))
-            elif value <= 0.0:
-                ci = (value - q * std, value + q * std)
-            if value > 0.0 and width > _WIDEST:
+            floor = values[f.excess_of] if f.excess_of in values else \
+                getattr(prob.base, f.excess_of) if f.excess_of else f.lower
+            ci = _interval(value, std, q, f, floor)
+            if ci is None:
                 status, reason = 'not_identifiable', (
                     f'its 95 % interval would span more than a factor e^{2 * _WIDEST:g} '
-                    f'(relative standard error {std / value:.3g})')
+                    f'(relative standard error {std / value:.3g})' if f.log else
+                    f'its 95 % interval would reach e^{_WIDEST:g} times its scale '
+                    f'{f.scale:g} (standard error {std:.3g})')
                 std, ci = math.nan, (math.nan, math.nan)
             elif not ci[0] < value < ci[1]:
                 status, reason = 'not_identifiable', 'no interval resolves it (zero width)'
