@@ -16,7 +16,7 @@ from dcmotor_ros.commands.simulate import load_config, response_json
 from dcmotor_ros.core.config import ControllerParams, PAPER_GAINS, PlantParams
 from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.identify import (StepTest, fit_percent, free_parameters, identify,
-                                       predict, validate)
+                                       interval_digits, predict, validate)
 from dcmotor_ros.core.simulate import Scenario, simulate
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil.records import Evaluation, Recording
@@ -259,3 +259,12 @@ def test_cli_error_names_the_file(tmp_path, capsys):
     assert str(bad) in capsys.readouterr().err
     assert main(['identify', str(tmp_path / 'none'), '--quiet']) == 2
     assert 'no such bag directory' in capsys.readouterr().err
+
+
+def test_interval_ends_are_written_with_the_digits_that_tell_them_apart():
+    assert interval_digits(2.91047, 2.91052) == ('2.91047', '2.91052')
+    # A noiseless recording's narrow interval (the heavy rig's inertia): never "1 .. 1".
+    lo, hi = interval_digits(1.0 - 3e-9, 1.0 + 3e-9, value=1.0)
+    assert float(lo) < 1.0 < float(hi)
+    assert interval_digits(0.0, 2.6e-4) == ('0', '0.00026')
+    assert interval_digits(5.0, 5.0) == ('5', '5')  # a degenerate pair ends, at 15 digits

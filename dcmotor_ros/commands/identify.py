@@ -137,7 +137,8 @@ def plant_yaml(plant: cfg.PlantParams, header: list[str],
 def estimate_note(e: ident.Estimate) -> str:
     """Say an estimate in one line: its 95 % interval, or its status and why it has none."""
     if e.status == 'identified':
-        return f'identified, 95 % interval [{e.ci95[0]:.6g}, {e.ci95[1]:.6g}] {e.unit}'.rstrip()
+        lo, hi = ident.interval_digits(*e.ci95, digits=6, value=e.value)
+        return f'identified, 95 % interval [{lo}, {hi}] {e.unit}'.rstrip()
     return f'{e.status}, no interval: {e.reason}'
 
 
@@ -216,8 +217,10 @@ def run(args: argparse.Namespace) -> int:
 def _print(result: ident.Identification, fits: tuple) -> None:
     print(f'{"parameter":<22} {"nominal":>12} {"identified":>12} {"95 % interval":>27}')
     for e in result.estimates.values():
-        ci = (f'[{e.ci95[0]:.6g}, {e.ci95[1]:.6g}] {e.unit}' if e.status == 'identified' else
-              f'none: {e.status} ({e.reason})')
+        ci = f'none: {e.status} ({e.reason})'
+        if e.status == 'identified':
+            lo, hi = ident.interval_digits(*e.ci95, digits=6, value=e.value)
+            ci = f'[{lo}, {hi}] {e.unit}'
         print(f'{e.name:<22} {e.nominal:>12.6g} {e.value:>12.6g}   {ci}')
     for kind, flag in (('fitted', True), ('held out', False)):
         sel = [f for f in fits if f.fitted == flag]

@@ -32,7 +32,7 @@ from .simulate import Scenario, simulate
 __all__ = ['StepTest', 'FreeParameter', 'Estimate', 'Fit', 'Identification', 'identify',
            'validate', 'predict', 'fit_percent', 'free_parameters', 'check_recordings',
            'DEFAULT_FREE', 'SIGNALS', 'STATUSES', 'COLLINEAR', 'RESOLUTION',
-           'MIN_SAMPLES_PER_PARAMETER']
+           'MIN_SAMPLES_PER_PARAMETER', 'interval_digits']
 
 #: What :func:`identify` fits by default, in this order; names not in PlantParams are skipped.
 DEFAULT_FREE = ('inertia', 'viscous_friction', 'coulomb_friction', 'breakaway_friction',
@@ -772,6 +772,29 @@ def _bound_reason(f: FreeParameter, side: int, unit: str) -> str:
         return 'at 0, its lower bound: these runs show none of it'
     return (f'at its {"lower" if side < 0 else "upper"} bound {bound:g} {unit} (the '
             'schema\'s range): the data push past it')
+
+
+def interval_digits(lo: float, hi: float, digits: int = 5,
+                    value: float | None = None) -> tuple[str, str]:
+    """
+    Return the ends of an interval as text, with as many significant digits as tell them apart.
+
+    At least ``digits``, at most 15; with ``value``, the ends also differ from it at that
+    precision: a narrow interval of a noiseless recording reads as an interval, never as
+    ``2.9105 .. 2.9105``.
+
+    Examples
+    --------
+    >>> interval_digits(2.91047, 2.91052)
+    ('2.91047', '2.91052')
+
+    """
+    for n in range(digits, 16):
+        a, b = f'{lo:.{n}g}', f'{hi:.{n}g}'
+        v = f'{value:.{n}g}' if value is not None else ''
+        if a != b and (value is None or (a != v or lo == value) and (b != v or hi == value)):
+            break
+    return a, b
 
 
 def _interval(value: float, std: float, q: float, f: FreeParameter,

@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from dcmotor_ros.core.controller import GAIN_NAMES
+from dcmotor_ros.core.identify import interval_digits
 from dcmotor_ros.core.margins import Margins
 from dcmotor_ros.core.simulate import Response
 
@@ -219,7 +220,8 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
         u = unc.get(name, {})
         ci = u.get('ci95') or [None, None]
         interval = (f'none: {skipped[name]}' if name in skipped else
-                    'none' if ci[0] is None or ci[1] is None else f'{_f(ci[0])} .. {_f(ci[1])}')
+                    'none' if ci[0] is None or ci[1] is None else
+                    ' .. '.join(interval_digits(ci[0], ci[1], value=value)))
         L.append(f'| `{name}` | {_f(doc["nominal_parameters"].get(name))} | {_f(value)} | '
                  f'{interval} | {u.get("unit", "")} |')
     for name, why in skipped.items():
