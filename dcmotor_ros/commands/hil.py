@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import signal
 import sys
@@ -54,6 +55,8 @@ MAX_RESTARTS = 3
 TUNER_STOP_TIMEOUT = 60.0
 #: Seconds between two notices while something is waited for.
 NOTICE = 5.0
+#: Off a terminal, the least seconds between two progress lines of a GA on the model.
+PROGRESS_LINE_PERIOD = 2.0
 #: The largest ROS domain id (the DDS port of a higher one does not fit: 0-232 on Linux).
 MAX_DOMAIN_ID = 232
 #: Rows of ``ARRAYS`` float64 samples (96 bytes a tick) one live recording is counted as: its
@@ -208,6 +211,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 # ---------------------------------------------------------------------------------------------
 
+class ProgressLines:
+    """
+    Off a terminal: which of the ga_tuner's progress messages get a line of their own.
+
+    Every one that changes the live counts (each live generation), a new stage and the last of
+    one; the generations of a GA on the model (milliseconds each, hundreds of them) at most one
+    per ``period`` s.
+    """
+
+    def __init__(self, period: float = PROGRESS_LINE_PERIOD) -> None:
+        self.period = period
+        self._said: tuple = ()
+        self._said_at = -math.inf
+
+    def __call__(self, progress: dict, done: int, total: int, now: float) -> bool:
+        """Return whether ``progress`` (its key -> value strings) at time ``now`` gets a line."""
+        key = (progress.get('stage'), *(progress.get(k) for k in ('valid', 'rejected', 'failed',
+                                                                  'retries')))
+        if key != self._said or done >= total or now - self._said_at >= self.period:
+            self._said, self._said_at = key, now
+            return True
+        return False
+
+
 class _Session:
     """
     This command's rclpy node in the run's domain, spun in a thread of its own.
@@ -225,6 +252,7 @@ class _Session:
         self.quiet = quiet
         self.bar = None
         self.last: dict[str, str] = {}
+        self._lines = ProgressLines()
         self._status = DiagnosticStatus
         self._qos = DIAGNOSTICS_QOS
         self._exits: dict[str, Any] = {}
@@ -268,7 +296,7 @@ class _Session:
                 self.bar.total = total
             self.bar.update(max(done - self.bar.n, 0))
             self.bar.set_postfix_str(f'best {kv.get("best_cost")}')
-        else:
+        elif self._lines(kv, done, total, time.monotonic()):
             print(f'ga_tuner: {line}', file=sys.stderr, flush=True)
 
     def close(self) -> None:
