@@ -27,8 +27,9 @@ from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.core.identify import StepTest
-from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, VERIFY_GENERATION,
-                                         adc_resolution, experiments, sensor_noise)
+from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, MODEL_NOISE_SEED,
+                                         VERIFY_GENERATION, adc_resolution, experiments,
+                                         sensor_noise, tuning_model)
 from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess
@@ -107,6 +108,29 @@ def test_sensor_noise_before_an_adc_is_estimated(sigma):
     assert adc == (10, 5.0)
     assert sensor_noise(plant, tests, adc)['velocity'] == pytest.approx(sigma, rel=0.1)
     assert sensor_noise(plant, tests, adc)['current'] == pytest.approx(2.0, rel=0.1)
+
+
+def test_the_model_s_noise_is_its_own_not_the_rig_s():
+    # A noisy rig at motor_sim's default seed 0, recorded from a reset as a lockstep rig is.
+    rig = cfg.PlantParams(velocity_noise_std=0.2, current_noise_std=2.0)
+    ctrl = cfg.ControllerParams()
+    tests = [StepTest.simulated(rig, ctrl, PAPER_GAINS, sc)
+             for sc in experiments((1.0, -0.25, 0.05), 36.652, 0.5)]
+    quiet = cfg.replace(rig, velocity_noise_std=0.0, current_noise_std=0.0)
+    model, noise, adc = tuning_model(quiet, tests)
+    assert adc is None and noise['velocity'] == pytest.approx(0.2, rel=0.1)
+    assert model.noise_seed == MODEL_NOISE_SEED != rig.noise_seed
+    # The model's step meets noise of its own: with the rig's seed it would replay the rig's
+    # very samples and its cost would equal every live one, noise and all.
+    again = StepTest.simulated(model, ctrl, PAPER_GAINS, tests[0].scenario)
+    residual = again.velocity - tests[0].velocity
+    assert np.std(residual) == pytest.approx(0.2 * np.sqrt(2.0), rel=0.2)
+    replay = StepTest.simulated(cfg.replace(model, noise_seed=0), ctrl, PAPER_GAINS,
+                                tests[0].scenario)
+    assert np.std(replay.velocity - tests[0].velocity) < 0.01
+    # A noiseless rig's model stays noiseless.
+    clean = [StepTest.simulated(quiet, ctrl, PAPER_GAINS, t.scenario) for t in tests]
+    assert tuning_model(quiet, clean)[0] == quiet
 
 
 def start_rig(ns, env, hide_parameters, held=False):

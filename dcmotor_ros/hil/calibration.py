@@ -38,7 +38,8 @@ from . import settings as st
 from .records import Evaluation, Recording
 
 __all__ = ['Calibration', 'CalibrationHost', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION',
-           'experiments', 'step_test', 'sensor_noise', 'adc_resolution']
+           'experiments', 'step_test', 'sensor_noise', 'adc_resolution', 'tuning_model',
+           'MODEL_NOISE_SEED']
 
 #: Times the bounds of one model's GA are widened at most (``widen_bounds``).
 MAX_WIDENINGS = 6
@@ -47,6 +48,10 @@ EXPERIMENT_GENERATION = -1
 #: Generation of the verifications (the ``hybrid`` mode's re-scoring uses -1: its only live
 #: stage).
 VERIFY_GENERATION = -2
+#: Seed of the sensor noise of the model the tuner's GA tunes: its own realization,
+#: not a rig's (``motor_sim``'s default ``noise_seed`` is 0, and a lockstep rig replays its
+#: noise after every reset: a model with the rig's seed would meet the very same samples).
+MODEL_NOISE_SEED = 2 ** 31 - 1
 
 
 class CalibrationHost(Protocol):
@@ -290,26 +295,9 @@ class Calibration:
         return [int(quick.identified['command_delay'])]
 
     def _model(self, ident: Identification) -> cfg.PlantParams:
-        """
-        Return the plant the GA tunes: the identified one with the measured sensor noise.
-
-        And with the sensors' quantization when the recordings show one
-        (:func:`adc_resolution`): a quantized loop can limit-cycle where a smooth model
-        settles, so the GA must see it.  (The fit itself runs without it: least squares needs a
-        residual that moves with the parameters.)
-
-        The objective scores the measured velocity, noise included: a model without the
-        rig's noise would under-predict every live cost (by the ITAE of the noise alone) and
-        the gap would never close.  The noise is estimated from the identification
-        residuals (:func:`sensor_noise`), seeded like any other noise of the model.
-        """
-        known = cfg.field_specs(cfg.PlantParams)
-        self.adc = adc_resolution(ident.params, self.tests)
-        self.noise = sensor_noise(ident.params, self.tests, self.adc)
-        extra = {f'{k}_noise_std': v for k, v in self.noise.items() if f'{k}_noise_std' in known}
-        if self.adc and {'adc_bits', 'sensor_full_scale'} <= set(known):
-            extra.update(adc_bits=self.adc[0], sensor_full_scale=self.adc[1])
-        return cfg.replace(ident.params, **extra) if extra else ident.params
+        """Return the plant the GA tunes (:func:`tuning_model`), noting its noise and ADC."""
+        model, self.noise, self.adc = tuning_model(ident.params, self.tests)
+        return model
 
     def _fresh(self, X: np.ndarray, k: int) -> np.ndarray:
         """Return up to ``k`` rows of ``X`` not verified live yet."""
@@ -471,6 +459,38 @@ def onset_of(test: StepTest, seconds: float) -> StepTest:
     sc = dataclasses.replace(test.scenario, horizon=(n - 1) * dt)
     return StepTest(test.velocity[:n], test.current[:n], test.voltage[:n], test.gains,
                     test.controller, sc, test.name)
+
+
+def tuning_model(plant: cfg.PlantParams, tests: Sequence[StepTest]
+                 ) -> tuple[cfg.PlantParams, dict[str, float], tuple[int, float] | None]:
+    """
+    Return the plant the GA tunes: the identified ``plant`` with the measured sensor noise.
+
+    And with the sensors' quantization when the recordings show one (:func:`adc_resolution`):
+    a quantized loop can limit-cycle where a smooth model settles, so the GA must see it.
+    (The fit itself runs without it: least squares needs a residual that moves with the
+    parameters.)
+
+    The objective scores the measured velocity, noise included: a model without the rig's
+    noise would under-predict every live cost (by the ITAE of the noise alone) and the gap
+    would never close.  The noise is estimated from the identification residuals
+    (:func:`sensor_noise`), with the model's own seed (:data:`MODEL_NOISE_SEED`).
+
+    Returns
+    -------
+    (PlantParams, dict, (int, float) or None)
+        The model, the noise (``{'velocity': rad/s, 'current': A}``) and the ADC found.
+
+    """
+    known = cfg.field_specs(cfg.PlantParams)
+    adc = adc_resolution(plant, tests)
+    noise = sensor_noise(plant, tests, adc)
+    extra: dict = {f'{k}_noise_std': v for k, v in noise.items() if f'{k}_noise_std' in known}
+    if any(extra.values()) and 'noise_seed' in known:
+        extra['noise_seed'] = MODEL_NOISE_SEED
+    if adc and {'adc_bits', 'sensor_full_scale'} <= set(known):
+        extra.update(adc_bits=adc[0], sensor_full_scale=adc[1])
+    return (cfg.replace(plant, **extra) if extra else plant), noise, adc
 
 
 def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest],
