@@ -560,10 +560,11 @@ def _summary(out: str, wall: float) -> None:
               f'{live["verifications"]} verifications, {live["retries"]} retries); '
               f'model-vs-live gap per round: {gaps}')
         print('identified   ' + ', '.join(f'{k}={v:.5g}' for k, v in doc['identified'].items()))
-        gap = doc.get('gap')
+        gap, spread = doc.get('gap'), doc.get('noise_spread') or 0.0
+        noise = f' + 2 x {100 * spread:.3g} % of noise spread' if spread else ''
         print(('converged    ' if doc.get('converged') else 'NOT CONVERGED ') +
               f'the picked gains are {"n/a" if gap is None else f"{100 * gap:.3g} %"} from their '
-              f'model cost (tolerance {100 * doc["calibration_tolerance"]:g} %)')
+              f'model cost (tolerance {100 * doc["calibration_tolerance"]:g} %{noise})')
         bounds = doc.get('bounds_used') or {}
         print('bounds       ' + ', '.join(f'{k} {lo:g}..{hi:g}' for k, (lo, hi) in bounds.items())
               + (f' (widened: {"; ".join(doc["bounds_widened"])})' if doc.get('bounds_widened')

@@ -52,6 +52,9 @@ VERIFY_GENERATION = -2
 #: not a rig's (``motor_sim``'s default ``noise_seed`` is 0, and a lockstep rig replays its
 #: noise after every reset: a model with the rig's seed would meet the very same samples).
 MODEL_NOISE_SEED = 2 ** 31 - 1
+#: Noise realizations of the model a verified candidate's model cost is the mean of (a noisy
+#: rig's live cost is one draw of a spread the noise alone gives it).
+NOISE_REALIZATIONS = 16
 
 
 class CalibrationHost(Protocol):
@@ -124,6 +127,8 @@ class Candidate:
     recording: Recording | None
     round: int
     origin: str  # 'identified' or 'nominal'
+    #: Relative standard deviation of one noise realization's cost on the model (0: noiseless).
+    noise_spread: float = 0.0
 
     @property
     def live_cost(self) -> float | None:
@@ -137,14 +142,24 @@ class Candidate:
             return None
         return (self.live_cost - self.model_cost) / self.model_cost
 
+    def within(self, tolerance: float) -> bool:
+        """
+        Whether the live cost agrees with the model's: ``|gap| <= tolerance + 2 noise_spread``.
+
+        On a noisy rig one live run is one draw of the noise: a gap within twice the spread
+        of the model's own realizations is the noise, not a model that is wrong.
+        """
+        return self.gap is not None and abs(self.gap) <= tolerance + 2.0 * self.noise_spread
+
     def to_dict(self) -> dict:
         """Return a JSON-ready row (the recording left out)."""
         ev = self.evaluation
         return {'gains': dict(zip(GAIN_NAMES, (float(v) for v in self.gains))),
                 'model_cost': float(self.model_cost), 'hil_cost': self.live_cost,
                 'gap': None if self.live_cost is None else self.live_cost - self.model_cost,
-                'relative_gap': self.gap, 'status': ev.status, 'reason': ev.reason,
-                'rig': ev.rig, 'round': self.round, 'origin': self.origin}
+                'relative_gap': self.gap, 'noise_spread': self.noise_spread,
+                'status': ev.status, 'reason': ev.reason, 'rig': ev.rig, 'round': self.round,
+                'origin': self.origin}
 
 
 class Calibration:
@@ -345,10 +360,10 @@ class Calibration:
                         'already; done')
                 self.rounds.append(self._round_doc(round_, []))
                 break
-            model_costs = self.problem.evaluate(X)
+            model_costs, spreads = self._model_costs(X)
             out = self._live(X, VERIFY_GENERATION, None, 'verification', round_)
-            new = [Candidate(X[i], float(model_costs[i]), ev, rec, round_, origins[i])
-                   for i, (ev, rec) in enumerate(out)]
+            new = [Candidate(X[i], float(model_costs[i]), ev, rec, round_, origins[i],
+                             float(spreads[i])) for i, (ev, rec) in enumerate(out)]
             self.candidates += new
             doc = self._round_doc(round_, new)
             self.rounds.append(doc)
@@ -358,7 +373,7 @@ class Calibration:
                           'evaluations': len(self.runs), 'best': doc['live_cost'],
                           'best_gains': self.pick()[0].tolist(), 'eta_s': 0.0,
                           'counts': dict(job.counts)})
-            if doc['gap'] is not None and abs(doc['gap']) <= s.calibration_tolerance:
+            if doc['within_tolerance']:
                 break
             if round_ == s.calibration_rounds:
                 job.log(f'calibrated: the gap is still above {_pct(s.calibration_tolerance)} '
@@ -368,6 +383,31 @@ class Calibration:
                 if c.evaluation.valid and c.recording is not None:
                     self.tests.append(step_test(c.recording, c.gains, job.controller,
                                                 job.scenario, f'verification {round_}.{i}'))
+
+    def _model_costs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return each candidate's model cost and the relative spread the noise gives it.
+
+        On a noiseless model its cost and 0.  On a noisy one the mean and the relative standard
+        deviation of its cost over :data:`NOISE_REALIZATIONS` realizations of the model's
+        noise (seeds from :data:`MODEL_NOISE_SEED` down): the GA tunes on one of them, but a
+        live run meets a realization of its own.
+        """
+        problem = self.problem
+        plant = problem.plants[0]
+        if not (plant.velocity_noise_std or plant.current_noise_std):
+            return problem.evaluate(X), np.zeros(X.shape[0])
+        variants = [cfg.replace(plant, noise_seed=MODEL_NOISE_SEED - j)
+                    for j in range(NOISE_REALIZATIONS)]
+        spread = TuningProblem(dataclasses.replace(problem.objective, aggregate='mean'),
+                               variants, problem.scenarios[0], problem.controller,
+                               problem.bounds, problem.min_phase_margin)
+        resp = spread.simulate(X)
+        rows = spread.objective.row_costs(resp.t, resp.velocity, resp.reference, resp.voltage,
+                                          spread.event_time)
+        mean = spread.constrain(X, spread.objective.aggregate_costs(rows, len(variants)))
+        std = rows.reshape(X.shape[0], -1).std(axis=1, ddof=1)
+        return mean, np.where(mean > 0, std / np.where(mean > 0, mean, 1.0), 0.0)
 
     def _round_doc(self, round_: int, new: list[Candidate]) -> dict:
         ident = self.identification
@@ -382,6 +422,9 @@ class Calibration:
                 'model_cost': None if best is None else best.model_cost,
                 'live_cost': None if best is None else best.live_cost,
                 'gap': None if best is None else best.gap,
+                'noise_spread': None if best is None else best.noise_spread,
+                'within_tolerance': best is not None and
+                best.within(self.job.settings.calibration_tolerance),
                 'candidates': [c.to_dict() for c in new]}
 
     # -- the outcome ---------------------------------------------------------------------------
@@ -413,8 +456,10 @@ class Calibration:
         picked = self.picked()
         gap = None if picked is None else picked.gap
         return {
-            'converged': gap is not None and abs(gap) <= self.job.settings.calibration_tolerance,
-            'gap': gap,
+            'converged': picked is not None and
+            picked.within(self.job.settings.calibration_tolerance),
+            'gap': gap, 'noise_spread': None if picked is None else picked.noise_spread,
+            'noise_realizations': NOISE_REALIZATIONS,
             'calibration_tolerance': self.job.settings.calibration_tolerance,
             'bounds_used': {k: list(v) for k, v in self.problem.bounds.items()},
             'bounds_widened': [why for round_ in self.widened for why in round_],

@@ -505,6 +505,9 @@ class TuningJob:
             self._take_outside_trips()  # those after the last run
         model_resp = self.problem.simulate(gains[None, :])
         model_cost = float(self.objective.score_response(model_resp)[0])
+        picked = cal.picked() if cal is not None else None
+        if picked is not None:  # on a noisy model the mean over its noise realizations
+            model_cost = picked.model_cost
         model_metrics = metrics_of(model_resp)
         hil_metrics = metrics_of(rec.response(gains)) if rec is not None else None
         loop = gains_margins(self.problem.plants[0], self.controller, gains)

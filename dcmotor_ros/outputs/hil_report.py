@@ -250,11 +250,14 @@ def calibration_section(doc: Mapping[str, Any]) -> list[str]:
             L.append(f'| {r["round"]} | {c["origin"]} | {_gains(c["gains"])} | '
                      f'{_f(c["model_cost"], 6)} | {_f(c["hil_cost"], 6)} | '
                      f'{_f(None if rel is None else 100 * rel, 3)} | {c["status"]} |')
-    gap = doc.get('gap')
+    gap, spread = doc.get('gap'), doc.get('noise_spread') or 0.0
     L += ['', ('**Converged**' if doc.get('converged') else '**Not converged**') +
           f': the picked gains\' live cost is {_f(None if gap is None else 100 * gap, 3)} % '
           f'from their cost on the identified model (tolerance '
-          f'{_f(100 * doc.get("calibration_tolerance", 0.0), 3)} %).']
+          f'{_f(100 * doc.get("calibration_tolerance", 0.0), 3)} %' +
+          (f' + twice the {_f(100 * spread, 3)} % by which one noise realization\'s cost '
+           f'spreads on the model, whose cost is the mean of {doc.get("noise_realizations")}'
+           if spread else '') + ').']
     bounds = doc.get('bounds_used')
     if bounds:
         L += ['', 'Search bounds of the last GA on the identified model: ' + ', '.join(
