@@ -10,6 +10,7 @@ a name nobody asks, so a tuner that read the simulator's parameters would wait o
 never answer and give up.  The same rig under ``hybrid`` mode (which reads them) shows it.
 """
 
+import dataclasses
 import json
 import signal
 import sys
@@ -28,8 +29,10 @@ from dcmotor_ros.hil import bag
 from dcmotor_ros.hil import settings as st
 from dcmotor_ros.core.identify import StepTest
 from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, MODEL_NOISE_SEED,
-                                         VERIFY_GENERATION, adc_resolution, experiments,
-                                         sensor_noise, tuning_model)
+                                         NOISE_REALIZATIONS, VERIFY_GENERATION, Candidate,
+                                         adc_resolution, experiments, sensor_noise,
+                                         tuning_model, verified_costs)
+from dcmotor_ros.hil.records import Evaluation
 from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess
@@ -131,6 +134,35 @@ def test_the_model_s_noise_is_its_own_not_the_rig_s():
     # A noiseless rig's model stays noiseless.
     clean = [StepTest.simulated(quiet, ctrl, PAPER_GAINS, t.scenario) for t in tests]
     assert tuning_model(quiet, clean)[0] == quiet
+
+
+def test_a_noisy_model_s_verified_cost_is_the_mean_of_its_realizations():
+    noisy = cfg.PlantParams(velocity_noise_std=0.2, current_noise_std=2.0,
+                            noise_seed=MODEL_NOISE_SEED)
+    objective = dataclasses.replace(Objective.parse('itae'), noise_std=0.2)
+    scenario = Scenario(horizon=HORIZON)
+    X = np.array([PAPER_GAINS, [60.0, 50.0, 0.6, 400.0]])
+    mean, spread = verified_costs(TuningProblem(objective, noisy, scenario), X)
+    # Independently: each realization its own problem of one plant, then the sample statistics.
+    each = np.array([TuningProblem(objective, cfg.replace(noisy, noise_seed=MODEL_NOISE_SEED - j),
+                                   scenario).evaluate(X) for j in range(NOISE_REALIZATIONS)])
+    assert mean == pytest.approx(each.mean(axis=0), rel=1e-12)
+    assert spread == pytest.approx(each.std(axis=0, ddof=1) / each.mean(axis=0), rel=1e-9)
+    assert np.all(spread > 0.0)
+    # A noiseless model: its one cost, no spread.
+    quiet = TuningProblem(objective, cfg.PlantParams(), scenario)
+    mean, spread = verified_costs(quiet, X)
+    assert np.array_equal(mean, quiet.evaluate(X)) and not spread.any()
+
+
+def test_a_gap_within_the_noise_spread_is_agreement():
+    def candidate(live, spread):
+        ev = Evaluation(-2, 0, PAPER_GAINS, live, status='valid')
+        return Candidate(np.array(PAPER_GAINS), 1.0, ev, None, 0, 'identified', spread)
+    assert candidate(1.03, 0.01).within(0.02)  # 3 % <= 2 % + 2 x 1 %
+    assert not candidate(1.03, 0.0).within(0.02)
+    assert not candidate(1.05, 0.01).within(0.02)
+    assert candidate(0.97, 0.01).within(0.02)  # both ways
 
 
 def start_rig(ns, env, hide_parameters, held=False):

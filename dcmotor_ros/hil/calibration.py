@@ -39,7 +39,7 @@ from .records import Evaluation, Recording
 
 __all__ = ['Calibration', 'CalibrationHost', 'EXPERIMENT_GENERATION', 'VERIFY_GENERATION',
            'experiments', 'step_test', 'sensor_noise', 'adc_resolution', 'tuning_model',
-           'MODEL_NOISE_SEED']
+           'verified_costs', 'Candidate', 'MODEL_NOISE_SEED', 'NOISE_REALIZATIONS']
 
 #: Times the bounds of one model's GA are widened at most (``widen_bounds``).
 MAX_WIDENINGS = 6
@@ -360,7 +360,7 @@ class Calibration:
                         'already; done')
                 self.rounds.append(self._round_doc(round_, []))
                 break
-            model_costs, spreads = self._model_costs(X)
+            model_costs, spreads = verified_costs(self.problem, X)
             out = self._live(X, VERIFY_GENERATION, None, 'verification', round_)
             new = [Candidate(X[i], float(model_costs[i]), ev, rec, round_, origins[i],
                              float(spreads[i])) for i, (ev, rec) in enumerate(out)]
@@ -383,31 +383,6 @@ class Calibration:
                 if c.evaluation.valid and c.recording is not None:
                     self.tests.append(step_test(c.recording, c.gains, job.controller,
                                                 job.scenario, f'verification {round_}.{i}'))
-
-    def _model_costs(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """
-        Return each candidate's model cost and the relative spread the noise gives it.
-
-        On a noiseless model its cost and 0.  On a noisy one the mean and the relative standard
-        deviation of its cost over :data:`NOISE_REALIZATIONS` realizations of the model's
-        noise (seeds from :data:`MODEL_NOISE_SEED` down): the GA tunes on one of them, but a
-        live run meets a realization of its own.
-        """
-        problem = self.problem
-        plant = problem.plants[0]
-        if not (plant.velocity_noise_std or plant.current_noise_std):
-            return problem.evaluate(X), np.zeros(X.shape[0])
-        variants = [cfg.replace(plant, noise_seed=MODEL_NOISE_SEED - j)
-                    for j in range(NOISE_REALIZATIONS)]
-        spread = TuningProblem(dataclasses.replace(problem.objective, aggregate='mean'),
-                               variants, problem.scenarios[0], problem.controller,
-                               problem.bounds, problem.min_phase_margin)
-        resp = spread.simulate(X)
-        rows = spread.objective.row_costs(resp.t, resp.velocity, resp.reference, resp.voltage,
-                                          spread.event_time)
-        mean = spread.constrain(X, spread.objective.aggregate_costs(rows, len(variants)))
-        std = rows.reshape(X.shape[0], -1).std(axis=1, ddof=1)
-        return mean, np.where(mean > 0, std / np.where(mean > 0, mean, 1.0), 0.0)
 
     def _round_doc(self, round_: int, new: list[Candidate]) -> dict:
         ident = self.identification
@@ -504,6 +479,31 @@ def onset_of(test: StepTest, seconds: float) -> StepTest:
     sc = dataclasses.replace(test.scenario, horizon=(n - 1) * dt)
     return StepTest(test.velocity[:n], test.current[:n], test.voltage[:n], test.gains,
                     test.controller, sc, test.name)
+
+
+def verified_costs(problem: TuningProblem, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the model cost of each candidate ``X`` (N, 4) and the relative spread of its noise.
+
+    On a noiseless model (``problem``'s first plant) its cost and 0.  On a noisy one the mean
+    and the relative standard deviation of its cost over :data:`NOISE_REALIZATIONS`
+    realizations of the model's noise (seeds from :data:`MODEL_NOISE_SEED` down): the GA tunes
+    on one of them, but a live run meets a realization of its own.
+    """
+    plant = problem.plants[0]
+    if not (plant.velocity_noise_std or plant.current_noise_std):
+        return problem.evaluate(X), np.zeros(X.shape[0])
+    variants = [cfg.replace(plant, noise_seed=MODEL_NOISE_SEED - j)
+                for j in range(NOISE_REALIZATIONS)]
+    spread = TuningProblem(dataclasses.replace(problem.objective, aggregate='mean'), variants,
+                           problem.scenarios[0], problem.controller, problem.bounds,
+                           problem.min_phase_margin)
+    resp = spread.simulate(X)
+    rows = spread.objective.row_costs(resp.t, resp.velocity, resp.reference, resp.voltage,
+                                      spread.event_time)
+    mean = spread.constrain(X, spread.objective.aggregate_costs(rows, len(variants)))
+    std = rows.reshape(X.shape[0], -1).std(axis=1, ddof=1)
+    return mean, np.where(mean > 0, std / np.where(mean > 0, mean, 1.0), 0.0)
 
 
 def tuning_model(plant: cfg.PlantParams, tests: Sequence[StepTest]
