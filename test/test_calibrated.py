@@ -30,8 +30,8 @@ from dcmotor_ros.hil import settings as st
 from dcmotor_ros.core.identify import StepTest
 from dcmotor_ros.hil.calibration import (EXPERIMENT_GENERATION, MODEL_NOISE_SEED,
                                          NOISE_REALIZATIONS, VERIFY_GENERATION, Candidate,
-                                         adc_resolution, experiments, sensor_noise,
-                                         tuning_model, verified_costs)
+                                         adc_resolution, expected_polish, experiments,
+                                         sensor_noise, tuning_model, verified_costs)
 from dcmotor_ros.hil.records import Evaluation
 from dcmotor_ros.hil.records import STATUSES
 from dcmotor_ros.hil.supervisor import rig_commands
@@ -153,6 +153,26 @@ def test_a_noisy_model_s_verified_cost_is_the_mean_of_its_realizations():
     quiet = TuningProblem(objective, cfg.PlantParams(), scenario)
     mean, spread = verified_costs(quiet, X)
     assert np.array_equal(mean, quiet.evaluate(X)) and not spread.any()
+
+
+def test_the_polish_minimizes_the_mean_over_the_model_s_realizations():
+    noisy = cfg.PlantParams(velocity_noise_std=0.2, current_noise_std=2.0,
+                            noise_seed=MODEL_NOISE_SEED)
+    objective = dataclasses.replace(Objective.parse('itae'), noise_std=0.2)
+    scenario = Scenario(horizon=HORIZON)
+    problem = TuningProblem(objective, noisy, scenario)
+    x, before, after = expected_polish(problem, np.array(PAPER_GAINS))
+    assert after < before and np.all((x >= problem.lower) & (x <= problem.upper))
+    # What it minimized, computed independently: one problem per realization.
+    seeds = [MODEL_NOISE_SEED - j for j in range(NOISE_REALIZATIONS)]
+
+    def mean(gains):
+        return np.mean([TuningProblem(objective, cfg.replace(noisy, noise_seed=seed),
+                                      scenario).evaluate(gains[None])[0] for seed in seeds])
+    assert before == pytest.approx(mean(np.array(PAPER_GAINS)), rel=1e-12)
+    assert after == pytest.approx(mean(x), rel=1e-12)
+    assert expected_polish(TuningProblem(objective, cfg.PlantParams(), scenario),
+                           np.array(PAPER_GAINS)) is None
 
 
 def test_a_gap_within_the_noise_spread_is_agreement():
