@@ -57,6 +57,8 @@ MODEL_NOISE_SEED = 2 ** 31 - 1
 #: Noise realizations of the model a verified candidate's model cost is the mean of (a noisy
 #: rig's live cost is one draw of a spread the noise alone gives it).
 NOISE_REALIZATIONS = 32
+#: Sensor noise below this fraction of a signal's largest recorded value is none.
+NOISE_FLOOR = 1e-6
 #: Evaluations of the polish of the GA's best on the mean of those realizations (noisy models).
 EXPECTED_POLISH_EVALUATIONS = 300
 
@@ -595,7 +597,9 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest],
     (smooth, tick to tick) plus sensor noise (white); its first difference keeps the noise
     (variance ``2 sigma^2``) and all but removes the smooth part, and the median absolute
     deviation ignores the few ticks of a fast transient: ``sigma = 1.4826 MAD(diff(r)) /
-    sqrt(2)``.  Values below 1e-9 of the signal's scale are 0 (a noiseless rig).
+    sqrt(2)``.  Values below :data:`NOISE_FLOOR` of the signal's scale are 0: a noiseless
+    rig (what is left there is the fit's own residue, 1.4e-7 rad/s and 2e-6 A on the sticky
+    rig, which would only cost the model's noise work for nothing).
 
     With an ADC (``adc``, as :func:`adc_resolution` finds it) the differences are multiples
     of its step ``q`` and their MAD is one of a few lattice values (0.37 rad/s for the laggy
@@ -623,7 +627,7 @@ def sensor_noise(plant: cfg.PlantParams, tests: Sequence[StepTest],
             q = 2.0 * adc[1] / 2 ** adc[0] / gains[name]
             keep = np.abs(d - np.median(d)) <= 6.0 * max(mad, q)
             sigma = math.sqrt(max(float(np.var(d[keep])) / 2.0 - q * q / 12.0, 0.0))
-        out[name] = sigma if sigma > 1e-9 * max(scale, 1.0) else 0.0
+        out[name] = sigma if sigma > NOISE_FLOOR * max(scale, 1.0) else 0.0
     return out
 
 
