@@ -517,7 +517,7 @@ def expected_polish(problem: TuningProblem, x0: np.ndarray
 
     The GA tunes on one realization of the model's noise and fits its gains to that
     realization's samples (on the benchmark's noisy rig with the rig's own model, the GA's
-    best on one seed is 0.3-1.1 % above the optimum in expectation; polished, 0.28-0.43 %);
+    best on one seed is 0.29-1.1 % above the optimum in expectation; polished, 0.28-0.43 %);
     a live run meets another.  Nelder-Mead within the bounds,
     :data:`EXPECTED_POLISH_EVALUATIONS` evaluations of the mean over
     :data:`NOISE_REALIZATIONS`.  Returns the polished gains and the mean cost before and after.
