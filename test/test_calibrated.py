@@ -22,7 +22,7 @@ import yaml
 from dcmotor_ros.core import config as cfg
 from dcmotor_ros.core import ga
 from dcmotor_ros.core.errors import ConfigError
-from dcmotor_ros.core.objective import Objective
+from dcmotor_ros.core.objective import CONSTRAINT_OFFSET, Objective
 from dcmotor_ros.core.problem import TuningProblem
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.hil import bag
@@ -149,6 +149,12 @@ def test_a_noisy_model_s_verified_cost_is_the_mean_of_its_realizations():
     assert mean == pytest.approx(each.mean(axis=0), rel=1e-12)
     assert spread == pytest.approx(each.std(axis=0, ddof=1) / each.mean(axis=0), rel=1e-9)
     assert np.all(spread > 0.0)
+    # Gains stable on one realization, penalized on others (the oscillation check): the mean
+    # says so, and a penalty is no spread of the noise: no allowance.
+    wild = np.array([[500.0, 2000.0, 50.0, 1000.0]])
+    one = TuningProblem(objective, noisy, scenario).evaluate(wild)
+    mean, spread = verified_costs(TuningProblem(objective, noisy, scenario), wild)
+    assert one[0] < 10.0 < CONSTRAINT_OFFSET < mean[0] and spread[0] == 0.0
     # A noiseless model: its one cost, no spread.
     quiet = TuningProblem(objective, cfg.PlantParams(), scenario)
     mean, spread = verified_costs(quiet, X)

@@ -31,6 +31,7 @@ from dcmotor_ros.core import ga
 from dcmotor_ros.core.controller import GAIN_NAMES
 from dcmotor_ros.core.errors import IdentificationError
 from dcmotor_ros.core.identify import DEFAULT_FREE, Identification, StepTest, identify, predict
+from dcmotor_ros.core.objective import CONSTRAINT_OFFSET
 from dcmotor_ros.core.problem import TuningProblem, widen_bounds
 from dcmotor_ros.core.simulate import Scenario
 from dcmotor_ros.outputs.files import gains_margins, margins_json
@@ -552,8 +553,12 @@ def verified_costs(problem: TuningProblem, X: np.ndarray) -> tuple[np.ndarray, n
     rows = spread.objective.row_costs(resp.t, resp.velocity, resp.reference, resp.voltage,
                                       spread.event_time)
     mean = spread.constrain(X, spread.objective.aggregate_costs(rows, spread.n_variants))
-    std = rows.reshape(X.shape[0], -1).std(axis=1, ddof=1)
-    return mean, np.where(mean > 0, std / np.where(mean > 0, mean, 1.0), 0.0)
+    rows = rows.reshape(X.shape[0], -1)
+    std = rows.std(axis=1, ddof=1)
+    # A penalty on some realization (unstable, a constraint) is no spread of the noise: no
+    # allowance then, the gap must meet the tolerance alone.
+    fair = (mean > 0) & np.all(rows < CONSTRAINT_OFFSET, axis=1)
+    return mean, np.where(fair, std / np.where(fair, mean, 1.0), 0.0)
 
 
 def tuning_model(plant: cfg.PlantParams, tests: Sequence[StepTest]
