@@ -327,7 +327,8 @@ def test_resets(rig):
 
 
 def _stall(rig, seconds):
-    """Stop the simulator process for ``seconds`` (SIGSTOP, SIGCONT): a stall of its timer.
+    """
+    Stop the simulator process for ``seconds`` (SIGSTOP, SIGCONT): a stall of its timer.
 
     Return the monotonic time of the SIGCONT (the clock of the statuses' ``steady_time``).
     """
@@ -340,7 +341,8 @@ def _stall(rig, seconds):
 
 
 def _status_after(rig, since, settle_from=None):
-    """Wait for a simulator status of a tick after ``since`` (a status dict); return it.
+    """
+    Wait for a simulator status of a tick after ``since`` (a status dict); return it.
 
     With ``settle_from`` (a monotonic time) the status must also be stamped 0.5 s after it:
     the catch-up of a stall runs its owed ticks in one timer call, and a status published
