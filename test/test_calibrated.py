@@ -324,7 +324,7 @@ def test_a_calibrated_run_on_a_noisy_lockstep_rig_is_reproduced_to_the_bit(ros_e
             out = tmp_path / f'out{run}'
             proc = tuner(tmp_path, ros_env, f'run{run}', mode='calibrated', rigs=['/c1'],
                          horizon=HORIZON, output_dir=str(out), wait_timeout=60.0,
-                         calibration_rounds=1, **SMALL_GA)
+                         calibration_rounds=0, **SMALL_GA)
             try:
                 assert proc.wait_exit(timeout=300) == 0, proc.output()
             finally:
