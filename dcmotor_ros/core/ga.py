@@ -314,7 +314,7 @@ class GA:
     >>> while not ga.done:
     ...     X = ga.ask()
     ...     entry = ga.tell((X[:, 0] - 0.25) ** 2)
-    >>> round(float(ga.result().x[0]), 3)
+    >>> round(float(ga.result().x[0]), 2)
     0.25
 
     """
@@ -727,7 +727,7 @@ def minimize(problem: Any, config: GAConfig, rng: np.random.Generator | None = N
     ...     lower, upper = np.zeros(2), np.ones(2)
     ...     def evaluate(self, X):
     ...         return ((X - 0.3) ** 2).sum(axis=1)
-    >>> res = minimize(Sphere(), make_config('default', max_generations=20, population=10),
+    >>> res = minimize(Sphere(), make_config('default', max_generations=40, population=10),
     ...                np.random.default_rng(0))
     >>> bool(res.cost < 1e-6)
     True

@@ -257,8 +257,8 @@ def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
 
     Examples
     --------
-    >>> fit_percent(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0]))
-    29.289321881345245
+    >>> round(fit_percent(np.array([0.0, 1.0, 2.0]), np.array([0.0, 1.0, 1.0])), 6)
+    29.289322
 
     """
     y = np.asarray(y, dtype=float)
@@ -672,6 +672,7 @@ def identify(tests: Sequence[StepTest], nominal: PlantParams | None = None,
 
     Examples
     --------
+    >>> from dcmotor_ros.core.config import PAPER_GAINS
     >>> truth = PlantParams(inertia=2.5, armature_resistance=0.012)
     >>> rec = StepTest.simulated(truth, ControllerParams(), PAPER_GAINS['itae'], Scenario())
     >>> result = identify([rec], free=['inertia', 'armature_resistance'])
