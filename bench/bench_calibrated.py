@@ -54,8 +54,10 @@ tuner's own :class:`~dcmotor_ros.hil.pool.RigPool`.
 On a noisy rig the gap that counts is ``gap_expected``: the noise of a real rig never repeats,
 so the gains to find are the best in expectation.  The optimum of one realization (``with
 noise``) fits that realization's noise: on ``bench/rigs/noisy.yaml`` in the open box, the
-optimum of the rig's own model with another seed is 0.8-1.1 % above it, and 0.1-0.2 % above
+optimum of the rig's own model with another seed is 0.8-1.1 % above it, and 0.1-1.1 % above
 the expected optimum, where the realization's own optimum is 0.7 % above the expected one.
+The expected optimum is computed here on seeds of its own, independently of the tuner's
+polish (:func:`dcmotor_ros.hil.calibration.expected_polish`, on the model's seeds).
 
 ``--json`` prints ``{"rigs": {NAME: {BOX: {"true_optimum": C, "true_optimum_with_noise": C or
 None, "true_optimum_expected": C or None, "bounds": {...}, "identified": {...}, "truth": {...},
