@@ -340,21 +340,34 @@ def _stall(rig, seconds):
     return time.monotonic()
 
 
-def _status_after(rig, since, settle_from=None):
-    """
-    Wait for a simulator status of a tick after ``since`` (a status dict); return it.
-
-    With ``settle_from`` (a monotonic time) the status must also be stamped 0.5 s after it:
-    the catch-up of a stall runs its owed ticks in one timer call, and a status published
-    right after that call lags wall time by the call's own length (over 100 ms on a loaded
-    machine).
-    """
+def _status_after(rig, since):
+    """Wait for a simulator status of a tick more than 100 ticks after ``since``; return it."""
     def ready():
         status = _status(rig, 'motor_sim: drive')
-        return (status is not None and int(status['tick']) > int(since['tick']) + 100
-                and (settle_from is None or float(status['steady_time']) > settle_from + 0.5))
+        return status is not None and int(status['tick']) > int(since['tick']) + 100
     rig.wait(ready, 'a simulator status after the stall')
     return _status(rig, 'motor_sim: drive')
+
+
+def _tick_offset(rig, since, count=3):
+    """
+    Return ``tick - 1000 steady_time`` at its largest over ``count`` simulator statuses.
+
+    The statuses are the first ``count`` stamped after the monotonic time ``since``; the last
+    of them is returned too, as a dict.  A status is published a scheduling delay after its
+    last tick (over 30 ms on a loaded machine at normal priority; a stall's catch-up runs its
+    owed ticks in one timer call), which lowers its offset and never raises it: the largest
+    of a few is the simulator's own.
+    """
+    def settled():
+        return [s for s in rig.diag if s.name == 'motor_sim: drive' and s.hardware_id == '/'
+                and float(_value(s, 'steady_time')) > since]
+
+    rig.wait(lambda: len(settled()) >= count, f'{count} simulator statuses after {since:.3f} s')
+    statuses = settled()[:count]
+    offsets = [int(_value(s, 'tick')) - 1000.0 * float(_value(s, 'steady_time'))
+               for s in statuses]
+    return max(offsets), {kv.key: kv.value for kv in statuses[-1].values}
 
 
 def test_a_stall_longer_than_the_catch_up_freezes_the_plant_and_is_counted(rig):
@@ -369,12 +382,10 @@ def test_a_stall_longer_than_the_catch_up_freezes_the_plant_and_is_counted(rig):
     assert int(after['dropped_ticks']) >= int(start['dropped_ticks']) + 200
     # With a catch-up longer than the stall, simulated time keeps wall time through it.
     assert rig.sim_client.set_parameters({'max_catch_up': 1000})[0].successful
-    start = _status_after(rig, after)
+    before, start = _tick_offset(rig, time.monotonic())
     resumed = _stall(rig, 0.3)
-    after = _status_after(rig, start, settle_from=resumed)
-    ticks = int(after['tick']) - int(start['tick'])
-    wall = float(after['steady_time']) - float(start['steady_time'])
-    assert int(after['dropped_ticks']) == int(start['dropped_ticks'])
-    # Dropped, the stall would be 300 ticks; a status may come a scheduling delay after its
-    # last tick (several ms on a loaded machine, at normal priority).
-    assert ticks == pytest.approx(wall * 1000.0, abs=20)
+    # From 0.5 s after the stall: its catch-up is over.
+    offset, end = _tick_offset(rig, resumed + 0.5)
+    assert int(end['dropped_ticks']) == int(start['dropped_ticks'])
+    # Dropped, the stall would put the simulator 300 ticks behind wall time.
+    assert offset == pytest.approx(before, abs=20)
