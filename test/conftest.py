@@ -19,17 +19,16 @@ import pytest
 from dcmotor_ros.blas import limit_blas_threads
 from dcmotor_ros.hil.processes import free_domain_id
 
-#: The domains the xdist controller handed to its workers so far (not bound yet when handed).
-_HANDED: set = set()
-
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_configure_node(node):
-    """Give the worker ``node`` a free domain no other worker has."""
-    own = int(os.environ['ROS_DOMAIN_ID'])
-    domain = free_domain_id(taken=_HANDED | {own})
-    _HANDED.add(domain)
-    node.workerinput['dcmotor_domain_id'] = domain
+    """
+    Give the worker ``node`` a free domain no other worker has.
+
+    The controller holds the reservation (:func:`free_domain_id`) for the whole session, so no
+    command a test starts takes a worker's domain before that worker's first participant is up.
+    """
+    node.workerinput['dcmotor_domain_id'] = free_domain_id()
 
 
 def pytest_configure(config):

@@ -31,7 +31,8 @@ from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigM
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
 from dcmotor_ros.ros.qos import PROGRESS_QOS
-from dcmotor_ros.testing.nodes import held_while_unused, IdleRig, NodeProcess, Probe
+from dcmotor_ros.testing.nodes import (held_while_unused, IdleRig, NodeProcess, Probe,
+                                       START_TIMEOUT, wait_until)
 from dcmotor_ros.testing.session import TunerSession
 
 pytestmark = pytest.mark.ros
@@ -315,6 +316,25 @@ def test_missing_nodes_are_named(live):
     with pytest.raises(RigMissing, match='gave up after 1 s waiting for /absent/motor_sim, '
                        '/absent/pid_controller'):
         runner.wait_ready()
+
+
+def test_a_second_simulator_of_the_rigs_name_is_named_and_not_driven(live, ros_env):
+    # Two rigs of one namespace in one domain: a recording would interleave both simulators.
+    (_, sim), (_, ctrl) = rig_commands('/dup', lockstep=True)
+    procs = [NodeProcess(sim, ros_env), NodeProcess(sim, ros_env), NodeProcess(ctrl, ros_env)]
+    try:
+        def names():
+            return [ns + '/' + n for n, ns in live.node.get_node_names_and_namespaces()]
+
+        wait_until(lambda: names().count('/dup/motor_sim') == 2
+                   and '/dup/pid_controller' in names(), START_TIMEOUT, 'the nodes of /dup')
+        runner = live.runner('/dup', wait_timeout=4.0)
+        with pytest.raises(RigMissing, match=r'gave up after 4 s waiting for one /dup/motor_sim '
+                           r'\(2 in the graph: another rig of namespace /dup in ROS_DOMAIN_ID '
+                           + os.environ['ROS_DOMAIN_ID']):
+            runner.wait_ready()
+    finally:
+        stop_all(procs)
 
 
 # ---------------------------------------------------------------------------------------------

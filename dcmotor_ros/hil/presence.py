@@ -30,7 +30,8 @@ from .link import HEARTBEAT_PERIOD, NOTICE, RigLink
 from .settings import rig_topic
 from .simstatus import SimulatorStatus
 
-__all__ = ['missing', 'wait_ready', 'verify', 'read_config', 'ensure_ticking', 'SIM_GRACE']
+__all__ = ['missing', 'wait_ready', 'verify', 'ensure_alone', 'read_config', 'ensure_ticking',
+           'SIM_GRACE']
 
 #: Seconds a simulator node may be seen without its ``motor/velocity`` publisher before it is
 #: refused as not a motor_sim (the graph learns a new node's endpoints one by one).
@@ -137,6 +138,29 @@ def verify(link: RigLink, stop: threading.Event) -> None:
     if wrong:
         raise NotAController(f'{link.controller}: {", ".join(wrong)} not of type double: it '
                              'is not a pid_controller; refusing to write gains into it')
+
+
+def ensure_alone(link: RigLink) -> None:
+    """
+    Check that the graph has one node of each of the rig's names.
+
+    Two simulators of one name publish the same topics, and a recording interleaves them.  A
+    second one is another rig of this namespace in the domain, or a process of this rig killed
+    less than a lease ago (the graph forgets it then): waited out like something missing.
+
+    Raises
+    ------
+    RigFault
+        Naming the node that is there more than once.
+
+    """
+    listed = [ns.rstrip('/') + '/' + n for n, ns in link.node.get_node_names_and_namespaces()]
+    for name in (link.simulator, link.controller):
+        if listed.count(name) > 1:
+            raise RigFault(f'one {name} ({listed.count(name)} in the graph: another rig of '
+                           f'namespace {link.rig} in ROS_DOMAIN_ID '
+                           f'{link.node.context.get_domain_id()}, or a killed one not '
+                           'forgotten yet)')
 
 
 def _published(link: RigLink, name: str, namespace: str) -> set[str]:

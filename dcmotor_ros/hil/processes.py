@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import os
 import random
+import socket
 from collections.abc import Collection
 
 __all__ = ['free_domain_id', 'isolated_env', 'package_root']
 
 #: Domain ids usable with Fast DDS's default port mapping (7400 + 250 d + offsets < 32768).
 DOMAINS = range(1, 102)
+
+#: The port of a domain's range (7400 + 250 d + this) that reserves it.  The RTPS mapping uses
+#: offsets 0 and 1 (multicast) and 10 + 2 p, 11 + 2 p (unicast, participant p): 2..9 are free.
+RESERVATION_OFFSET = 7
+
+#: The sockets that hold this process's domains, open until the process ends.
+_RESERVATIONS: dict[int, socket.socket] = {}
 
 
 def package_root() -> str:
@@ -43,20 +51,31 @@ def _bound_udp_ports() -> set[int]:
 
 def free_domain_id(rng: random.Random | None = None, taken: Collection[int] = ()) -> int:
     """
-    Return a ROS domain id that no DDS participant on this machine is using.
+    Return a ROS domain id that no DDS participant on this machine is using, reserved.
 
     A domain is taken when a UDP port of its range (7400 + 250 d ... + 249, the RTPS port
-    mapping) is bound, or when it is in ``taken`` (handed out but not bound yet); the
-    candidates are tried in random order (``rng``).
+    mapping) is bound, or when it is in ``taken``; the candidates are tried in random order
+    (``rng``).  The domain returned is reserved by binding its port ``RESERVATION_OFFSET``
+    until this process ends: two processes that look for a free domain at the same moment (two
+    runs of ``dcmotor hil`` started together) cannot get the same one, although neither has
+    a participant up yet.
     """
     rng = rng or random.Random()
     bound = _bound_udp_ports()
-    candidates = [d for d in DOMAINS if d not in taken]
+    candidates = [d for d in DOMAINS if d not in taken and d not in _RESERVATIONS]
     rng.shuffle(candidates)
     for d in candidates:
         base = 7400 + 250 * d
-        if not any(base <= p < base + 250 for p in bound):
-            return d
+        if any(base <= p < base + 250 for p in bound):
+            continue
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(('0.0.0.0', base + RESERVATION_OFFSET))
+        except OSError:  # reserved by another process since the ports were read
+            sock.close()
+            continue
+        _RESERVATIONS[d] = sock
+        return d
     raise RuntimeError('no free ROS domain id on this machine (all of 1..101 in use)')
 
 
@@ -68,7 +87,8 @@ def isolated_env(domain_id: int | None = None, network: bool = False,
     Parameters
     ----------
     domain_id : int, optional
-        Use this domain (default: a free one).
+        Use this domain (default: a free one, reserved for this process: see
+        :func:`free_domain_id`).
     network : bool
         Allow discovery beyond this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE`` left as the
         caller's, default SUBNET); otherwise LOCALHOST.

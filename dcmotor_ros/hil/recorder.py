@@ -350,8 +350,12 @@ class Recorder:
         snaps = {n: self._streams[n].snapshot() for n in TOPICS}
         for name in TOPICS:
             if self._streams[name].restarts:
-                raise RecordingError(f'{self.topic(name)}: publisher restarted during the '
-                                     'recording')
+                # Sequence numbers that go back: a publisher that restarted, or two of them.
+                count = self.node.count_publishers(self.topic(name))
+                raise RecordingError(
+                    f'{self.topic(name)}: publisher restarted during the recording' if count < 2
+                    else f'{self.topic(name)}: {count} publishers interleaved in the recording '
+                    '(another rig of this namespace in the domain?)')
         js_seq, js_src, js_raw = snaps['motor/joint_states']
         if js_seq.size == 0:
             raise RecordingError(f'{self.topic("motor/joint_states")}: nothing recorded')

@@ -213,6 +213,8 @@ class RigRunner:
         default: a tick within the last 2 s.
         """
         link = self.link
+        if fresh is None:  # after a death, the dead process may stay in the graph for a lease
+            presence.ensure_alone(link)
         presence.verify(link, link.stop)
         plant, ctrl = self.read_config()
         try:
