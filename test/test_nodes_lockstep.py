@@ -194,11 +194,13 @@ def test_a_paused_loop_holds_its_time_and_runs_on_where_it_stopped(loop):
     answer = sim.switch('pause', True)
     assert answer.success and answer.message.startswith('pausing after the command of tick'), \
         answer.message
-    # What was in flight arrives; then nothing: the simulated time stands still.
-    spin_for(loop, 0.3)
-    held = len(loop.joints)
+    # What was in flight arrives (a loaded machine's probe may be hundreds of ticks behind the
+    # loop), up to the joint state of tick k; then nothing: the simulated time stands still.
+    k = int(answer.message.split('tick ')[1].split()[0])
+    loop.wait(lambda: len(loop.joints) > k, f'the joint state of tick {k}', alive=loop.sim)
     spin_for(loop, 0.5)
-    assert len(loop.joints) == held and len(loop.commands) <= held, (held, len(loop.joints))
+    held = len(loop.joints)
+    assert held == k + 1 and len(loop.commands) <= held, (k, held)
     assert held < TICKS - 100  # paused within the step, not after it
     answer = sim.switch('pause', False)
     assert answer.success and answer.message.startswith('running from tick'), answer.message
