@@ -421,12 +421,15 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
             time.monotonic() - self._waiting_since > max(sim.watchdog_timeout, 0.05)
         foreign = self._foreign_command_publishers()
         flooded = foreign and self._excess > self._excess_reported
+        namesakes, twin = diagnostics.namesakes(self)
         if self._fault:
             level, message = diagnostics.ERROR, f'{self._fault}: 0 V, state reset'
         elif self._tripped:
             level, message = diagnostics.ERROR, self._trip_reason() + ': bridge off (0 V)'
         elif not self._drive_enabled:
             level, message = diagnostics.WARN, 'no voltage command: drive disabled (0 V)'
+        elif twin:
+            level, message = diagnostics.WARN, twin
         elif waiting:
             level, message = diagnostics.WARN, f'lockstep: waiting for command of tick {self._k}'
         elif flooded:
@@ -457,6 +460,7 @@ class MotorSim(PolledSubscriptions, ScreenedParameters, Node):
                   'ticks_without_command': self._ticks_without_command,
                   'watchdog_trips': self._watchdog_trips,
                   'foreign_command_publishers': ' '.join(foreign),
+                  'same_name_nodes': namesakes,
                   'faults': self._faults, 'fault': self._fault,
                   **self._scheduling.values()}
         if healthy:

@@ -284,11 +284,14 @@ class PidController(ScreenedParameters, Node):
 
     def _publish_diagnostics(self) -> None:
         params = self._params[ControllerParams]
+        namesakes, twin = diagnostics.namesakes(self)
         if self._fault:
             level, message = diagnostics.ERROR, f'{self._fault}: 0 V commanded, state reset'
         elif self._latched():
             level, message = diagnostics.ERROR, (f'{self._trip_reason()}: braking until '
                                                  '~/clear_fault')
+        elif twin:
+            level, message = diagnostics.WARN, twin
         elif self._starved:
             level, message = diagnostics.WARN, 'no measurements: 0 V commanded'
         elif self._setpoint is None:
@@ -303,7 +306,8 @@ class PidController(ScreenedParameters, Node):
                        'starved': self._starved, 'faults': self._faults,
                        'fault': self._fault, 'held_for_step': self._held,
                        'envelope_latched': self._latched(),
-                       'envelope_trips': self._trips, **self._scheduling.values()})
+                       'envelope_trips': self._trips, 'same_name_nodes': namesakes,
+                       **self._scheduling.values()})
         values.update({f'envelope_{k}': v for k, v in self._trip.items()})
         values.update(zip(_STATE_NAMES, map(float, self._state[0])))
         values.update({f'invalid_{k.replace("motor/", "")}': v for k, v in self._invalid.items()})

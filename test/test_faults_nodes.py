@@ -13,6 +13,7 @@ the simulator.
 
 import math
 import re
+import signal
 import time
 from xml.etree import ElementTree
 
@@ -256,6 +257,50 @@ def test_non_finite_controller_state_faults_and_recovers(controller):
                     'the controller healthy again on /diagnostics', alive=controller.ctrl)
     assert int(_ctrl_status(controller)['faults']) == faults + 1
     controller.ctrl.wait_output('control resumed')
+
+
+@pytest.mark.ros
+def test_a_restarted_node_is_not_its_own_namesake(ros_env, tmp_path):
+    # A node killed without a goodbye stays in the graph of those that knew it for a lease
+    # (here 30 s, Fast DDS's own default is 20 s); the node started in its place does not see
+    # it (the dead one announces nothing, and discovery is not relayed), so its status counts
+    # 1 node of its name and no WARN.
+    ns, args = '/ghost', ['-r', '__ns:=/ghost', '-p', 'diagnostics_period:=0.2']
+    profile = tmp_path / 'lease30.xml'
+    with open(PROFILES_FILE, encoding='utf-8') as fh:
+        text = fh.read()
+    assert text.count(f'<sec>{LEASE_DURATION_S}</sec>') == 1
+    profile.write_text(text.replace(f'<sec>{LEASE_DURATION_S}</sec>', '<sec>30</sec>'))
+    with Probe('probe_ghost') as probe:
+        statuses = probe.record(DiagnosticArray, '/diagnostics', recorder_qos(latched=False),
+                                field=lambda m: m.status[0])
+
+        def names():
+            return [n for n, space in probe.node.get_node_names_and_namespaces()
+                    if space == ns and n == 'pid_controller']
+
+        first = NodeProcess('pid_controller',
+                            {**ros_env, 'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}, args)
+        try:
+            probe.wait(lambda: any(_of(s, f'{ns}/pid_controller') for s in statuses),
+                       'a status of the first controller', START_TIMEOUT, alive=first)
+        finally:
+            first.stop(signal.SIGKILL)
+        statuses.clear()
+        second = NodeProcess('pid_controller', ros_env, args)
+        try:
+            # The probe, which knew the first, sees both.
+            probe.wait(lambda: len(names()) == 2, 'the second controller beside the ghost',
+                       START_TIMEOUT, alive=second)
+            probe.wait(lambda: sum(_of(s, f'{ns}/pid_controller') for s in statuses) >= 5,
+                       '5 statuses of the second controller', alive=second)
+            assert len(names()) == 2
+        finally:
+            second.stop()
+    mine = [{kv.key: kv.value for kv in s.values} for s in statuses
+            if _of(s, f'{ns}/pid_controller')]
+    assert all(v['same_name_nodes'] == '1' for v in mine), mine
+    assert not any('nodes named' in s.message for s in statuses)
 
 
 SIM_NS = '/fault_sim'

@@ -30,6 +30,7 @@ from dcmotor_ros.hil import pool as pool_module
 from dcmotor_ros.hil.errors import NotAController, NotASimulator, RigFault, RigMissing
 from dcmotor_ros.hil.supervisor import rig_commands
 from dcmotor_ros.hil.runner import RigRunner
+from dcmotor_ros.ros import diagnostics
 from dcmotor_ros.ros.qos import PROGRESS_QOS
 from dcmotor_ros.testing.nodes import (held_while_unused, IdleRig, NodeProcess, Probe,
                                        START_TIMEOUT, wait_until)
@@ -333,6 +334,15 @@ def test_a_second_simulator_of_the_rigs_name_is_named_and_not_driven(live, ros_e
                            r'\(2 in the graph: another rig of namespace /dup in ROS_DOMAIN_ID '
                            + os.environ['ROS_DOMAIN_ID']):
             runner.wait_ready()
+        # The simulators say it themselves.
+        deadline = time.monotonic() + 30.0
+        while '2 nodes named /dup/motor_sim in the graph' not in runner.status().get('message',
+                                                                                   ''):
+            assert time.monotonic() < deadline, f'no WARN of the namesake: {runner.status()}'
+            time.sleep(0.05)
+        status = runner.status()
+        assert status['level'] == diagnostics.WARN and \
+            status['values']['same_name_nodes'] == '2', status
     finally:
         stop_all(procs)
 

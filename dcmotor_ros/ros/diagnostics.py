@@ -19,11 +19,27 @@ from typing import Any, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ['TOPIC', 'status', 'status_array', 'status_name', 'hardware_id', 'OK', 'WARN',
-           'ERROR']
+__all__ = ['TOPIC', 'status', 'status_array', 'status_name', 'hardware_id', 'namesakes', 'OK',
+           'WARN', 'ERROR']
 
 TOPIC = '/diagnostics'
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def namesakes(node: Any) -> tuple[int, str]:
+    """
+    Return how many nodes of the graph have the full name of ``node`` (1: it alone), and the
+    WARN message when they are more ('' otherwise).
+
+    Two rigs of one namespace in one domain mix their topics: each controller answers both
+    simulators.  (A restarted node does not see the one killed before it: that one announces
+    nothing any more, and discovery is not relayed.)
+    """
+    own = node.get_fully_qualified_name()
+    n = sum(1 for name, ns in node.get_node_names_and_namespaces()
+            if ns.rstrip('/') + '/' + name == own)
+    return n, (f'{n} nodes named {own} in the graph: another rig of this namespace in the '
+               'domain (their topics mix)' if n > 1 else '')
 
 
 def _text(value: Any) -> str:
