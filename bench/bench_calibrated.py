@@ -439,4 +439,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        with sv.handle_signals():  # SIGTERM too unwinds the finally blocks (temporary files, rigs)
+            code = main()
+    except sv.Signalled as exc:
+        code = sv.exit_code(exc)
+    sys.exit(code)

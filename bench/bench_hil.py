@@ -61,7 +61,8 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from dcmotor_ros.commands._args import (add_scheduling_arguments,  # noqa: E402
                                         scheduling_overrides)
-from dcmotor_ros.hil.supervisor import parameter_args  # noqa: E402
+from dcmotor_ros.hil.supervisor import exit_code, handle_signals  # noqa: E402
+from dcmotor_ros.hil.supervisor import parameter_args, Signalled  # noqa: E402
 from dcmotor_ros.blas import limit_blas_threads  # noqa: E402
 from dcmotor_ros.ros import realtime  # noqa: E402
 from dcmotor_ros.ros.qos import COMMAND_QOS, COMMAND_SUB_QOS, recorder_qos  # noqa: E402
@@ -525,4 +526,9 @@ def main() -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        with handle_signals():  # SIGTERM too unwinds the finally blocks (temporary files, rigs)
+            code = main()
+    except Signalled as exc:
+        code = exit_code(exc)
+    sys.exit(code)

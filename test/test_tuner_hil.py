@@ -336,8 +336,8 @@ def test_a_second_simulator_of_the_rigs_name_is_named_and_not_driven(live, ros_e
             runner.wait_ready()
         # The simulators say it themselves.
         deadline = time.monotonic() + 30.0
-        while '2 nodes named /dup/motor_sim in the graph' not in runner.status().get('message',
-                                                                                   ''):
+        warn = '2 nodes named /dup/motor_sim in the graph'
+        while warn not in runner.status().get('message', ''):
             assert time.monotonic() < deadline, f'no WARN of the namesake: {runner.status()}'
             time.sleep(0.05)
         status = runner.status()

@@ -28,12 +28,12 @@ OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.E
 
 def namesakes(node: Any) -> tuple[int, str]:
     """
-    Return how many nodes of the graph have the full name of ``node`` (1: it alone), and the
-    WARN message when they are more ('' otherwise).
+    Return how many nodes of the graph have the full name of ``node``, and a WARN message.
 
-    Two rigs of one namespace in one domain mix their topics: each controller answers both
-    simulators.  (A restarted node does not see the one killed before it: that one announces
-    nothing any more, and discovery is not relayed.)
+    The count is 1 when the node is alone with its name; the message is '' then.  Two rigs
+    of one namespace in one domain mix their topics: each controller answers both simulators.
+    (A restarted node does not see the one killed before it: that one announces nothing any
+    more, and discovery is not relayed.)
     """
     own = node.get_fully_qualified_name()
     n = sum(1 for name, ns in node.get_node_names_and_namespaces()
