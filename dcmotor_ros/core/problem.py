@@ -370,12 +370,24 @@ class TuningProblem:
             Finite costs (see :class:`Objective`), with :meth:`constrain` applied.
 
         """
+        return self.evaluate_variants(X)[0]
+
+    def evaluate_variants(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the cost of each individual (as :meth:`evaluate`) and its cost on each variant.
+
+        The second array, shape (N, n_variants), holds the costs before aggregation and
+        before :meth:`constrain`.
+        """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[0] == 0:
-            return np.empty(0)
+            return np.empty(0), np.empty((0, self.n_variants))
         self.evaluations += X.shape[0]
-        return self.constrain(X, self.objective.score_response(
-            self.simulate(X), self.n_variants, self.event_time))
+        r = self.simulate(X)
+        rows = self.objective.row_costs(r.t, r.velocity, r.reference, r.voltage,
+                                        self.event_time)
+        cost = self.constrain(X, self.objective.aggregate_costs(rows, self.n_variants))
+        return cost, rows.reshape(X.shape[0], self.n_variants)
 
     def phase_margins(self, X: np.ndarray) -> np.ndarray:
         """Return the smallest phase margin over the variants of each row of ``X``, deg (N,)."""

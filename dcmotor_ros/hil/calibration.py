@@ -549,11 +549,7 @@ def verified_costs(problem: TuningProblem, X: np.ndarray) -> tuple[np.ndarray, n
     spread = realizations(problem)
     if spread is None:
         return problem.evaluate(X), np.zeros(X.shape[0])
-    resp = spread.simulate(X)
-    rows = spread.objective.row_costs(resp.t, resp.velocity, resp.reference, resp.voltage,
-                                      spread.event_time)
-    mean = spread.constrain(X, spread.objective.aggregate_costs(rows, spread.n_variants))
-    rows = rows.reshape(X.shape[0], -1)
+    mean, rows = spread.evaluate_variants(X)
     std = rows.std(axis=1, ddof=1)
     # A penalty on some realization (unstable, a constraint) is no spread of the noise: no
     # allowance then, the gap must meet the tolerance alone.

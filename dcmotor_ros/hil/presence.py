@@ -154,10 +154,10 @@ def ensure_alone(link: RigLink) -> None:
         Naming the node that is there more than once.
 
     """
-    listed = [ns.rstrip('/') + '/' + n for n, ns in link.node.get_node_names_and_namespaces()]
     for name in (link.simulator, link.controller):
-        if listed.count(name) > 1:
-            raise RigFault(f'one {name} ({listed.count(name)} in the graph: another rig of '
+        count = diagnostics.nodes_named(link.node, name)
+        if count > 1:
+            raise RigFault(f'one {name} ({count} in the graph: another rig of '
                            f'namespace {link.rig} in ROS_DOMAIN_ID '
                            f'{link.node.context.get_domain_id()}, or a killed one not '
                            'forgotten yet)')

@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import random
 import socket
-from collections.abc import Collection
 
 __all__ = ['free_domain_id', 'isolated_env', 'package_root']
 
@@ -49,20 +48,20 @@ def _bound_udp_ports() -> set[int]:
     return ports
 
 
-def free_domain_id(rng: random.Random | None = None, taken: Collection[int] = ()) -> int:
+def free_domain_id(rng: random.Random | None = None) -> int:
     """
     Return a ROS domain id that no DDS participant on this machine is using, reserved.
 
     A domain is taken when a UDP port of its range (7400 + 250 d ... + 249, the RTPS port
-    mapping) is bound, or when it is in ``taken``; the candidates are tried in random order
-    (``rng``).  The domain returned is reserved by binding its port ``RESERVATION_OFFSET``
+    mapping) is bound or this process holds it already; the candidates are tried in random
+    order (``rng``).  The domain returned is reserved by binding its port ``RESERVATION_OFFSET``
     until this process ends: two processes that look for a free domain at the same moment (two
     runs of ``dcmotor hil`` started together) cannot get the same one, although neither has
     a participant up yet.
     """
     rng = rng or random.Random()
     bound = _bound_udp_ports()
-    candidates = [d for d in DOMAINS if d not in taken and d not in _RESERVATIONS]
+    candidates = [d for d in DOMAINS if d not in _RESERVATIONS]
     rng.shuffle(candidates)
     for d in candidates:
         base = 7400 + 250 * d

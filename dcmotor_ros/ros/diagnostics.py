@@ -19,11 +19,17 @@ from typing import Any, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ['TOPIC', 'status', 'status_array', 'status_name', 'hardware_id', 'namesakes', 'OK',
-           'WARN', 'ERROR']
+__all__ = ['TOPIC', 'status', 'status_array', 'status_name', 'hardware_id', 'nodes_named',
+           'namesakes', 'OK', 'WARN', 'ERROR']
 
 TOPIC = '/diagnostics'
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def nodes_named(node: Any, full_name: str) -> int:
+    """Return how many nodes of the graph ``node`` sees are named ``full_name`` (``/ns/name``)."""
+    return sum(1 for name, ns in node.get_node_names_and_namespaces()
+               if ns.rstrip('/') + '/' + name == full_name)
 
 
 def namesakes(node: Any) -> tuple[int, str]:
@@ -36,8 +42,7 @@ def namesakes(node: Any) -> tuple[int, str]:
     more, and discovery is not relayed.)
     """
     own = node.get_fully_qualified_name()
-    n = sum(1 for name, ns in node.get_node_names_and_namespaces()
-            if ns.rstrip('/') + '/' + name == own)
+    n = nodes_named(node, own)
     return n, (f'{n} nodes named {own} in the graph: another rig of this namespace in the '
                'domain (their topics mix)' if n > 1 else '')
 
